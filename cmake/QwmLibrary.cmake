@@ -1,0 +1,22 @@
+# qwm_add_library(<target> [TORCH] DEPS <libs...>)
+# One static library per top-level folder, built from every .cpp in it.
+function(qwm_add_library target)
+  cmake_parse_arguments(ARG "TORCH" "" "DEPS" ${ARGN})
+  file(GLOB_RECURSE sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+  if(NOT sources)
+    # The folder has no implementation file yet: keep the target so that others can link it.
+    set(placeholder ${CMAKE_CURRENT_BINARY_DIR}/${target}_empty.cpp)
+    file(WRITE ${placeholder} "// ${target} has no sources yet\n")
+    set(sources ${placeholder})
+  endif()
+  add_library(${target} STATIC ${sources})
+  add_library(qwm::${target} ALIAS ${target})
+  target_include_directories(${target} PUBLIC
+    $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/qwm>)
+  target_link_libraries(${target} PUBLIC ${ARG_DEPS} PRIVATE $<BUILD_INTERFACE:qwm_warnings>)
+  if(ARG_TORCH)
+    target_link_libraries(${target} PUBLIC ${TORCH_LIBRARIES})
+    qwm_use_torch_pch(${target})
+  endif()
+endfunction()

@@ -1,0 +1,51 @@
+#include "qwm/runtime.h"
+
+#include <torch/torch.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+namespace qwm {
+
+int default_thread_count() {
+  if (const char* env = std::getenv("QWM_THREADS")) {
+    char* end = nullptr;
+    const long value = std::strtol(env, &end, 10);
+    if (end != env && *end == '\0' && value >= 1 && value <= 256) return static_cast<int>(value);
+  }
+  return 1;
+}
+
+void set_thread_count(int threads) {
+  torch::set_num_threads(threads);
+  static bool interop_set = false;  // LibTorch allows setting inter-op threads only once
+  if (!interop_set) {
+    torch::set_num_interop_threads(1);
+    interop_set = true;
+  }
+}
+
+int thread_count() { return torch::get_num_threads(); }
+
+std::string loaded_blas_library() {
+  // Make sure BLAS is loaded (LibTorch may load it lazily), then read our own memory map.
+  (void)torch::mm(torch::ones({2, 2}), torch::ones({2, 2}));
+  std::ifstream maps("/proc/self/maps");
+  std::string line;
+  while (std::getline(maps, line)) {
+    const auto slash = line.find('/');
+    if (slash == std::string::npos) continue;
+    const std::string path = line.substr(slash);
+    const std::string name = std::filesystem::path(path).filename().string();
+    if (name.find("blas") != std::string::npos || name.find("mkl_core") != std::string::npos) {
+      std::error_code ec;
+      const auto resolved = std::filesystem::canonical(path, ec);
+      return ec ? path : resolved.string();
+    }
+  }
+  return "unknown";
+}
+
+}  // namespace qwm

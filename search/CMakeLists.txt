@@ -1,0 +1,1 @@
+qwm_add_library(qwm_search TORCH DEPS qwm_models fmt::fmt)

@@ -1,0 +1,25 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test executable per folder (test_models, test_search, ...): every .cpp in tests/<folder>.
+function(qwm_add_test_suite folder)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp)
+  if(NOT sources)
+    return()
+  endif()
+  add_executable(test_${folder} ${sources})
+  target_link_libraries(test_${folder} PRIVATE ${ARGN} GTest::gtest GTest::gmock GTest::gtest_main
+    qwm_warnings)
+  target_include_directories(test_${folder} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(test_${folder} PRIVATE
+    QWM_SOURCE_DIR="${PROJECT_SOURCE_DIR}" QWM_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  qwm_use_torch_pch(test_${folder})
+  gtest_discover_tests(test_${folder} DISCOVERY_TIMEOUT 120
+    PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1")
+endfunction()
+
+qwm_add_test_suite(models qwm_models)
+qwm_add_test_suite(search qwm_search qwm_models)
+qwm_add_test_suite(envs qwm_envs)
+qwm_add_test_suite(qwm qwm_core)
+qwm_add_test_suite(tools qwm_core)

@@ -1,0 +1,36 @@
+// The qwm program: one binary, subcommands registered by the files beside this one.
+#include <torch/torch.h>
+
+#include <cstdlib>
+#include <iostream>
+
+#include "qwm/runtime.h"
+#include "tools/command_registry.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{"QWM: Q-learning with world models (train, evaluate, benchmark, deploy)", "qwm"};
+  app.set_version_flag("--version", std::string(QWM_VERSION));
+  app.require_subcommand(1);
+  int threads = qwm::default_thread_count();
+  app.add_option("--threads", threads,
+                 "LibTorch intra-op threads (default: $QWM_THREADS or 1; measured faster on "
+                 "small matrices, see docs/performance.md)")
+      ->check(CLI::Range(1, 256));
+  app.parse_complete_callback([&] { qwm::set_thread_count(threads); });
+  qwm::cli::install_commands(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::Success& e) {
+    return app.exit(e);  // --help, --version
+  } catch (const CLI::ParseError& e) {
+    std::cerr << "qwm: error: " << e.what() << " (see 'qwm --help')\n";
+    return e.get_exit_code() == 0 ? 2 : e.get_exit_code();
+  } catch (const c10::Error& e) {
+    std::cerr << "qwm: error: " << e.what_without_backtrace() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "qwm: error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
