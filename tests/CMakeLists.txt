@@ -23,3 +23,13 @@ qwm_add_test_suite(search qwm_search qwm_models)
 qwm_add_test_suite(envs qwm_envs)
 qwm_add_test_suite(qwm qwm_core)
 qwm_add_test_suite(tools qwm_core)
+
+# cmake --install, then find_package(qwm) from a downstream project (compiles one torch file).
+add_test(NAME install.find_package
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.sh ${PROJECT_BINARY_DIR}
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(install.find_package PROPERTIES PASS_REGULAR_EXPRESSION "downstream ok"
+                     TIMEOUT 600)
+
+# The qwm program's error contract: one line on stderr, non-zero exit.
+add_test(NAME tools.cli_errors COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_errors.sh $<TARGET_FILE:qwm>)

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Bad command lines must give exactly one line on stderr that starts with "qwm: error:" and a
+# non-zero exit; --help must succeed. Usage: cli_errors.sh <path to qwm>
+set -u
+qwm=$1
+failures=0
+
+expect_error() {
+  local stderr_file rc lines
+  stderr_file=$(mktemp)
+  "$qwm" "$@" >/dev/null 2>"$stderr_file"
+  rc=$?
+  lines=$(wc -l <"$stderr_file")
+  if [ "$rc" -eq 0 ] || [ "$lines" -ne 1 ] || ! grep -q '^qwm: error: ' "$stderr_file"; then
+    echo "FAIL: qwm $* -> exit $rc, stderr:"; cat "$stderr_file"
+    failures=$((failures + 1))
+  else
+    echo "ok: qwm $* -> $(cat "$stderr_file")"
+  fi
+  rm -f "$stderr_file"
+}
+
+expect_success() {
+  if ! "$qwm" "$@" >/dev/null 2>&1; then
+    echo "FAIL: qwm $* should succeed"; failures=$((failures + 1))
+  else
+    echo "ok: qwm $*"
+  fi
+}
+
+expect_success --help
+expect_success --version
+expect_error                              # no subcommand
+expect_error no-such-command
+expect_error --threads 0 --help-not-an-option
+expect_error --threads abc
+# Every registered subcommand answers --help, and rejects an unknown option with one line.
+for sub in $("$qwm" --help | awk '/^Subcommands:/{on=1; next} on && NF {print $1}'); do
+  expect_success "$sub" --help
+  expect_error "$sub" --no-such-option
+done
+
+echo "$failures failed"
+[ "$failures" -eq 0 ]
