@@ -1,0 +1,47 @@
+#pragma once
+// The four ingredients of the search (design/SEARCH.md), as batched interfaces. Every call takes
+// a whole layer of nodes at once: B below is whatever flat batch the kernel passes.
+#include <ATen/core/Generator.h>
+#include <torch/types.h>
+
+#include "search/state.h"
+
+namespace qwm::search {
+
+// Policy proposals: exactly n candidate actions per state.
+class ActionSampler {
+ public:
+  virtual ~ActionSampler() = default;
+  // states [B, ...] -> actions [B, n, A].
+  virtual torch::Tensor sample(const State& states, int64_t n, at::Generator& generator) = 0;
+};
+
+// The learned world model.
+class WorldModel {
+ public:
+  virtual ~WorldModel() = default;
+  // states [B, ...], actions [B, A] -> k next states per row: every member [B, k, ...].
+  virtual State step(const State& states, const torch::Tensor& actions, int64_t k,
+                     at::Generator& generator) = 0;
+  // True when the k samples are always identical copies (then the kernel may call k = 1 and
+  // broadcast, see SearchParams::collapse_deterministic).
+  virtual bool is_deterministic() const = 0;
+};
+
+// Q(s, a) reduced the way the search uses it (for an ensemble: the mean unless configured).
+class Critic {
+ public:
+  virtual ~Critic() = default;
+  // states [B, ...], actions [B, A] -> [B].
+  virtual torch::Tensor q(const State& states, const torch::Tensor& actions) = 0;
+};
+
+// Optional reward model; absent means r = 0 everywhere (the sparse setting).
+class RewardModel {
+ public:
+  virtual ~RewardModel() = default;
+  // states [B, ...], actions [B, A] -> [B].
+  virtual torch::Tensor reward(const State& states, const torch::Tensor& actions) = 0;
+};
+
+}  // namespace qwm::search

@@ -1,0 +1,139 @@
+// The adapters from models/ to the search interfaces, on small random networks.
+#include <gtest/gtest.h>
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <torch/torch.h>
+
+#include "search/adapters.h"
+#include "search/tree_search.h"
+
+namespace qwm::search {
+namespace {
+
+constexpr int64_t S = 5, A = 3;
+
+struct Nets {
+  models::CriticEnsemble critic{nullptr};
+  models::GaussianActor actor{nullptr};
+  models::FlowPolicy flow{nullptr};
+  models::EditPolicy edit{nullptr};
+  models::DynamicsModel dynamics{nullptr};
+  Nets(bool stochastic_dynamics = false) {
+    torch::manual_seed(0);
+    models::CriticEnsembleOptions c;
+    c.state_dim = S, c.action_dim = A, c.ensemble_size = 3, c.hidden_sizes = {16, 16};
+    critic = models::CriticEnsemble(c);
+    models::GaussianActorOptions g;
+    g.state_dim = S, g.action_dim = A, g.hidden_sizes = {16};
+    actor = models::GaussianActor(g);
+    models::FlowPolicyOptions f;
+    f.state_dim = S, f.action_dim = A, f.time_embedding_dim = 8, f.blocks = 1, f.width = 16;
+    f.sampling_steps = 3;
+    flow = models::FlowPolicy(f);
+    models::EditPolicyOptions e;
+    e.state_dim = S, e.action_dim = A, e.hidden_sizes = {16}, e.beta = 0.1;
+    edit = models::EditPolicy(e);
+    models::DynamicsModelOptions d;
+    d.state_dim = S, d.action_dim = A, d.hidden_sizes = {16, 16};
+    d.gaussian = stochastic_dynamics;
+    dynamics = models::DynamicsModel(d);
+  }
+};
+
+at::Generator generator(uint64_t seed) { return at::detail::createCPUGenerator(seed); }
+
+TEST(SearchAdapters, GaussianActorSamplerDrawsTheActor) {
+  Nets nets;
+  GaussianActorSampler sampler(nets.actor);
+  const auto s = torch::randn({4, S});
+  auto g1 = generator(1), g2 = generator(1);
+  const auto a = sampler.sample(State(s), 6, g1);
+  EXPECT_EQ(a.sizes(), (std::vector<int64_t>{4, 6, A}));
+  EXPECT_TRUE(torch::equal(a, nets.actor->sample(s, 6, g2).actions));
+  EXPECT_THROW(sampler.sample(State(std::vector<torch::Tensor>{s, s}), 2, g1), std::invalid_argument);
+}
+
+TEST(SearchAdapters, ExpoProposals) {
+  Nets nets;
+  const auto s = torch::randn({2, S});
+  {
+    ExpoSampler edited(nets.flow, nets.edit, ExpoProposal::Edited);
+    auto g1 = generator(3), g2 = generator(3);
+    const auto a = edited.sample(State(s), 5, g1);
+    const auto base = nets.flow->sample(s, 5, g2);
+    EXPECT_TRUE(torch::allclose(a, nets.edit->edit(s, base, g2).edited));
+    EXPECT_LE((a - base).abs().max().item<double>(), 0.1 + 1e-6);  // within beta of the base
+  }
+  {
+    ExpoSampler both(nets.flow, nets.edit, ExpoProposal::BaseAndEdited);
+    auto g1 = generator(4), g2 = generator(4);
+    const auto a = both.sample(State(s), 5, g1);  // 3 base, then the edits of the first 2
+    ASSERT_EQ(a.size(1), 5);
+    const auto base = nets.flow->sample(s, 3, g2);
+    EXPECT_TRUE(torch::allclose(a.narrow(1, 0, 3), base));
+    EXPECT_TRUE(
+        torch::allclose(a.narrow(1, 3, 2), nets.edit->edit(s, base.narrow(1, 0, 2), g2).edited));
+  }
+  {
+    EnsembleCritic critic(nets.critic);
+    ExpoSampler otf(nets.flow, nets.edit, ExpoProposal::Otf, &critic, 4);
+    auto g1 = generator(5), g2 = generator(5);
+    const auto a = otf.sample(State(s), 3, g1);
+    ASSERT_EQ(a.sizes(), (std::vector<int64_t>{2, 3, A}));
+    // Candidate i is the best by mean Q of its own 4 base draws and their 4 edits.
+    const auto base = nets.flow->sample(s, 12, g2).view({2, 3, 4, A});
+    const auto edits = nets.edit->edit(s, base.flatten(1, 2), g2).edited.view_as(base);
+    const auto draws = torch::cat({base, edits}, 2);
+    for (int64_t b = 0; b < 2; ++b) {
+      for (int64_t i = 0; i < 3; ++i) {
+        const auto q = nets.critic->mean(s[b].expand({8, S}), draws[b][i]);
+        EXPECT_TRUE(torch::allclose(a[b][i], draws[b][i][q.argmax().item<int64_t>()]));
+      }
+    }
+    EXPECT_THROW(ExpoSampler(nets.flow, nets.edit, ExpoProposal::Otf), std::invalid_argument);
+  }
+  EXPECT_EQ(parse_expo_proposal("base_and_edited"), ExpoProposal::BaseAndEdited);
+  EXPECT_EQ(to_string(parse_expo_proposal("OTF")), "otf");
+  EXPECT_THROW(parse_expo_proposal("best"), std::invalid_argument);
+}
+
+TEST(SearchAdapters, WorldModelAndCritic) {
+  Nets nets, stochastic(true);
+  DynamicsWorldModel world(nets.dynamics), noisy(stochastic.dynamics);
+  EXPECT_TRUE(world.is_deterministic());
+  EXPECT_FALSE(noisy.is_deterministic());
+  const auto s = torch::randn({4, S}), a = torch::rand({4, A}) * 2 - 1;
+  auto g = generator(0);
+  const auto next = world.step(State(s), a, 3, g);
+  ASSERT_EQ(next[0].sizes(), (std::vector<int64_t>{4, 3, S}));
+  EXPECT_TRUE(torch::allclose(next[0].select(1, 2), nets.dynamics->predict(s, a)));
+  const auto all = nets.critic->forward(s, a);  // [E, B]
+  EXPECT_TRUE(torch::allclose(EnsembleCritic(nets.critic).q(State(s), a), all.mean(0), 1e-5, 1e-6));
+  EXPECT_TRUE(torch::equal(EnsembleCritic(nets.critic, CriticReduction::Min).q(State(s), a),
+                           all.amin(0)));
+  EXPECT_TRUE(torch::equal(EnsembleCritic(nets.critic, parse_critic_reduction("max")).q(State(s), a),
+                           all.amax(0)));
+  EXPECT_THROW(parse_critic_reduction("median"), std::invalid_argument);
+}
+
+TEST(SearchAdapters, SearchWithRealModulesIsSeededAndPicksACandidate) {
+  Nets nets(true);
+  EnsembleCritic critic(nets.critic);
+  ExpoSampler sampler(nets.flow, nets.edit, ExpoProposal::Edited);
+  DynamicsWorldModel world(nets.dynamics);
+  SearchParams p;
+  p.n = 4, p.k = 2, p.depth = 2, p.beam = 2, p.n_leaf = 3;
+  const TreeSearch search(p, {&sampler, &world, &critic, nullptr});
+  const State roots(torch::randn({3, S}));
+  auto g1 = generator(9), g2 = generator(9);
+  const auto r1 = search.search(roots, g1), r2 = search.search(roots, g2);
+  EXPECT_TRUE(torch::equal(r1.action, r2.action));
+  EXPECT_TRUE(torch::equal(r1.scores, r2.scores));
+  for (int64_t b = 0; b < 3; ++b) {
+    EXPECT_TRUE(torch::equal(r1.action[b], r1.candidates[b][r1.index[b]]));
+  }
+  EXPECT_FALSE(torch::isnan(r1.scores).any().item<bool>());
+}
+
+}  // namespace
+}  // namespace qwm::search
