@@ -7,6 +7,38 @@
 #include "qwm/runtime.h"
 #include "tools/command_registry.h"
 
+namespace {
+
+// CLI11 reports a mistyped command as "A subcommand is required"; say which word is wrong and list
+// the valid ones instead. Walks the positional words down the command tree.
+void check_command_words(CLI::App& app, int argc, char** argv) {
+  CLI::App* current = &app;
+  for (int i = 1; i < argc; ++i) {
+    const std::string word = argv[i];
+    if (word == "--") return;
+    if (!word.empty() && word[0] == '-') {
+      if (word == "--threads" && current == &app) ++i;  // skip its value
+      continue;
+    }
+    const auto children = current->get_subcommands([](CLI::App*) { return true; });
+    if (children.empty()) return;  // a leaf command: the rest are its arguments
+    CLI::App* next = nullptr;
+    std::string names;
+    for (CLI::App* child : children) {
+      if (child->check_name(word)) next = child;
+      names += (names.empty() ? "" : ", ") + child->get_name();
+    }
+    if (!next) {
+      const std::string where = current == &app ? "qwm" : "qwm " + current->get_name();
+      throw CLI::ValidationError("unknown command '" + word + "' for '" + where +
+                                 "'; valid commands: " + names);
+    }
+    current = next;
+  }
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   CLI::App app{"QWM: Q-learning with world models (train, evaluate, benchmark, deploy)", "qwm"};
   app.set_version_flag("--version", std::string(QWM_VERSION));
@@ -19,6 +51,7 @@ int main(int argc, char** argv) {
   app.parse_complete_callback([&] { qwm::set_thread_count(threads); });
   qwm::cli::install_commands(app);
   try {
+    check_command_words(app, argc, argv);
     app.parse(argc, argv);
   } catch (const CLI::Success& e) {
     return app.exit(e);  // --help, --version
