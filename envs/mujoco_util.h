@@ -1,0 +1,33 @@
+#pragma once
+// MuJoCo plumbing shared by the tasks: error/warning hooks, model compilation from an XML
+// string (through MuJoCo's VFS, nothing on disk), a cache that shares one immutable mjModel
+// between all envs of a task, and name lookups that fail with a clear message.
+#include <mujoco/mujoco.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+namespace qwm::envs {
+
+// Installs process-wide hooks (idempotent): MuJoCo errors become std::runtime_error (never
+// exit()), warnings are counted and kept instead of being printed or logged to MUJOCO_LOG.TXT.
+void install_mujoco_handlers();
+// The library's own warning hook (what install_mujoco_handlers sets), for tests that swap hooks.
+void record_mujoco_warning(const char* message);
+uint64_t mujoco_warning_count();
+std::string last_mujoco_warning();
+
+struct DataDeleter {
+  void operator()(mjData* data) const { mj_deleteData(data); }
+};
+using DataPtr = std::unique_ptr<mjData, DataDeleter>;
+
+// Compiles an MJCF string; throws std::runtime_error with MuJoCo's message on failure.
+// Identical XML returns the same shared model (it is never modified after compilation).
+std::shared_ptr<const mjModel> compile_model(const std::string& xml);
+
+// Object id by name; throws std::invalid_argument naming the object if it does not exist.
+int require_id(const mjModel* model, mjtObj type, const std::string& name);
+
+}  // namespace qwm::envs
