@@ -108,6 +108,23 @@ TEST_P(TaskTest, HorizonTruncatesAndStepAfterEndThrows) {
   EXPECT_THROW(env->step({0, 0, NAN, 0, 0, 0, 0}), std::invalid_argument);
 }
 
+// The scene starts at rest: a second of zero actions moves no object by more than 2 mm and
+// never destabilises the simulator (no initial penetrations, stable stacking of the pieces).
+TEST_P(TaskTest, SceneRestsUnderZeroActions) {
+  auto env = make_env(GetParam().name);
+  env->reset(5);
+  const mjModel* m = env->model();
+  std::vector<double> before(env->data()->xpos, env->data()->xpos + 3 * m->nbody);
+  for (int i = 0; i < 20; ++i) ASSERT_FALSE(env->step(std::vector<double>(7, 0.0)).unstable);
+  for (int b = 0; b < m->nbody; ++b) {
+    if (m->body_jntadr[b] < 0 || m->jnt_type[m->body_jntadr[b]] != mjJNT_FREE) continue;
+    const double* now = env->data()->xpos + 3 * b;
+    EXPECT_LT(std::hypot(now[0] - before[3 * b], now[1] - before[3 * b + 1], now[2] - before[3 * b + 2]), 0.002)
+        << mj_id2name(m, mjOBJ_BODY, b);
+  }
+  EXPECT_EQ(env->instability_count(), 0);
+}
+
 INSTANTIATE_TEST_SUITE_P(AllTasks, TaskTest, ::testing::ValuesIn(kTasks),
                          [](const auto& info) { return std::string(info.param.name); });
 
@@ -200,6 +217,31 @@ TEST(TaskInstability, HugeVelocityEndsEpisodeAsUnstable) {
   env->reset(1);
   auto next = env->step(std::vector<double>(7, 0.0));
   EXPECT_FALSE(next.unstable);
+}
+
+// End to end through the action interface: open, go above the cube, descend, close, lift.
+TEST_F(TaskSuccessTest, ScriptedGraspLiftsTheCube) {
+  auto env = make_env("lift");
+  env->reset(2);
+  const auto cube = env->body_pos("cube");
+  StepResult last;
+  auto move_to = [&](std::array<double, 3> target, double grip, int steps) {
+    for (int i = 0; i < steps && !last.terminated; ++i) {
+      auto p = env->site_pos(kGripSite);
+      std::vector<double> action(7, 0.0);
+      for (int k = 0; k < 3; ++k) action[k] = std::clamp((target[k] - p[k]) / 0.05, -1.0, 1.0);
+      action[6] = grip;
+      last = env->step(action);
+    }
+  };
+  move_to({cube[0], cube[1], cube[2] + 0.1}, -1, 25);
+  move_to({cube[0], cube[1], cube[2] - 0.005}, -1, 20);
+  move_to({cube[0], cube[1], cube[2] - 0.005}, 1, 10);
+  EXPECT_FALSE(last.terminated);
+  move_to({cube[0], cube[1], cube[2] + 0.15}, 1, 30);
+  EXPECT_TRUE(last.terminated);
+  EXPECT_EQ(last.reward, 1.0);
+  EXPECT_LT(env->steps_taken(), 85);
 }
 
 // Camera observations come from the OSMesa renderer: right size, and not a blank picture.
