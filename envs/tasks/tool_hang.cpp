@@ -27,18 +27,20 @@ constexpr double kHandleHalf[3] = {0.05, 0.008, 0.0035};
 constexpr double kFramePos[2] = {-0.02, -0.12};
 constexpr double kToolPos[2] = {0.15, -0.05};
 
+// Eight capsules on a regular octagon (smooth to slide over the hook, few contact points). Their
+// axes pass at kRingInner + radius from the centre, so the hole's narrowest radius is kRingInner.
 std::string ring_geoms() {
-  const double mid = (kRingOuter + kRingInner) / 2, radial_half = (kRingOuter - kRingInner) / 2;
-  const double tangential_half = std::tan(kPi / 8) * kRingOuter;  // pieces meet at the outer rim
+  const double radius = (kRingOuter - kRingInner) / 2;
+  const double chord_distance = kRingInner + radius;
+  const double corner = chord_distance / std::cos(kPi / 8);
   std::string out;
   for (int i = 0; i < 8; ++i) {
-    double angle = 2 * kPi * i / 8;
+    double a0 = 2 * kPi * (i - 0.5) / 8, a1 = 2 * kPi * (i + 0.5) / 8;
     out += fmt::format(
-        R"(      <geom name="tool_ring{i}" type="box" pos="{x:.6f} {y:.6f} 0" euler="0 0 {a:.6f}" size="{rh} {th:.6f} {h}" density="500" rgba="0.25 0.25 0.3 1"/>
+        R"(      <geom name="tool_ring{i}" type="capsule" fromto="{x0:.6f} {y0:.6f} 0 {x1:.6f} {y1:.6f} 0" size="{r}" density="500" rgba="0.25 0.25 0.3 1"/>
 )",
-        fmt::arg("i", i), fmt::arg("x", mid * std::cos(angle)), fmt::arg("y", mid * std::sin(angle)),
-        fmt::arg("a", angle), fmt::arg("rh", radial_half), fmt::arg("th", tangential_half * (mid / kRingOuter)),
-        fmt::arg("h", kRingHalfThick));
+        fmt::arg("i", i), fmt::arg("x0", corner * std::cos(a0)), fmt::arg("y0", corner * std::sin(a0)),
+        fmt::arg("x1", corner * std::cos(a1)), fmt::arg("y1", corner * std::sin(a1)), fmt::arg("r", radius));
   }
   return out;
 }
