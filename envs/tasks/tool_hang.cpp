@@ -18,7 +18,7 @@ constexpr double kTableTop = 0.8;
 constexpr double kStandPos[2] = {0.0, 0.15};
 constexpr double kBaseHalf[3] = {0.06, 0.07, 0.005};
 constexpr double kPostHeight = 0.16;
-constexpr double kMountDepth = 0.04, kMountInnerHalf = 0.011, kMountWallHalf = 0.004;
+constexpr double kMountDepth = 0.04, kMountInnerHalf = 0.0075, kMountWallHalf = 0.004;
 // Frame: an 18 cm shaft (local z) and a 9.5 cm arm (local +x) at its top ending in a hook.
 constexpr double kFrameHalfThick = 0.006, kShaftHalf = 0.09, kArmLength = 0.095;
 // Tool: a ring (outer r 1.75 cm, inner r 1.05 cm, 8 box pieces, axis = local z) and a handle.

@@ -193,6 +193,19 @@ TEST_F(TaskSuccessTest, ToolHangNeedsFrameInStandAndToolOnHook) {
   object = env->observe().at("object");
   EXPECT_EQ(object[43], 1.0);
   EXPECT_TRUE(env->success());
+  // The assembled state is physically consistent: with the arm gravity-compensated, frame and
+  // tool settle (the ring slides towards the hook) and it stays a success for 1 s.
+  const mjModel* m = env->model();
+  mjData* d = env->data();
+  const auto state = env->get_state();
+  for (int i = 0; i < 500; ++i) {
+    mj_step1(m, d);
+    for (int a = 0; a < 7; ++a) d->ctrl[a] = d->qfrc_bias[m->jnt_dofadr[m->actuator_trnid[2 * a]]];
+    mj_step2(m, d);
+  }
+  mj_forward(m, d);
+  EXPECT_TRUE(env->success()) << "the hung tool fell off or the frame tipped over";
+  env->set_state(state);
   // Tilted frame (20 degrees about y): not assembled.
   const double half = 10 * M_PI / 180;
   set_free_body(*env, "frame", {mount[0], mount[1], mount[2] + 0.09}, {std::cos(half), 0, std::sin(half), 0});
