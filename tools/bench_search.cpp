@@ -1,0 +1,317 @@
+// qwm bench search: the batched tree-search kernel against the one-node-at-a-time reference on
+// the paper's network sizes with random weights (docs/performance.md, "Tree search").
+#ifdef QWM_BUILD_BENCH
+#include <ATen/CPUGeneratorImpl.h>
+#include <c10/core/InferenceMode.h>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <functional>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "qwm/runtime.h"
+#include "search/adapters.h"
+#include "search/reference_search.h"
+#include "search/tree_search.h"
+#include "tools/command_registry.h"
+
+namespace qwm::search {
+namespace {
+
+// Paper sizes for lift: state 19, action 7.
+constexpr int64_t kStateDim = 19;
+constexpr int64_t kActionDim = 7;
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// Seconds per call of `fn`: a first (warm-up) call, which is the measurement when it alone takes
+// `min_seconds` (slow cases stay affordable); else at least `min_reps` more calls and
+// `min_seconds`.
+double time_per_call(const std::function<void()>& fn, int min_reps, double min_seconds) {
+  const auto first = std::chrono::steady_clock::now();
+  fn();
+  const double first_seconds = seconds_since(first);
+  if (first_seconds >= min_seconds) return first_seconds;
+  int reps = 0;
+  const auto start = std::chrono::steady_clock::now();
+  while (reps < min_reps || seconds_since(start) < min_seconds) {
+    fn();
+    ++reps;
+  }
+  return seconds_since(start) / reps;
+}
+
+// 2 * (weight-matrix entries) of a module: the multiply-add FLOPs of one input row through every
+// matrix it holds (biases, norms and activations are not counted).
+double matrix_flops(const torch::nn::Module& module, const std::string& prefix = "") {
+  double total = 0.0;
+  for (const auto& p : module.named_parameters()) {
+    if (p.value().dim() >= 2 && p.key().rfind(prefix, 0) == 0) total += 2.0 * p.value().numel();
+  }
+  return total;
+}
+
+// Counting wrappers: calls and FLOPs (rows times a per-row cost) of every network call.
+struct Counter {
+  int64_t calls = 0;
+  double flops = 0.0;
+  void reset() { calls = 0, flops = 0.0; }
+};
+
+struct CountingSampler : ActionSampler {
+  ActionSampler* inner;
+  Counter* counter;
+  double flops_per_state, flops_per_candidate;
+  CountingSampler(ActionSampler* i, Counter* c, double per_state, double per_candidate)
+      : inner(i), counter(c), flops_per_state(per_state), flops_per_candidate(per_candidate) {}
+  torch::Tensor sample(const State& s, int64_t n, at::Generator& g) override {
+    ++counter->calls;
+    counter->flops += s.batch_size() * (flops_per_state + n * flops_per_candidate);
+    return inner->sample(s, n, g);
+  }
+};
+
+struct CountingWorldModel : WorldModel {
+  WorldModel* inner;
+  Counter* counter;
+  double flops_per_row;
+  CountingWorldModel(WorldModel* i, Counter* c, double f) : inner(i), counter(c), flops_per_row(f) {}
+  State step(const State& s, const torch::Tensor& a, int64_t k, at::Generator& g) override {
+    ++counter->calls;
+    // A deterministic DynamicsModel runs its network once per row whatever k is.
+    counter->flops += s.batch_size() * flops_per_row * (inner->is_deterministic() ? 1 : k);
+    return inner->step(s, a, k, g);
+  }
+  bool is_deterministic() const override { return inner->is_deterministic(); }
+};
+
+struct CountingCritic : Critic {
+  Critic* inner;
+  Counter* counter;
+  double flops_per_row;
+  CountingCritic(Critic* i, Counter* c, double f) : inner(i), counter(c), flops_per_row(f) {}
+  torch::Tensor q(const State& s, const torch::Tensor& a) override {
+    ++counter->calls;
+    counter->flops += s.batch_size() * flops_per_row;
+    return inner->q(s, a);
+  }
+};
+
+struct Networks {
+  models::CriticEnsemble critic{nullptr};
+  models::GaussianActor actor{nullptr};
+  models::FlowPolicy flow{nullptr};
+  models::EditPolicy edit{nullptr};
+  models::DynamicsModel dynamics{nullptr};
+
+  Networks() {
+    models::CriticEnsembleOptions c;
+    c.state_dim = kStateDim, c.action_dim = kActionDim;  // 10 x (256, 256, 256), LayerNorm
+    critic = models::CriticEnsemble(c);
+    models::GaussianActorOptions g;
+    g.state_dim = kStateDim, g.action_dim = kActionDim;  // (256, 256)
+    actor = models::GaussianActor(g);
+    models::FlowPolicyOptions f;
+    f.state_dim = kStateDim, f.action_dim = kActionDim;  // 3 residual blocks of 256, 10 steps
+    flow = models::FlowPolicy(f);
+    models::EditPolicyOptions e;
+    e.state_dim = kStateDim, e.action_dim = kActionDim;
+    edit = models::EditPolicy(e);
+    models::DynamicsModelOptions d;
+    d.state_dim = kStateDim, d.action_dim = kActionDim;  // deterministic residual 3 x 256
+    dynamics = models::DynamicsModel(d);
+    for (torch::nn::Module* m : std::vector<torch::nn::Module*>{
+             critic.get(), actor.get(), flow.get(), edit.get(), dynamics.get()}) {
+      m->eval();
+      models::set_requires_grad(*m, false);
+    }
+  }
+};
+
+struct Case {
+  std::string name;
+  std::string sampler;  // "gaussian" or "expo"
+  int64_t batch;
+  SearchParams params;
+};
+
+// Measured sgemm throughput on a matrix the size of a critic hidden layer at B = 16 scale.
+double sgemm_gflops(double min_seconds) {
+  c10::InferenceMode guard;
+  const int64_t m = 4096, k = 256, n = 256;
+  const auto a = torch::randn({m, k}), b = torch::randn({k, n});
+  auto c = torch::empty({m, n});
+  const double seconds =
+      time_per_call([&] { torch::mm_out(c, a, b); }, 20, min_seconds);
+  return 2.0 * m * k * n / seconds / 1e9;
+}
+
+void run_benchmark(bool json_output, int reference_decisions, double min_seconds, uint64_t seed,
+                   bool quick) {
+  torch::manual_seed(seed);
+  Networks nets;
+  Counter counter;
+  EnsembleCritic critic(nets.critic);
+  GaussianActorSampler gaussian(nets.actor);
+  ExpoSampler expo(nets.flow, nets.edit, ExpoProposal::Edited);
+  DynamicsWorldModel world(nets.dynamics);
+
+  const double critic_flops = matrix_flops(*nets.critic);
+  const auto flow_options = nets.flow->options();
+  const double flow_step_flops = matrix_flops(*nets.flow, "block") +
+                                 matrix_flops(*nets.flow, "output") +
+                                 2.0 * flow_options.width * kActionDim;
+  const double expo_per_candidate =
+      flow_options.sampling_steps * flow_step_flops + matrix_flops(*nets.edit);
+  const double expo_per_state = 2.0 * flow_options.width * kStateDim;
+  CountingCritic counting_critic(&critic, &counter, critic_flops);
+  CountingSampler counting_gaussian(&gaussian, &counter, matrix_flops(*nets.actor), 0.0);
+  CountingSampler counting_expo(&expo, &counter, expo_per_state, expo_per_candidate);
+  CountingWorldModel counting_world(&world, &counter, matrix_flops(*nets.dynamics));
+
+  std::vector<Case> cases;
+  const SearchParams paper;  // N=8, K=8, D=4, J=1, N_leaf=8, lambda=0.1
+  for (const std::string sampler : {"gaussian", "expo"}) {
+    for (int64_t batch : {1, 16}) {
+      cases.push_back({sampler + "-paper-B" + std::to_string(batch), sampler, batch, paper});
+    }
+    if (quick) continue;
+    auto d2 = paper;
+    d2.depth = 2;
+    cases.push_back({sampler + "-D2-B1", sampler, 1, d2});
+    auto j4 = paper;
+    j4.beam = 4;
+    cases.push_back({sampler + "-J4-B1", sampler, 1, j4});
+  }
+  auto no_collapse = paper;
+  no_collapse.collapse_deterministic = false;
+  cases.push_back({"gaussian-paper-B16-no-collapse", "gaussian", 16, no_collapse});
+
+  const double sgemm = sgemm_gflops(min_seconds / 2);
+  auto generator = at::detail::createCPUGenerator(seed);
+  // Rate and network calls per decision; the reference's do not depend on B (one env at a time).
+  std::map<std::string, std::pair<double, double>> reference_cache;
+  nlohmann::json results = nlohmann::json::array();
+  std::map<std::string, double> batched_rate;
+  for (const auto& c : cases) {
+    ActionSampler* sampler =
+        c.sampler == "gaussian" ? static_cast<ActionSampler*>(&counting_gaussian) : &counting_expo;
+    const SearchModels models{sampler, &counting_world, &counting_critic, nullptr};
+    const TreeSearch batched(c.params, models);
+    const State roots(torch::randn({c.batch, kStateDim}));
+    counter.reset();
+    batched.search(roots, generator);
+    const int64_t calls = counter.calls;
+    const double flops = counter.flops;
+    const double batched_seconds =
+        time_per_call([&] { batched.search(roots, generator); }, 3, min_seconds);
+    const double batched_per_s = c.batch / batched_seconds;
+    batched_rate[c.name] = batched_per_s;
+
+    const std::string key = fmt::format("{}-{}-{}-{}", c.sampler, c.params.depth, c.params.beam,
+                                        c.params.k);
+    if (!reference_cache.count(key)) {
+      const ReferenceSearch reference(c.params, models);
+      const State one(torch::randn({1, kStateDim}));
+      counter.reset();
+      double seconds = 0.0;
+      for (int i = 0; i < reference_decisions; ++i) {
+        const auto start = std::chrono::steady_clock::now();
+        reference.search(one, generator);
+        seconds += seconds_since(start);
+      }
+      reference_cache[key] = {reference_decisions / seconds,
+                              static_cast<double>(counter.calls) / reference_decisions};
+    }
+    const double reference_per_s = reference_cache[key].first;
+    const double reference_calls = reference_cache[key].second;
+    const double gflops = flops * (1.0 / batched_seconds) / 1e9;
+    nlohmann::json item{{"name", c.name},
+                        {"sampler", c.sampler},
+                        {"b", c.batch},
+                        {"n", c.params.n},
+                        {"k", c.params.k},
+                        {"depth", c.params.depth},
+                        {"beam", c.params.beam},
+                        {"n_leaf", c.params.n_leaf},
+                        {"lambda", c.params.lambda},
+                        {"collapse", c.params.collapse_deterministic},
+                        {"batched_per_s", batched_per_s},
+                        {"reference_per_s", reference_per_s},
+                        {"speedup", batched_per_s / reference_per_s},
+                        {"network_calls_per_search", calls},
+                        {"network_calls_per_decision", static_cast<double>(calls) / c.batch},
+                        {"reference_calls_per_decision", reference_calls},
+                        {"gflop_per_decision", flops / c.batch / 1e9},
+                        {"gflops", gflops},
+                        {"sgemm_gflops", sgemm},
+                        {"gflops_over_sgemm", gflops / sgemm}};
+    results.push_back(item);
+    if (!json_output) {
+      fmt::print(
+          "{:<32} batched {:9.2f}/s  reference {:8.3f}/s  speedup {:7.1f}  calls/search {:3d}  "
+          "(reference {:5.0f}/decision)  GFLOP/decision {:6.3f}  GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
+          c.name, batched_per_s, reference_per_s, batched_per_s / reference_per_s, calls,
+          reference_calls,
+          flops / c.batch / 1e9, gflops, gflops / sgemm);
+      std::fflush(stdout);
+    }
+  }
+  const double with = batched_rate["gaussian-paper-B16"];
+  const double without = batched_rate["gaussian-paper-B16-no-collapse"];
+  nlohmann::json report{{"benchmark", "search"},
+                        {"blas", loaded_blas_library()},
+                        {"threads", thread_count()},
+                        {"sgemm_gflops", sgemm},
+                        {"sgemm_shape", "4096x256 @ 256x256 float32"},
+                        {"reference_decisions", reference_decisions},
+                        {"cases", results},
+                        {"collapse", {{"case", "gaussian-paper-B16"},
+                                      {"with_per_s", with},
+                                      {"without_per_s", without},
+                                      {"saving", with / without}}}};
+  if (json_output) {
+    std::cout << report.dump(2) << "\n";
+  } else {
+    fmt::print("sgemm {:.1f} GFLOP/s (4096x256 @ 256x256 float32), {} thread(s), BLAS {}\n", sgemm,
+               thread_count(), loaded_blas_library());
+    fmt::print("K-collapse (deterministic dynamics, gaussian paper B=16): {:.2f}/s with, {:.2f}/s "
+               "without, ratio {:.3f}\n",
+               with, without, with / without);
+  }
+}
+
+const cli::Command bench_search(
+    "bench search",
+    "time the batched tree search against the node-by-node reference (paper sizes, random "
+    "weights)",
+    [](CLI::App& cmd) {
+      auto json = std::make_shared<bool>(false);
+      auto quick = std::make_shared<bool>(false);
+      auto reference_decisions = std::make_shared<int>(1);
+      auto min_seconds = std::make_shared<double>(1.0);
+      auto seed = std::make_shared<uint64_t>(0);
+      cmd.add_flag("--json", *json, "print one JSON object instead of the table");
+      cmd.add_flag("--quick", *quick, "only the paper-setting cases");
+      cmd.add_option("--reference-decisions", *reference_decisions,
+                     "decisions the reference is timed over (it is slow)")
+          ->check(CLI::Range(1, 1000));
+      cmd.add_option("--min-seconds", *min_seconds, "minimum timing window per batched case")
+          ->check(CLI::Range(0.0, 600.0));
+      cmd.add_option("--seed", *seed, "seed of the random weights, states and search");
+      cmd.callback([=] {
+        run_benchmark(*json, *reference_decisions, *min_seconds, *seed, *quick);
+      });
+    });
+
+}  // namespace
+}  // namespace qwm::search
+#endif  // QWM_BUILD_BENCH
