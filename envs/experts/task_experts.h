@@ -1,0 +1,16 @@
+#pragma once
+// Factories of the per-task experts (one .cpp each); make_expert() in expert.cpp dispatches here.
+#include <cstdint>
+#include <memory>
+
+#include "envs/experts/expert.h"
+#include "envs/experts/skill.h"
+
+namespace qwm::envs::experts {
+
+std::unique_ptr<Expert> make_lift_expert(const Skill& skill, uint64_t seed);
+std::unique_ptr<Expert> make_can_expert(const Skill& skill, uint64_t seed);
+std::unique_ptr<Expert> make_square_expert(const Skill& skill, uint64_t seed);
+std::unique_ptr<Expert> make_tool_hang_expert(const Skill& skill, uint64_t seed);
+
+}  // namespace qwm::envs::experts
