@@ -1,0 +1,29 @@
+# The cpu profile: reductions that fit a 2-core machine (the arithmetic is in docs/training.md).
+# Layer it after a task config: --config configs/qwm-rlpd/lift.yaml --config configs/profiles/cpu.yaml
+train:
+  utd: 2                  # 20 -> 2: the critic updates are ~95% of the FLOPs (10x)
+  start_steps: 2000       # fewer random-policy steps before updates
+  env_steps: 200000
+  eval_every: 10000
+  eval_episodes: 20       # 50 -> 20: evaluation episodes cost env time, not learning
+critic:
+  ensemble_size: 5        # 10 -> 5 (2x); the random-2 min target still has 10 pairs to draw from
+  hidden_sizes: [128, 128]  # 256 -> 128 (about 4x fewer hidden FLOPs)
+actor:
+  hidden_sizes: [128, 128]
+flow:
+  width: 128              # 256 -> 128 (about 4x)
+  blocks: 2               # 3 -> 2
+  sampling_steps: 5       # 10 -> 5 Euler steps (2x on every flow sample: acting, TD target)
+  time_embedding_dim: 64
+edit:
+  hidden_sizes: [128, 128]
+expo:
+  otf_samples: 4          # 8 + 8 -> 4 + 4 candidates (2x on the TD target)
+world_model:
+  model:
+    hidden_sizes: [256, 256, 256]  # unchanged: trained once, offline
+search:
+  n: 4                    # 8 -> 4 candidates per node
+  depth: 2                # 4 -> 2 world-model steps
+  n_leaf: 4

@@ -1,0 +1,182 @@
+#include "qwm/agent.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <fmt/format.h>
+
+#include "qwm/agent_base.h"
+
+namespace qwm {
+
+std::unique_ptr<Agent> make_rlpd(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+std::unique_ptr<Agent> make_expo(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+
+std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, int64_t action_dim) {
+  if (config.agent == "rlpd") return make_rlpd(config, state_dim, action_dim);
+  if (config.agent == "expo") return make_expo(config, state_dim, action_dim);
+  throw std::invalid_argument(fmt::format("agent = '{}' is not known: use rlpd or expo", config.agent));
+}
+
+namespace detail {
+
+torch::Device parse_device(const std::string& name) {
+  if (name == "cpu") return torch::kCPU;
+  if (name == "cuda") {
+    if (!torch::cuda::is_available())
+      throw std::runtime_error("device = cuda but this LibTorch build sees no CUDA device: use device=cpu");
+    return torch::kCUDA;
+  }
+  throw std::invalid_argument(fmt::format("device = '{}': use cpu or cuda", name));
+}
+
+torch::Tensor EnsembleSearchCritic::q(const search::State& states, const torch::Tensor& actions) {
+  const auto& s = states[0];
+  if (min_of_pair_) return (*critic_)->min_of_random_subset(s, actions, 2, *generator_);
+  return (*critic_)->mean(s, actions);
+}
+
+AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim)
+    : train_(config.train),
+      state_dim_(state_dim),
+      action_dim_(action_dim),
+      device_(parse_device(config.device)),
+      generator_(at::make_generator<at::CPUGeneratorImpl>(static_cast<uint64_t>(config.seed) * 7919 + 17)),
+      target_entropy_(-config.train.target_entropy_scale * static_cast<double>(action_dim)),
+      search_critic_(&critic_, config.search.critic == "min2", &generator_) {
+  // Module initialisation draws from torch's global generator: seed it for reproducible weights.
+  torch::manual_seed(static_cast<uint64_t>(config.seed));
+  auto critic_options = config.critic;
+  critic_options.state_dim = state_dim;
+  critic_options.action_dim = action_dim;
+  critic_options.validate();
+  critic_ = models::CriticEnsemble(critic_options);
+  critic_->to(device_);
+  target_critic_ = critic_->clone_target();
+  target_critic_->to(device_);
+  log_temperature_ = torch::full({1}, std::log(config.train.init_temperature),
+                                 torch::TensorOptions().device(device_))
+                         .set_requires_grad(true);
+  critic_optimizer_ = std::make_unique<torch::optim::Adam>(critic_->parameters(),
+                                                           torch::optim::AdamOptions(config.train.lr));
+  temperature_optimizer_ = std::make_unique<torch::optim::Adam>(
+      std::vector<torch::Tensor>{log_temperature_}, torch::optim::AdamOptions(config.train.lr));
+}
+
+std::pair<torch::Tensor, torch::Tensor> AgentBase::critic_step(const Batch& minibatch,
+                                                               const torch::Tensor& target) {
+  const auto q = critic_->forward(minibatch.obs, minibatch.actions);  // [E, B]
+  const auto loss = (q - target.unsqueeze(0)).pow(2).mean();
+  critic_optimizer_->zero_grad();
+  loss.backward();
+  critic_optimizer_->step();
+  models::polyak_update(target_critic_, critic_, train_.tau);
+  return {loss.detach(), q.detach().mean()};
+}
+
+torch::Tensor AgentBase::temperature_step(const torch::Tensor& log_prob) {
+  const auto entropy = -log_prob.detach().mean();
+  // jaxrl / RLPD: loss = alpha * (entropy - target): alpha grows when entropy falls below target.
+  const auto loss = log_temperature_.exp().squeeze() * (entropy - target_entropy_);
+  temperature_optimizer_->zero_grad();
+  loss.backward();
+  temperature_optimizer_->step();
+  return entropy;
+}
+
+Metrics AgentBase::update(const Batch& batch, int64_t utd) {
+  if (utd < 1 || batch.size() % utd != 0)
+    throw std::invalid_argument(fmt::format("update: {} rows cannot be split into {} minibatches", batch.size(), utd));
+  const Batch all = on_device(batch);
+  const int64_t rows = all.size() / utd;
+  torch::Tensor loss_sum, q_sum;
+  Metrics critic_metrics;
+  for (int64_t i = 0; i < utd; ++i) {
+    const Batch minibatch = all.slice(i * rows, rows);
+    const auto target = td_target(minibatch);
+    auto [loss, q] = critic_step(minibatch, target);
+    loss_sum = i == 0 ? loss : loss_sum + loss;
+    q_sum = i == 0 ? q : q_sum + q;
+  }
+  Metrics metrics{{"critic_loss", loss_sum.item<double>() / utd}, {"q_mean", q_sum.item<double>() / utd}};
+  for (auto& m : update_policy(all.slice((utd - 1) * rows, rows))) metrics.push_back(m);
+  return metrics;
+}
+
+void AgentBase::save_common(torch::serialize::OutputArchive& archive) const {
+  archive.write("agent/kind", torch::tensor(static_cast<int64_t>(kind() == "rlpd" ? 1 : 2)));
+  archive.write("agent/dims", torch::tensor({state_dim_, action_dim_}, torch::kLong));
+  write_module(archive, "agent/critic", *critic_);
+  write_module(archive, "agent/target_critic", *target_critic_);
+  archive.write("agent/log_temperature", log_temperature_.detach().cpu());
+  write_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
+  write_optimizer(archive, "agent/temperature_optimizer", *temperature_optimizer_);
+  archive.write("agent/generator", generator_.get_state());
+}
+
+void AgentBase::load_common(torch::serialize::InputArchive& archive) {
+  torch::Tensor kind_tensor, dims;
+  archive.read("agent/kind", kind_tensor);
+  archive.read("agent/dims", dims);
+  const std::string saved_kind = kind_tensor.item<int64_t>() == 1 ? "rlpd" : "expo";
+  if (saved_kind != kind())
+    throw std::runtime_error(fmt::format("checkpoint holds a {} agent but the config says agent = {}", saved_kind, kind()));
+  if (dims[0].item<int64_t>() != state_dim_ || dims[1].item<int64_t>() != action_dim_)
+    throw std::runtime_error(fmt::format("checkpoint agent has state/action dims {}/{} but this task has {}/{}",
+                                         dims[0].item<int64_t>(), dims[1].item<int64_t>(), state_dim_, action_dim_));
+  read_module(archive, "agent/critic", *critic_);
+  read_module(archive, "agent/target_critic", *target_critic_);
+  torch::Tensor log_temperature;
+  archive.read("agent/log_temperature", log_temperature);
+  {
+    torch::NoGradGuard no_grad;
+    log_temperature_.copy_(log_temperature);
+  }
+  read_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
+  read_optimizer(archive, "agent/temperature_optimizer", *temperature_optimizer_);
+  torch::Tensor state;
+  archive.read("agent/generator", state);
+  generator_.set_state(state);
+}
+
+namespace {
+// Every parameter and buffer shape, flattened with -1 separators: torch's loader would silently
+// resize a mismatched tensor, so shapes are compared before loading.
+torch::Tensor shape_signature(const torch::nn::Module& module) {
+  std::vector<int64_t> values;
+  for (const auto& p : module.named_parameters(true)) {
+    for (auto d : p.value().sizes()) values.push_back(d);
+    values.push_back(-1);
+  }
+  for (const auto& b : module.named_buffers(true)) {
+    for (auto d : b.value().sizes()) values.push_back(d);
+    values.push_back(-1);
+  }
+  return torch::tensor(values, torch::kLong);
+}
+}  // namespace
+
+void write_module(torch::serialize::OutputArchive& archive, const std::string& key, const torch::nn::Module& module) {
+  archive.write(key + "/shapes", shape_signature(module));
+  torch::serialize::OutputArchive sub;
+  module.save(sub);
+  archive.write(key, sub);
+}
+
+void read_module(torch::serialize::InputArchive& archive, const std::string& key, torch::nn::Module& module) {
+  torch::Tensor shapes;
+  archive.read(key + "/shapes", shapes);
+  if (!torch::equal(shapes, shape_signature(module)))
+    throw std::runtime_error(fmt::format(
+        "checkpoint entry '{}' was saved with other network sizes than this config's: resume with "
+        "the run's own config.yaml (same critic/actor/flow/edit sections)", key));
+  torch::serialize::InputArchive sub;
+  archive.read(key, sub);
+  try {
+    module.load(sub);
+  } catch (const c10::Error& e) {
+    throw std::runtime_error(fmt::format("checkpoint entry '{}' does not fit this config's network ({})", key,
+                                         e.what_without_backtrace()));
+  }
+}
+
+}  // namespace detail
+}  // namespace qwm

@@ -1,0 +1,73 @@
+#pragma once
+// Learners (design/ALGORITHMS.md): an Agent acts on batched observations, learns from replay
+// batches, and exposes the two ingredients the world-model search needs from it: a policy sampler
+// and a critic. QWM (qwm/qwm_policy.h) wraps any Agent with a frozen world model and TreeSearch.
+//
+//   auto agent = qwm::make_agent(config, state_dim, action_dim);
+//   auto actions = agent->act(obs, qwm::ActMode::Sample);        // obs [B, S] -> [B, A]
+//   auto metrics = agent->update(replay.sample(256, 20, gen), 20);  // 20 critic updates + 1 actor
+#include <ATen/core/Generator.h>
+#include <torch/types.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "qwm/replay.h"
+#include "search/interfaces.h"
+
+namespace torch::serialize {
+class OutputArchive;
+class InputArchive;
+}  // namespace torch::serialize
+
+namespace qwm {
+
+struct RunConfig;
+
+// Sample: the exploring behaviour policy (online data collection). Eval: the deterministic or
+// greedy policy used for evaluation.
+enum class ActMode { Sample, Eval };
+
+// Named scalars of one update, in a fixed order per agent.
+using Metrics = std::vector<std::pair<std::string, double>>;
+
+class Agent {
+ public:
+  virtual ~Agent() = default;
+  virtual std::string kind() const = 0;  // "rlpd" | "expo"
+
+  // obs [B, S] (any device/dtype) -> actions [B, A] in [-1, 1] on the agent's device.
+  virtual torch::Tensor act(const torch::Tensor& obs, ActMode mode) = 0;
+
+  // The learning of one env step: `batch` holds `utd` consecutive minibatches of equal size; one
+  // critic update (with a Polyak target update) on each, then one policy / temperature update on
+  // the last minibatch.
+  virtual Metrics update(const Batch& batch, int64_t utd) = 0;
+  // The two halves, for tests and benchmarks.
+  virtual Metrics update_critic(const Batch& minibatch) = 0;
+  virtual Metrics update_policy(const Batch& minibatch) = 0;
+  // The TD target r + gamma (1 - terminal) Q'(s', a') of a batch (no gradient): [B].
+  virtual torch::Tensor td_target(const Batch& minibatch) = 0;
+
+  // Policy proposals and Q for the search (valid for the agent's lifetime).
+  virtual search::ActionSampler& search_sampler() = 0;
+  virtual search::Critic& search_critic() = 0;
+
+  // Everything needed to continue training: weights, targets, optimisers, temperature, RNG.
+  virtual void save(torch::serialize::OutputArchive& archive) const = 0;
+  // Throws std::runtime_error when the archive was written by another agent kind or shape.
+  virtual void load(torch::serialize::InputArchive& archive) = 0;
+
+  virtual const torch::Device& device() const = 0;
+  // The agent's random generator (every draw of the agent and of its search sampler).
+  virtual at::Generator& generator() = 0;
+};
+
+// Builds the agent named by config.agent with the config's network options; state_dim and
+// action_dim come from the env or the data. Throws std::invalid_argument on bad options.
+std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+
+}  // namespace qwm

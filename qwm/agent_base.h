@@ -1,0 +1,82 @@
+#pragma once
+// Shared pieces of the agents (internal to qwm/): device and generator, the critic ensemble with
+// its target, the SAC temperature, archive helpers. Includes torch: only for qwm/*.cpp.
+#include <torch/torch.h>
+
+#include <memory>
+#include <string>
+
+#include "models/critic_ensemble.h"
+#include "qwm/agent.h"
+#include "qwm/run_config.h"
+
+namespace qwm::detail {
+
+torch::Device parse_device(const std::string& name);
+
+// A search::Critic over an ensemble: the mean of all members, or the min of a random pair.
+class EnsembleSearchCritic : public search::Critic {
+ public:
+  EnsembleSearchCritic(models::CriticEnsemble* critic, bool min_of_pair, at::Generator* generator)
+      : critic_(critic), min_of_pair_(min_of_pair), generator_(generator) {}
+  torch::Tensor q(const search::State& states, const torch::Tensor& actions) override;
+
+ private:
+  models::CriticEnsemble* critic_;
+  bool min_of_pair_;
+  at::Generator* generator_;
+};
+
+class AgentBase : public Agent {
+ public:
+  AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+
+  const torch::Device& device() const override { return device_; }
+  at::Generator& generator() override { return generator_; }
+  search::Critic& search_critic() override { return search_critic_; }
+  Metrics update(const Batch& batch, int64_t utd) override;
+  // For tests and diagnostics.
+  models::CriticEnsemble& critic_network() { return critic_; }
+  models::CriticEnsemble& target_critic_network() { return target_critic_; }
+  double temperature_value() const { return log_temperature_.exp().item<double>(); }
+
+ protected:
+  // One critic step towards `target` ([B], no gradient) on `minibatch`, then the Polyak update.
+  // Returns the loss and the mean Q (undetached scalars are avoided: both detached tensors).
+  std::pair<torch::Tensor, torch::Tensor> critic_step(const Batch& minibatch, const torch::Tensor& target);
+  // The SAC temperature step on the policy's log-probabilities (detached inside).
+  torch::Tensor temperature_step(const torch::Tensor& log_prob);
+  torch::Tensor temperature() const { return log_temperature_.exp().detach(); }
+  Batch on_device(const Batch& batch) const { return batch.to(device_); }
+
+  void save_common(torch::serialize::OutputArchive& archive) const;
+  void load_common(torch::serialize::InputArchive& archive);
+
+  TrainConfig train_;
+  int64_t state_dim_, action_dim_;
+  torch::Device device_;
+  at::Generator generator_;
+  double target_entropy_;
+  models::CriticEnsemble critic_{nullptr}, target_critic_{nullptr};
+  torch::Tensor log_temperature_;
+  std::unique_ptr<torch::optim::Adam> critic_optimizer_, temperature_optimizer_;
+  EnsembleSearchCritic search_critic_;
+};
+
+// Sub-archive helpers.
+void write_module(torch::serialize::OutputArchive& archive, const std::string& key, const torch::nn::Module& module);
+void read_module(torch::serialize::InputArchive& archive, const std::string& key, torch::nn::Module& module);
+template <class Optimizer>
+void write_optimizer(torch::serialize::OutputArchive& archive, const std::string& key, const Optimizer& optimizer) {
+  torch::serialize::OutputArchive sub;
+  optimizer.save(sub);
+  archive.write(key, sub);
+}
+template <class Optimizer>
+void read_optimizer(torch::serialize::InputArchive& archive, const std::string& key, Optimizer& optimizer) {
+  torch::serialize::InputArchive sub;
+  archive.read(key, sub);
+  optimizer.load(sub);
+}
+
+}  // namespace qwm::detail

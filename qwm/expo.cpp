@@ -1,0 +1,188 @@
+// EXPO (Dong et al. 2025): an expressive flow base policy trained by behaviour cloning on the mixed
+// batch (an EMA copy acts), a small edit policy trained like a SAC actor, and the on-the-fly (OTF)
+// policy: N base samples plus their N edits, argmax of Q, for acting and for the TD target.
+#include <fmt/format.h>
+
+#include "models/edit_policy.h"
+#include "models/flow_policy.h"
+#include "qwm/agent_base.h"
+
+namespace qwm {
+namespace {
+
+class EXPO;
+
+class ExpoSampler : public search::ActionSampler {
+ public:
+  explicit ExpoSampler(EXPO* agent) : agent_(agent) {}
+  torch::Tensor sample(const search::State& states, int64_t n, at::Generator& generator) override;
+
+ private:
+  EXPO* agent_;
+};
+
+class EXPO : public detail::AgentBase {
+ public:
+  EXPO(const RunConfig& config, int64_t state_dim, int64_t action_dim)
+      : AgentBase(config, state_dim, action_dim), expo_(config.expo), sampler_(this) {
+    auto flow_options = config.flow;
+    flow_options.state_dim = state_dim;
+    flow_options.action_dim = action_dim;
+    flow_options.validate();
+    flow_ = models::FlowPolicy(flow_options);
+    flow_->to(device_);
+    flow_ema_ = flow_->clone_ema();
+    flow_ema_->to(device_);
+    auto edit_options = config.edit;
+    edit_options.state_dim = state_dim;
+    edit_options.action_dim = action_dim;
+    edit_options.validate();
+    edit_ = models::EditPolicy(edit_options);
+    edit_->to(device_);
+    flow_optimizer_ = std::make_unique<torch::optim::AdamW>(flow_->parameters(),
+                                                            torch::optim::AdamWOptions(config.train.lr));
+    edit_optimizer_ = std::make_unique<torch::optim::Adam>(edit_->parameters(),
+                                                           torch::optim::AdamOptions(config.train.lr));
+  }
+
+  std::string kind() const override { return "expo"; }
+
+  // OTF candidates of every state: n base samples of `flow` and their edits: [B, 2n, A].
+  torch::Tensor otf_candidates(models::FlowPolicy& flow, const torch::Tensor& s, int64_t n, bool deterministic_edit) {
+    const auto base = flow->sample(s, n, generator_);  // [B, n, A]
+    const auto edited = deterministic_edit ? edit_->deterministic_edit(s, base) : edit_->edit(s, base, generator_).edited;
+    return torch::cat({base, edited}, 1);
+  }
+
+  // argmax over the candidates [B, C, A] of q(s, a) -> [B, A].
+  torch::Tensor pick_best(const torch::Tensor& s, const torch::Tensor& candidates, bool target_min_pair) {
+    const int64_t batch = candidates.size(0), count = candidates.size(1);
+    const auto flat_s = s.repeat_interleave(count, 0);
+    const auto flat_a = candidates.reshape({batch * count, action_dim_});
+    const auto q = (target_min_pair ? target_critic_->min_of_random_subset(flat_s, flat_a, 2, generator_)
+                                    : critic_->mean(flat_s, flat_a))
+                       .reshape({batch, count});
+    const auto best = q.argmax(1);
+    return candidates.index({torch::arange(batch, best.options()), best});
+  }
+
+  // The on-the-fly policy at s [B, S]: [B, A].
+  torch::Tensor otf(const torch::Tensor& s, bool use_ema, bool deterministic_edit, bool target_min_pair) {
+    auto& flow = use_ema ? flow_ema_ : flow_;
+    return pick_best(s, otf_candidates(flow, s, expo_.otf_samples, deterministic_edit), target_min_pair);
+  }
+
+  torch::Tensor act(const torch::Tensor& obs, ActMode mode) override {
+    c10::InferenceMode guard;
+    const auto s = obs.to(device_, torch::kFloat32);
+    return otf(s, /*use_ema=*/true, /*deterministic_edit=*/mode == ActMode::Eval, /*target_min_pair=*/false);
+  }
+
+  torch::Tensor td_target(const Batch& minibatch) override {
+    torch::NoGradGuard no_grad;
+    const Batch b = on_device(minibatch);
+    // EXPO: the target's action is the OTF choice of the online flow, scored by a random target pair.
+    const auto candidates = otf_candidates(flow_, b.next_obs, expo_.otf_samples, false);
+    const int64_t batch = candidates.size(0), count = candidates.size(1);
+    const auto q = target_critic_
+                       ->min_of_random_subset(b.next_obs.repeat_interleave(count, 0),
+                                              candidates.reshape({batch * count, action_dim_}), 2, generator_)
+                       .reshape({batch, count});
+    const auto next_q = std::get<0>(q.max(1));
+    return b.rewards + train_.gamma * (1.0 - b.terminals) * next_q;
+  }
+
+  Metrics update_critic(const Batch& minibatch) override {
+    const Batch b = on_device(minibatch);
+    auto [loss, q] = critic_step(b, td_target(b));
+    return {{"critic_loss", loss.item<double>()}, {"q_mean", q.item<double>()}};
+  }
+
+  Metrics update_policy(const Batch& minibatch) override {
+    const Batch b = on_device(minibatch);
+    // Base policy: flow-matching behaviour cloning on the mixed batch; the EMA copy follows.
+    const auto flow_loss = flow_->bc_loss(b.obs, b.actions, generator_);
+    flow_optimizer_->zero_grad();
+    flow_loss.backward();
+    flow_optimizer_->step();
+    models::ema_update(flow_ema_, flow_, expo_.ema_rate);
+    // Edit policy: max mean-ensemble Q of the edited base action, with an entropy bonus.
+    torch::Tensor base;
+    {
+      torch::NoGradGuard no_grad;
+      base = flow_->sample(b.obs, 1, generator_).squeeze(1);
+    }
+    const auto drawn = edit_->edit(b.obs, base, generator_);
+    const auto q = critic_->mean(b.obs, drawn.edited);
+    const auto edit_loss = (temperature() * drawn.log_prob - q).mean();
+    edit_optimizer_->zero_grad();
+    edit_loss.backward();
+    edit_optimizer_->step();
+    const auto entropy = temperature_step(drawn.log_prob);
+    return {{"flow_loss", flow_loss.item<double>()},
+            {"edit_loss", edit_loss.item<double>()},
+            {"entropy", entropy.item<double>()},
+            {"temperature", temperature().item<double>()}};
+  }
+
+  search::ActionSampler& search_sampler() override { return sampler_; }
+
+  void save(torch::serialize::OutputArchive& archive) const override {
+    save_common(archive);
+    detail::write_module(archive, "expo/flow", *flow_);
+    detail::write_module(archive, "expo/flow_ema", *flow_ema_);
+    detail::write_module(archive, "expo/edit", *edit_);
+    detail::write_optimizer(archive, "expo/flow_optimizer", *flow_optimizer_);
+    detail::write_optimizer(archive, "expo/edit_optimizer", *edit_optimizer_);
+  }
+
+  void load(torch::serialize::InputArchive& archive) override {
+    load_common(archive);
+    detail::read_module(archive, "expo/flow", *flow_);
+    detail::read_module(archive, "expo/flow_ema", *flow_ema_);
+    detail::read_module(archive, "expo/edit", *edit_);
+    detail::read_optimizer(archive, "expo/flow_optimizer", *flow_optimizer_);
+    detail::read_optimizer(archive, "expo/edit_optimizer", *edit_optimizer_);
+  }
+
+  const ExpoConfig& expo() const { return expo_; }
+  models::FlowPolicy& flow_ema() { return flow_ema_; }
+  models::EditPolicy& edit() { return edit_; }
+
+ private:
+  ExpoConfig expo_;
+  models::FlowPolicy flow_{nullptr}, flow_ema_{nullptr};
+  models::EditPolicy edit_{nullptr};
+  std::unique_ptr<torch::optim::AdamW> flow_optimizer_;
+  std::unique_ptr<torch::optim::Adam> edit_optimizer_;
+  ExpoSampler sampler_;
+};
+
+torch::Tensor ExpoSampler::sample(const search::State& states, int64_t n, at::Generator& generator) {
+  const auto& s = states[0];
+  const auto& proposal = agent_->expo().proposal;
+  (void)generator;  // the agent's generator drives its networks' draws (same seed, same run)
+  if (proposal == "edited") {
+    const auto base = agent_->flow_ema()->sample(s, n, agent_->generator());
+    return agent_->edit()->edit(s, base, agent_->generator()).edited;
+  }
+  if (proposal == "base_and_edited") {
+    // n/2 base samples and the edits of as many of them as fill the n slots (the OTF set).
+    const int64_t base_count = (n + 1) / 2;
+    const auto base = agent_->flow_ema()->sample(s, base_count, agent_->generator());
+    const auto edited = agent_->edit()->edit(s, base, agent_->generator()).edited.narrow(1, 0, n - base_count);
+    return torch::cat({base, edited}, 1);
+  }
+  // otf: every candidate is the OTF argmax of its own 8 + 8 draw.
+  const int64_t batch = s.size(0);
+  const auto picks = agent_->otf(s.repeat_interleave(n, 0), true, false, false);
+  return picks.reshape({batch, n, picks.size(-1)});
+}
+
+}  // namespace
+
+std::unique_ptr<Agent> make_expo(const RunConfig& config, int64_t state_dim, int64_t action_dim) {
+  return std::make_unique<EXPO>(config, state_dim, action_dim);
+}
+
+}  // namespace qwm

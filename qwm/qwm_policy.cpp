@@ -1,0 +1,84 @@
+#include "qwm/qwm_policy.h"
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+
+#include "models/checkpoint.h"
+#include "models/module_utils.h"
+
+namespace qwm {
+
+DynamicsWorldModel::DynamicsWorldModel(models::DynamicsModel model) : model_(std::move(model)) {}
+
+search::State DynamicsWorldModel::step(const search::State& states, const torch::Tensor& actions, int64_t k,
+                                       at::Generator& generator) {
+  return search::State(model_->sample(states[0], actions, k, generator));
+}
+
+bool DynamicsWorldModel::is_deterministic() const { return model_->is_deterministic(); }
+
+search::State IdentityWorldModel::step(const search::State& states, const torch::Tensor& actions, int64_t k,
+                                       at::Generator& generator) {
+  (void)actions;
+  (void)generator;
+  const auto& s = states[0];
+  return search::State(s.unsqueeze(1).expand({s.size(0), k, s.size(1)}).contiguous());
+}
+
+models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t state_dim, int64_t action_dim,
+                                              const torch::Device& device) {
+  if (!std::filesystem::exists(path))
+    throw std::runtime_error(fmt::format("world model '{}' does not exist: train one with `qwm train-wm`", path));
+  auto model = models::load_dynamics(path);
+  if (model->options().state_dim != state_dim || model->options().action_dim != action_dim)
+    throw std::runtime_error(fmt::format(
+        "world model '{}' has state/action dims {}/{} but the task has {}/{}: train it on this task's demos",
+        path, model->options().state_dim, model->options().action_dim, state_dim, action_dim));
+  model->to(device);
+  model->eval();
+  models::set_requires_grad(*model, false);
+  return model;
+}
+
+QwmPolicy::QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
+                     std::shared_ptr<search::WorldModel> world_model)
+    : agent_(agent), at_(at), world_model_(std::move(world_model)) {
+  if (!world_model_) world_model_ = std::make_shared<IdentityWorldModel>();
+  search::SearchModels models;
+  models.sampler = &agent_.search_sampler();
+  models.critic = &agent_.search_critic();
+  models.world_model = world_model_.get();
+  search_ = std::make_unique<search::TreeSearch>(params, models);
+}
+
+bool QwmPolicy::search_active(ActMode mode) const {
+  return mode == ActMode::Sample ? search_when_sampling(at_) : search_when_evaluating(at_);
+}
+
+torch::Tensor QwmPolicy::act(const torch::Tensor& obs, ActMode mode) {
+  if (!search_active(mode)) return agent_.act(obs, mode);
+  c10::InferenceMode guard;
+  const auto s = obs.to(agent_.device(), torch::kFloat32);
+  ++search_calls_;
+  return search_->search(search::State(s), agent_.generator()).action;
+}
+
+std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, int64_t state_dim,
+                                       int64_t action_dim) {
+  std::shared_ptr<search::WorldModel> world_model;
+  const bool needs_model = config.search.at != SearchAt::None && config.search.params.depth > 0;
+  if (!config.world_model.path.empty()) {
+    world_model = std::make_shared<DynamicsWorldModel>(
+        load_frozen_world_model(config.world_model.path, state_dim, action_dim, agent.device()));
+  } else if (needs_model) {
+    throw std::runtime_error(fmt::format(
+        "search.at = {} with search.depth = {} needs a world model: set world_model.path to a "
+        "`qwm train-wm` checkpoint (or search.at=none, or search.depth=0 for best-of-N)",
+        to_string(config.search.at), config.search.params.depth));
+  }
+  return std::make_unique<QwmPolicy>(agent, config.search.params, config.search.at, world_model);
+}
+
+}  // namespace qwm

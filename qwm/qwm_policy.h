@@ -1,0 +1,73 @@
+#pragma once
+// QWM = any Agent + a frozen world model + TreeSearch (design/SEARCH.md "Where the search is
+// used"). The policy decides per call whether the search chooses the action (search.at: sample,
+// eval, both, none); otherwise the agent acts alone. It only ever chooses actions: nothing the
+// world model predicts reaches the replay buffer or a TD target (the trainer stores real env
+// transitions only).
+#include <torch/types.h>
+
+#include <memory>
+#include <string>
+
+#include "models/dynamics_model.h"
+#include "qwm/agent.h"
+#include "qwm/run_config.h"
+#include "search/params.h"
+#include "search/tree_search.h"
+
+namespace qwm {
+
+// search::WorldModel over a frozen DynamicsModel (state-based tasks: one state tensor [B, S]).
+class DynamicsWorldModel : public search::WorldModel {
+ public:
+  explicit DynamicsWorldModel(models::DynamicsModel model);
+  search::State step(const search::State& states, const torch::Tensor& actions, int64_t k,
+                     at::Generator& generator) override;
+  bool is_deterministic() const override;
+  models::DynamicsModel& model() { return model_; }
+
+ private:
+  models::DynamicsModel model_;
+};
+
+// The identity "world model" (s' = s): only for depth 0 (best-of-N by Q), which never steps it.
+class IdentityWorldModel : public search::WorldModel {
+ public:
+  search::State step(const search::State& states, const torch::Tensor& actions, int64_t k,
+                     at::Generator& generator) override;
+  bool is_deterministic() const override { return true; }
+};
+
+// Loads a `qwm train-wm` checkpoint, frozen (eval mode, no gradients) on `device`; checks its
+// dims against the task. Throws std::runtime_error naming the file and the mismatch.
+models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t state_dim,
+                                              int64_t action_dim, const torch::Device& device);
+
+class QwmPolicy {
+ public:
+  // `world_model` may be null when the search is off or depth is 0.
+  QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
+            std::shared_ptr<search::WorldModel> world_model);
+
+  // obs [B, S] -> actions [B, A]; the search decides when search_active(mode).
+  torch::Tensor act(const torch::Tensor& obs, ActMode mode);
+  bool search_active(ActMode mode) const;
+  void set_search_at(SearchAt at) { at_ = at; }
+  SearchAt search_at() const { return at_; }
+  int64_t search_calls() const { return search_calls_; }
+  Agent& agent() { return agent_; }
+
+ private:
+  Agent& agent_;
+  SearchAt at_;
+  std::shared_ptr<search::WorldModel> world_model_;
+  std::unique_ptr<search::TreeSearch> search_;
+  int64_t search_calls_ = 0;
+};
+
+// Builds the policy of a run from its config: loads world_model.path when the search needs it
+// (throws a clear error when search.at is not none, depth > 0 and no world model is given).
+std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, int64_t state_dim,
+                                       int64_t action_dim);
+
+}  // namespace qwm

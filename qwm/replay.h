@@ -1,0 +1,119 @@
+#pragma once
+// Replay for the online learners (design/ALGORITHMS.md "Shared online protocol"):
+//   - an offline store of demonstration transitions read from a Robomimic HDF5 file,
+//   - an online ring buffer of real env transitions (nothing a world model predicts enters it),
+//   - symmetric sampling: every minibatch is offline_ratio demos and the rest online replay.
+// Storage is preallocated CPU tensors; a batch is assembled with index_select (bulk copies), then
+// moved to the learner's device. Terminal (success: the TD target stops) and truncation (horizon:
+// the TD target bootstraps from next_obs) are kept apart: only `terminal` enters the target.
+#include <ATen/core/Generator.h>
+#include <torch/types.h>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace torch::serialize {
+class OutputArchive;
+class InputArchive;
+}  // namespace torch::serialize
+
+namespace qwm {
+
+// A batch of transitions; rows are `count` consecutive minibatches when sampled with count > 1.
+struct Batch {
+  torch::Tensor obs;        // [B, S] float
+  torch::Tensor actions;    // [B, A]
+  torch::Tensor rewards;    // [B]
+  torch::Tensor next_obs;   // [B, S]
+  torch::Tensor terminals;  // [B] 1.0 where the episode ended in a TD terminal (success), else 0
+
+  int64_t size() const { return obs.defined() ? obs.size(0) : 0; }
+  // Rows [start, start + length).
+  Batch slice(int64_t start, int64_t length) const;
+  Batch to(const torch::Device& device) const;
+};
+
+// Demonstrations as flat transitions plus where each demo starts (for multi-step windows).
+struct DemoData {
+  Batch transitions;                   // all demos concatenated, in demo order
+  std::vector<int64_t> episode_starts;  // row where each demo begins
+  std::vector<int64_t> episode_lengths;
+  std::vector<std::string> demo_names;
+  int64_t state_dim() const { return transitions.obs.size(1); }
+  int64_t action_dim() const { return transitions.actions.size(1); }
+};
+
+// Reads data/demo_*/{obs/<key>, next_obs/<key>, actions, rewards, dones} of a Robomimic file.
+// `filter_key` selects the demos listed in mask/<filter_key> ("" = all). The state is the
+// concatenation of `obs_keys` in order. terminals = dones. Throws std::runtime_error naming the
+// file and the missing/bad item.
+DemoData load_robomimic_demos(const std::string& path, const std::string& filter_key,
+                              const std::vector<std::string>& obs_keys);
+
+// Writes demos in the same layout (obs/next_obs hold one key, `obs_key`, with the whole state;
+// dones = terminals; mask/<key> lists for `filters`). For toys, tests and the reach1d quick start.
+void save_robomimic_demos(const std::string& path, const DemoData& demos, const std::string& obs_key,
+                          const std::vector<std::pair<std::string, std::vector<std::string>>>& filters = {});
+
+// A fixed-capacity table of transitions (the online ring buffer, or the offline store).
+class TransitionStore {
+ public:
+  TransitionStore() = default;
+  TransitionStore(int64_t capacity, int64_t state_dim, int64_t action_dim);
+
+  // Appends one transition (overwriting the oldest once full). obs/next_obs [S], action [A].
+  void add(const torch::Tensor& obs, const torch::Tensor& action, double reward,
+           const torch::Tensor& next_obs, bool terminal);
+  // Appends many at once (rows of a Batch); used to fill the offline store.
+  void add_batch(const Batch& batch);
+  // Rows `index` (int64, any shape [..]) as a batch with that leading shape flattened.
+  Batch gather(const torch::Tensor& index) const;
+
+  int64_t size() const { return size_; }
+  int64_t capacity() const { return capacity_; }
+  int64_t insertions() const { return insertions_; }  // every add ever made (not capped)
+  int64_t state_dim() const { return state_dim_; }
+  int64_t action_dim() const { return action_dim_; }
+  // The stored rows in insertion order (oldest first), for inspection.
+  Batch contents() const;
+
+  void save(torch::serialize::OutputArchive& archive, const std::string& prefix) const;
+  void load(torch::serialize::InputArchive& archive, const std::string& prefix);
+
+ private:
+  int64_t capacity_ = 0, state_dim_ = 0, action_dim_ = 0;
+  int64_t size_ = 0, next_ = 0, insertions_ = 0;
+  torch::Tensor obs_, actions_, rewards_, next_obs_, terminals_;
+};
+
+class ReplayBuffer {
+ public:
+  ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_dim, double offline_ratio);
+
+  void set_offline(const Batch& demos);  // replaces the offline store
+  void add(const torch::Tensor& obs, const torch::Tensor& action, double reward,
+           const torch::Tensor& next_obs, bool terminal) {
+    online_.add(obs, action, reward, next_obs, terminal);
+  }
+
+  // `count` minibatches of `batch_size` rows, concatenated ([count * batch_size]): each
+  // minibatch holds round(batch_size * offline_ratio) offline rows then online rows. When one
+  // side is empty the other fills the whole minibatch. Throws when both are empty.
+  Batch sample(int64_t batch_size, int64_t count, at::Generator& generator) const;
+  // Rows of each minibatch drawn from the offline store.
+  int64_t offline_rows(int64_t batch_size) const;
+
+  const TransitionStore& online() const { return online_; }
+  const TransitionStore& offline() const { return offline_; }
+  double offline_ratio() const { return offline_ratio_; }
+
+  void save(torch::serialize::OutputArchive& archive) const;  // the online part only
+  void load(torch::serialize::InputArchive& archive);
+
+ private:
+  TransitionStore online_, offline_;
+  double offline_ratio_;
+};
+
+}  // namespace qwm

@@ -1,0 +1,105 @@
+// RLPD (Ball et al. 2023): SAC with a 10-critic ensemble, min of a random pair for the TD target,
+// auto-tuned temperature, symmetric sampling and a high UTD ratio.
+#include <fmt/format.h>
+
+#include "models/gaussian_actor.h"
+#include "qwm/agent_base.h"
+
+namespace qwm {
+namespace {
+
+class RLPD;
+
+class GaussianSampler : public search::ActionSampler {
+ public:
+  explicit GaussianSampler(models::GaussianActor* actor) : actor_(actor) {}
+  torch::Tensor sample(const search::State& states, int64_t n, at::Generator& generator) override {
+    return (*actor_)->sample(states[0], n, generator).actions;
+  }
+
+ private:
+  models::GaussianActor* actor_;
+};
+
+class RLPD : public detail::AgentBase {
+ public:
+  RLPD(const RunConfig& config, int64_t state_dim, int64_t action_dim)
+      : AgentBase(config, state_dim, action_dim), sampler_(&actor_) {
+    auto options = config.actor;
+    options.state_dim = state_dim;
+    options.action_dim = action_dim;
+    options.validate();
+    actor_ = models::GaussianActor(options);
+    actor_->to(device_);
+    actor_optimizer_ = std::make_unique<torch::optim::Adam>(actor_->parameters(),
+                                                            torch::optim::AdamOptions(config.train.lr));
+  }
+
+  std::string kind() const override { return "rlpd"; }
+
+  torch::Tensor act(const torch::Tensor& obs, ActMode mode) override {
+    c10::InferenceMode guard;
+    const auto s = obs.to(device_, torch::kFloat32);
+    if (mode == ActMode::Eval) return actor_->mode(s);
+    return actor_->sample(s, 1, generator_).actions.squeeze(1);
+  }
+
+  torch::Tensor td_target(const Batch& minibatch) override {
+    torch::NoGradGuard no_grad;
+    const Batch b = on_device(minibatch);
+    const auto next = actor_->sample(b.next_obs, 1, generator_);
+    const auto next_actions = next.actions.squeeze(1);
+    auto next_q = target_critic_->min_of_random_subset(b.next_obs, next_actions, 2, generator_);
+    if (train_.backup_entropy) next_q = next_q - temperature() * next.log_prob.squeeze(1);
+    return b.rewards + train_.gamma * (1.0 - b.terminals) * next_q;
+  }
+
+  Metrics update_critic(const Batch& minibatch) override {
+    const Batch b = on_device(minibatch);
+    auto [loss, q] = critic_step(b, td_target(b));
+    return {{"critic_loss", loss.item<double>()}, {"q_mean", q.item<double>()}};
+  }
+
+  Metrics update_policy(const Batch& minibatch) override {
+    const Batch b = on_device(minibatch);
+    const auto drawn = actor_->sample(b.obs, 1, generator_);
+    const auto actions = drawn.actions.squeeze(1);
+    const auto log_prob = drawn.log_prob.squeeze(1);
+    const auto q = critic_->mean(b.obs, actions);
+    const auto loss = (temperature() * log_prob - q).mean();
+    actor_optimizer_->zero_grad();
+    loss.backward();
+    actor_optimizer_->step();
+    const auto entropy = temperature_step(log_prob);
+    return {{"actor_loss", loss.item<double>()},
+            {"entropy", entropy.item<double>()},
+            {"temperature", temperature().item<double>()}};
+  }
+
+  search::ActionSampler& search_sampler() override { return sampler_; }
+
+  void save(torch::serialize::OutputArchive& archive) const override {
+    save_common(archive);
+    detail::write_module(archive, "rlpd/actor", *actor_);
+    detail::write_optimizer(archive, "rlpd/actor_optimizer", *actor_optimizer_);
+  }
+
+  void load(torch::serialize::InputArchive& archive) override {
+    load_common(archive);
+    detail::read_module(archive, "rlpd/actor", *actor_);
+    detail::read_optimizer(archive, "rlpd/actor_optimizer", *actor_optimizer_);
+  }
+
+ private:
+  models::GaussianActor actor_{nullptr};
+  std::unique_ptr<torch::optim::Adam> actor_optimizer_;
+  GaussianSampler sampler_;
+};
+
+}  // namespace
+
+std::unique_ptr<Agent> make_rlpd(const RunConfig& config, int64_t state_dim, int64_t action_dim) {
+  return std::make_unique<RLPD>(config, state_dim, action_dim);
+}
+
+}  // namespace qwm

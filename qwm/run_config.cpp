@@ -1,0 +1,240 @@
+#include "qwm/run_config.h"
+
+#include <fmt/format.h>
+
+#include <stdexcept>
+
+namespace qwm {
+namespace {
+
+using config::any_value;
+using config::at_least;
+using config::between;
+
+config::TextCodec activation_codec(models::Activation& activation) {
+  return {[&activation] { return models::activation_name(activation); },
+          [&activation](const std::string& text) { activation = models::parse_activation(text); }};
+}
+
+config::TextCodec aggregation_codec(search::Aggregation& aggregation) {
+  return {[&aggregation] { return search::to_string(aggregation); },
+          [&aggregation](const std::string& text) { aggregation = search::parse_aggregation(text); }};
+}
+
+}  // namespace
+
+SearchAt parse_search_at(const std::string& text) {
+  if (text == "none") return SearchAt::None;
+  if (text == "sample") return SearchAt::Sample;
+  if (text == "eval") return SearchAt::Eval;
+  if (text == "both") return SearchAt::Both;
+  throw std::invalid_argument("must be one of sample, eval, both, none");
+}
+
+std::string to_string(SearchAt at) {
+  switch (at) {
+    case SearchAt::None: return "none";
+    case SearchAt::Sample: return "sample";
+    case SearchAt::Eval: return "eval";
+    case SearchAt::Both: return "both";
+  }
+  return "none";
+}
+
+void ReplayConfig::describe(config::FieldVisitor& v) {
+  v.field("offline_data", offline_data, "Robomimic HDF5 file of demonstrations (empty: online only)");
+  v.field("filter_key", filter_key, "demos listed under mask/<filter_key> (empty: every demo)");
+  v.field("obs_keys", obs_keys, "low-dim observation keys concatenated into the state, in order");
+  v.field("capacity", capacity, "online ring-buffer size (transitions)", at_least(1));
+  v.field("offline_ratio", offline_ratio,
+          "share of every batch drawn from the demonstrations (symmetric sampling: 0.5)",
+          between(0, 1));
+}
+
+void TrainConfig::describe(config::FieldVisitor& v) {
+  v.field("start_steps", start_steps, "env steps before the first update", at_least(0));
+  v.field("utd", utd, "critic updates per env step (update-to-data ratio)", at_least(1));
+  v.field("batch", batch, "transitions per critic / actor update", at_least(1));
+  v.field("gamma", gamma, "TD discount", between(0, 1));
+  v.field("tau", tau, "Polyak rate of the target critics", between(0, 1));
+  v.field("lr", lr, "Adam learning rate (actor, critic, temperature, flow)", between(0, 1));
+  v.field("env_steps", env_steps, "total env steps of the run", at_least(1));
+  v.field("eval_every", eval_every, "env steps between evaluations (0: only at the end)", at_least(0));
+  v.field("eval_episodes", eval_episodes, "episodes per evaluation (fixed seeds)", at_least(1));
+  v.field("eval_parallel", eval_parallel, "evaluation episodes stepped together", at_least(1));
+  v.field("checkpoint_every", checkpoint_every,
+          "env steps between checkpoints (written at the next episode end; 0: only at the end)",
+          at_least(0));
+  v.field("log_every", log_every, "env steps between rows of training metrics", at_least(1));
+  v.field("backup_entropy", backup_entropy, "RLPD: subtract alpha log pi in the TD target");
+  v.field("init_temperature", init_temperature, "initial SAC temperature alpha", at_least(1e-8));
+  v.field("target_entropy_scale", target_entropy_scale,
+          "target entropy = -scale * action_dim", any_value());
+  v.field("horizon", horizon, "episode length in env steps (0: the task default)", at_least(0));
+  v.field("progress", progress, "draw a progress bar on stderr");
+}
+
+void ExpoConfig::describe(config::FieldVisitor& v) {
+  v.field("otf_samples", otf_samples,
+          "base actions of the on-the-fly policy (each is edited: 2N candidates)", at_least(1));
+  v.field("ema_rate", ema_rate, "EMA rate of the acting copy of the flow policy", between(0, 1));
+  v.field("proposal", proposal, "search candidates: n edited samples, n/2 base + n/2 edits, or n OTF picks",
+          std::vector<std::string>{"edited", "base_and_edited", "otf"});
+}
+
+void WorldModelConfig::describe(config::FieldVisitor& v) {
+  v.field("path", path, "DynamicsModel checkpoint from `qwm train-wm` (empty: no world model)");
+  v.section("model", "dynamics model architecture (train-wm)",
+            [this](config::FieldVisitor& s) { qwm::describe(s, model); });
+  v.field("steps", steps, "pretraining gradient steps", at_least(1));
+  v.field("batch", batch, "pretraining batch size", at_least(1));
+  v.field("lr", lr, "pretraining Adam learning rate", between(0, 1));
+  v.field("validation_fraction", validation_fraction, "share of demos held out for validation",
+          between(0, 0.9));
+  v.field("eval_every", eval_every, "pretraining steps between validation reports", at_least(1));
+}
+
+void SearchConfig::describe(config::FieldVisitor& v) {
+  qwm::describe(v, params);
+  v.text("at",
+         {[this] { return to_string(at); },
+          [this](const std::string& text) { at = parse_search_at(text); }},
+         "where the search chooses actions: sample | eval | both | none");
+  v.field("critic", critic, "ensemble reduction scoring search nodes",
+          std::vector<std::string>{"mean", "min2"});
+}
+
+RunConfig::RunConfig() = default;
+
+void RunConfig::describe(config::FieldVisitor& v) {
+  v.field("name", name, "run name: files go to <runs_dir>/<name>/ (empty: <agent>-<task>-s<seed>)");
+  v.field("task", task, "environment: lift | can | square | tool_hang | reach1d (toy)");
+  v.field("agent", agent, "base algorithm", std::vector<std::string>{"rlpd", "expo"});
+  v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
+  v.field("device", device, "torch device", std::vector<std::string>{"cpu", "cuda"});
+  v.field("threads", threads, "LibTorch threads (0: keep the program's --threads)", at_least(0));
+  v.field("runs_dir", runs_dir, "folder holding the run folders");
+  v.section("replay", replay, "offline demonstrations and online replay");
+  v.section("train", train, "online training protocol");
+  v.section("critic", "Q ensemble", [this](config::FieldVisitor& s) { qwm::describe(s, critic); });
+  v.section("actor", "RLPD tanh-Gaussian actor",
+            [this](config::FieldVisitor& s) { qwm::describe(s, actor); });
+  v.section("flow", "EXPO flow-matching base policy",
+            [this](config::FieldVisitor& s) { qwm::describe(s, flow); });
+  v.section("edit", "EXPO edit policy", [this](config::FieldVisitor& s) { qwm::describe(s, edit); });
+  v.section("expo", expo, "EXPO on-the-fly policy");
+  v.section("world_model", world_model, "frozen world model used by the search");
+  v.section("search", search, "world-model tree search (design/SEARCH.md)");
+}
+
+std::string RunConfig::run_name() const {
+  return name.empty() ? fmt::format("{}-{}-s{}", agent, task, seed) : name;
+}
+
+void describe(config::FieldVisitor& v, models::CriticEnsembleOptions& o) {
+  v.field("ensemble_size", o.ensemble_size, "number of Q networks", at_least(2));
+  v.field("hidden_sizes", o.hidden_sizes, "hidden widths (RLPD 256,256; EXPO 256,256,256)", at_least(1));
+  v.field("layer_norm", o.layer_norm, "LayerNorm after every hidden Linear");
+  v.text("activation", activation_codec(o.activation), "relu | silu | gelu | tanh");
+}
+
+void describe(config::FieldVisitor& v, models::GaussianActorOptions& o) {
+  v.field("hidden_sizes", o.hidden_sizes, "hidden widths", at_least(1));
+  v.field("layer_norm", o.layer_norm, "LayerNorm after every hidden Linear");
+  v.text("activation", activation_codec(o.activation), "relu | silu | gelu | tanh");
+  v.field("log_std_min", o.log_std_min, "lower clamp of log std", any_value());
+  v.field("log_std_max", o.log_std_max, "upper clamp of log std", any_value());
+}
+
+void describe(config::FieldVisitor& v, models::FlowPolicyOptions& o) {
+  v.field("time_embedding_dim", o.time_embedding_dim, "Fourier time features (even)", at_least(2));
+  v.field("fourier_init_std", o.fourier_init_std, "std of the initial frequencies", at_least(0));
+  v.field("blocks", o.blocks, "residual blocks", at_least(1));
+  v.field("width", o.width, "residual width", at_least(1));
+  v.field("block_expansion", o.block_expansion, "inner width multiplier (EXPO's code: 4)", at_least(1));
+  v.field("layer_norm", o.layer_norm, "LayerNorm in every block");
+  v.text("activation", activation_codec(o.activation), "relu | silu | gelu | tanh");
+  v.field("sampling_steps", o.sampling_steps, "Euler steps from noise to action", at_least(1));
+  v.field("action_clip", o.action_clip, "samples are clipped to [-clip, clip]", at_least(0));
+}
+
+void describe(config::FieldVisitor& v, models::EditPolicyOptions& o) {
+  v.field("hidden_sizes", o.hidden_sizes, "hidden widths", at_least(1));
+  v.field("layer_norm", o.layer_norm, "LayerNorm after every hidden Linear");
+  v.text("activation", activation_codec(o.activation), "relu | silu | gelu | tanh");
+  v.field("beta", o.beta, "edit scale: edited = base + beta tanh(u)", at_least(0));
+  v.field("log_std_min", o.log_std_min, "lower clamp of log std", any_value());
+  v.field("log_std_max", o.log_std_max, "upper clamp of log std", any_value());
+  v.field("clip_to_bounds", o.clip_to_bounds, "clip the edited action to [-1, 1]");
+}
+
+void describe(config::FieldVisitor& v, models::DynamicsModelOptions& o) {
+  v.field("hidden_sizes", o.hidden_sizes, "hidden widths", at_least(1));
+  v.field("layer_norm", o.layer_norm, "LayerNorm after every hidden Linear");
+  v.text("activation", activation_codec(o.activation), "relu | silu | gelu | tanh");
+  v.field("ensemble_size", o.ensemble_size, "members (sample k uses member k % M)", at_least(1));
+  v.field("gaussian", o.gaussian, "Gaussian head (stochastic: K > 1 meaningful)");
+  v.field("log_std_min", o.log_std_min, "Gaussian head: lower log-std bound", any_value());
+  v.field("log_std_max", o.log_std_max, "Gaussian head: upper log-std bound", any_value());
+  v.field("min_std", o.min_std, "floor of the normalisation stds", at_least(0));
+}
+
+void describe(config::FieldVisitor& v, search::SearchParams& p) {
+  v.field("n", p.n, "N: candidate actions per state node", at_least(1));
+  v.field("k", p.k, "K: world-model samples per action", at_least(1));
+  v.field("depth", p.depth, "D: world-model steps (0: best-of-N by Q)", at_least(0));
+  v.field("beam", p.beam, "J: surviving paths per root action (0: full tree)", at_least(0));
+  v.field("n_leaf", p.n_leaf, "N_leaf: actions sampled at depth D", at_least(1));
+  v.field("lambda", p.lambda, "tree-search value discount (not the TD gamma)", between(0, 1));
+  v.text("agg_node", aggregation_codec(p.agg_node),
+         "aggregation at intermediate nodes: max | mean | min | softmax(b) | logsumexp(b)");
+  v.text("agg_leaf", aggregation_codec(p.agg_leaf), "aggregation over the N_leaf leaf Q values");
+  v.text("agg_branch", aggregation_codec(p.agg_branch), "aggregation over the K world-model branches");
+  v.text("combine",
+         {[&p] { return search::to_string(p.combine); },
+          [&p](const std::string& text) { p.combine = search::parse_combine(text); }},
+         "mixing of V_Q and V_r: sum | mean | weighted");
+  v.field("alpha", p.alpha, "weight of V_Q when combine = weighted", between(0, 1));
+  v.text("select",
+         {[&p] { return search::to_string(p.select); },
+          [&p](const std::string& text) { p.select = search::parse_select(text); }},
+         "root choice: argmax | softmax(temperature)");
+  v.field("collapse_deterministic", p.collapse_deterministic,
+          "call a deterministic world model once and broadcast to the K copies");
+}
+
+RunConfig load_run_config(const std::vector<std::string>& files,
+                          const std::vector<std::string>& overrides) {
+  RunConfig run;
+  config::load(config::describer(run), {files, overrides});
+  try {
+    run.search.params.validate();
+  } catch (const std::invalid_argument& e) {
+    throw config::ConfigError(std::string("search: ") + e.what());
+  }
+  return run;
+}
+
+std::string dump_run_config(RunConfig& run, bool with_comments) {
+  return config::dump(config::describer(run), with_comments);
+}
+
+std::string config_reference_markdown() {
+  RunConfig defaults;
+  std::string out =
+      "# Config reference\n\n"
+      "Generated by `qwm config reference > docs/config.md`; do not edit by hand.\n"
+      "Every key can be set in a YAML file (`--config F`, several merge left to right) or as\n"
+      "`key=value` on the command line (`qwm train --config configs/rlpd/lift.yaml train.utd=2`).\n\n"
+      "| key | type | default | meaning |\n|---|---|---|---|\n";
+  for (const auto& info : config::list_keys(config::describer(defaults))) {
+    std::string doc = info.doc;
+    for (auto& c : doc) if (c == '|') c = '/';
+    std::string value = info.default_value;
+    for (auto& c : value) if (c == '|') c = '/';
+    out += fmt::format("| `{}` | {} | `{}` | {} |\n", info.key, info.type, value, doc);
+  }
+  return out;
+}
+
+}  // namespace qwm

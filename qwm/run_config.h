@@ -1,0 +1,125 @@
+#pragma once
+// The root config of a training run (`qwm train`, `qwm config show`): every knob of the learner,
+// the replay, the networks, the world model and the search, bound to the typed config mechanism of
+// qwm/config.h. The models' and search's option structs are bound field by field by free
+// describe functions here, so models/ and search/ stay free of YAML.
+//
+//   qwm::RunConfig config;
+//   qwm::config::load(qwm::config::describer(config), {{"configs/rlpd/lift.yaml"}, {"seed=3"}});
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "models/critic_ensemble.h"
+#include "models/dynamics_model.h"
+#include "models/edit_policy.h"
+#include "models/flow_policy.h"
+#include "models/gaussian_actor.h"
+#include "qwm/config.h"
+#include "search/params.h"
+
+namespace qwm {
+
+// Where the world-model search chooses actions (design/SEARCH.md "Where the search is used").
+enum class SearchAt { None, Sample, Eval, Both };
+SearchAt parse_search_at(const std::string& text);  // throws std::invalid_argument
+std::string to_string(SearchAt at);
+inline bool search_when_sampling(SearchAt at) { return at == SearchAt::Sample || at == SearchAt::Both; }
+inline bool search_when_evaluating(SearchAt at) { return at == SearchAt::Eval || at == SearchAt::Both; }
+
+struct ReplayConfig {
+  std::string offline_data;         // Robomimic HDF5 of demonstrations ("" = none: online only)
+  std::string filter_key;           // mask/<filter_key> of the HDF5 file ("" = every demo)
+  std::vector<std::string> obs_keys{"robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos",
+                                    "object"};  // concatenated in this order (the env's flat())
+  int64_t capacity = 1'000'000;     // online ring buffer size
+  double offline_ratio = 0.5;       // share of every batch drawn from the demonstrations
+  void describe(config::FieldVisitor& v);
+};
+
+struct TrainConfig {
+  int64_t start_steps = 5000;       // env steps before the first update
+  int64_t utd = 20;                 // critic updates per env step
+  int64_t batch = 256;
+  double gamma = 0.99;
+  double tau = 0.005;
+  double lr = 3e-4;
+  int64_t env_steps = 1'000'000;
+  int64_t eval_every = 10'000;
+  int64_t eval_episodes = 50;
+  int64_t eval_parallel = 10;       // evaluation episodes stepped in lockstep (one batched act)
+  int64_t checkpoint_every = 50'000;
+  int64_t log_every = 1000;
+  bool backup_entropy = true;       // RLPD: -alpha log pi in the TD target (EXPO's scripts: off)
+  double init_temperature = 1.0;
+  double target_entropy_scale = 0.5;  // target entropy = -scale * |A|
+  int64_t horizon = 0;              // episode length (0 = the task default)
+  bool progress = true;             // progress bar on stderr
+  void describe(config::FieldVisitor& v);
+};
+
+struct ExpoConfig {
+  int64_t otf_samples = 8;          // N base actions of the on-the-fly policy (8 + 8 edited candidates)
+  double ema_rate = 0.001;          // EMA of the flow policy used for acting
+  std::string proposal = "edited";  // search sampler: edited | base_and_edited | otf
+  void describe(config::FieldVisitor& v);
+};
+
+struct WorldModelConfig {
+  std::string path;                 // a DynamicsModel checkpoint from `qwm train-wm` ("" = none)
+  models::DynamicsModelOptions model;  // architecture for `qwm train-wm` (dims come from the data)
+  int64_t steps = 100'000;
+  int64_t batch = 256;
+  double lr = 3e-4;
+  double validation_fraction = 0.1;  // share of demos held out
+  int64_t eval_every = 5000;
+  void describe(config::FieldVisitor& v);
+};
+
+struct SearchConfig {
+  search::SearchParams params;
+  SearchAt at = SearchAt::None;
+  std::string critic = "mean";      // how the ensemble scores search nodes: mean | min2
+  void describe(config::FieldVisitor& v);
+};
+
+struct RunConfig {
+  std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
+  std::string task = "lift";
+  std::string agent = "rlpd";       // rlpd | expo
+  int64_t seed = 0;
+  std::string device = "cpu";       // cpu | cuda
+  int64_t threads = 0;              // LibTorch threads (0 = keep the program's --threads)
+  std::string runs_dir = "runs";
+  ReplayConfig replay;
+  TrainConfig train;
+  models::CriticEnsembleOptions critic;
+  models::GaussianActorOptions actor;
+  models::FlowPolicyOptions flow;
+  models::EditPolicyOptions edit;
+  ExpoConfig expo;
+  WorldModelConfig world_model;
+  SearchConfig search;
+
+  RunConfig();
+  void describe(config::FieldVisitor& v);
+  std::string run_name() const;     // name, or the default built from agent, task and seed
+};
+
+// Field bindings of the option structs (state_dim / action_dim are not config: they come from
+// the env or the data).
+void describe(config::FieldVisitor& v, models::CriticEnsembleOptions& options);
+void describe(config::FieldVisitor& v, models::GaussianActorOptions& options);
+void describe(config::FieldVisitor& v, models::FlowPolicyOptions& options);
+void describe(config::FieldVisitor& v, models::EditPolicyOptions& options);
+void describe(config::FieldVisitor& v, models::DynamicsModelOptions& options);
+void describe(config::FieldVisitor& v, search::SearchParams& params);
+
+// Loads layered files and overrides into a fresh RunConfig (config::ConfigError on bad input).
+RunConfig load_run_config(const std::vector<std::string>& files,
+                          const std::vector<std::string>& overrides);
+std::string dump_run_config(RunConfig& config, bool with_comments = false);
+// The config reference as markdown (docs/config.md is its output).
+std::string config_reference_markdown();
+
+}  // namespace qwm

@@ -1,0 +1,394 @@
+#include "qwm/trainer.h"
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "envs/render/video_writer.h"
+#include "qwm/qwm_policy.h"
+#include "qwm/reach_env.h"
+
+namespace fs = std::filesystem;
+
+namespace qwm {
+
+std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon) {
+  if (task == "reach1d") return std::make_unique<ReachEnv>(horizon > 0 ? horizon : 30);
+  envs::EnvOptions options;
+  options.horizon = horizon;
+  return envs::make_env(task, options);
+}
+
+std::vector<float> observation_vector(const envs::Observation& obs, const std::vector<std::string>& keys) {
+  std::vector<float> out;
+  if (obs.low_dim.size() == 1 && obs.low_dim[0].first == "state") {
+    for (double v : obs.low_dim[0].second) out.push_back(static_cast<float>(v));
+    return out;
+  }
+  if (keys.empty()) throw std::invalid_argument("replay.obs_keys is empty: name the observation keys");
+  for (const auto& key : keys)
+    for (double v : obs.at(key)) out.push_back(static_cast<float>(v));
+  return out;
+}
+
+std::pair<double, double> wilson_interval95(int successes, int trials) {
+  if (trials <= 0) return {0.0, 0.0};
+  const double z = 1.96, n = trials, p = successes / n;
+  const double denominator = 1 + z * z / n;
+  const double centre = (p + z * z / (2 * n)) / denominator;
+  const double half = z * std::sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator;
+  return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
+namespace {
+
+torch::Tensor row_tensor(const std::vector<float>& values) {
+  return torch::tensor(values, torch::kFloat32).unsqueeze(0);
+}
+
+std::vector<double> to_doubles(const torch::Tensor& t) {
+  const auto c = t.detach().to(torch::kCPU, torch::kFloat64).contiguous();
+  return std::vector<double>(c.data_ptr<double>(), c.data_ptr<double>() + c.numel());
+}
+
+std::vector<float> to_floats(const std::vector<double>& v) { return std::vector<float>(v.begin(), v.end()); }
+
+std::string format_duration(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) return "?";
+  const auto s = static_cast<int64_t>(seconds);
+  if (s >= 3600) return fmt::format("{}h{:02}m", s / 3600, (s % 3600) / 60);
+  if (s >= 60) return fmt::format("{}m{:02}s", s / 60, s % 60);
+  return fmt::format("{}s", s);
+}
+
+constexpr int64_t kCheckpointMagic = 0x51574D52554E31;  // "QWMRUN1"
+
+torch::Tensor text_tensor(const std::string& text) {
+  return torch::from_blob(const_cast<char*>(text.data()), {static_cast<int64_t>(text.size())}, torch::kUInt8).clone();
+}
+
+}  // namespace
+
+EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                    const EvalOptions& options) {
+  if (options.episodes < 1) throw std::invalid_argument("evaluation needs at least 1 episode");
+  auto& generator = policy.agent().generator();
+  const auto saved_state = generator.get_state();
+  generator.set_current_seed(options.seed);
+  const int parallel = std::max(1, std::min(options.parallel, options.episodes));
+  std::vector<std::unique_ptr<envs::Env>> envs;
+  for (int i = 0; i < parallel; ++i) envs.push_back(make_env());
+  if (!options.video_dir.empty()) fs::create_directories(options.video_dir);
+  EvalResult result;
+  int64_t total_length = 0;
+  for (int wave = 0; wave < options.episodes; wave += parallel) {
+    const int count = std::min(parallel, options.episodes - wave);
+    std::vector<envs::Observation> obs(count);
+    std::vector<bool> live(count, true);
+    std::vector<std::unique_ptr<envs::VideoWriter>> videos(count);
+    for (int j = 0; j < count; ++j) {
+      obs[j] = envs[j]->reset(options.seed + static_cast<uint64_t>(wave + j));
+      if (!options.video_dir.empty()) {
+        videos[j] = std::make_unique<envs::VideoWriter>(
+            fmt::format("{}/episode_{:03}.mp4", options.video_dir, wave + j), options.video_size, options.video_size);
+        videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
+      }
+    }
+    for (;;) {
+      std::vector<int> active;
+      std::vector<torch::Tensor> rows;
+      for (int j = 0; j < count; ++j)
+        if (live[j]) {
+          active.push_back(j);
+          rows.push_back(row_tensor(observation_vector(obs[j], obs_keys)));
+        }
+      if (active.empty()) break;
+      const auto actions = policy.act(torch::cat(rows, 0), ActMode::Eval).to(torch::kCPU, torch::kFloat64).contiguous();
+      for (size_t i = 0; i < active.size(); ++i) {
+        const int j = active[i];
+        const auto row = actions[static_cast<int64_t>(i)];
+        std::vector<double> action(row.data_ptr<double>(), row.data_ptr<double>() + row.numel());
+        auto step = envs[j]->step(action);
+        obs[j] = step.obs;
+        if (videos[j]) videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
+        if (step.terminated || step.truncated || step.unstable) {
+          live[j] = false;
+          result.successes += step.success ? 1 : 0;
+          total_length += envs[j]->steps_taken();
+          if (videos[j]) videos[j]->close();
+        }
+      }
+    }
+  }
+  generator.set_state(saved_state);
+  result.episodes = options.episodes;
+  result.success_rate = static_cast<double>(result.successes) / result.episodes;
+  std::tie(result.wilson_low, result.wilson_high) = wilson_interval95(result.successes, result.episodes);
+  result.mean_length = static_cast<double>(total_length) / result.episodes;
+  return result;
+}
+
+RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides) {
+  const fs::path dir(run_dir);
+  const auto config_path = dir / "config.yaml";
+  if (!fs::exists(config_path))
+    throw std::runtime_error(fmt::format("'{}' is not a run folder: it has no config.yaml", run_dir));
+  if (!fs::exists(dir / "checkpoints" / "latest.pt"))
+    throw std::runtime_error(fmt::format("run '{}' has no checkpoints/latest.pt to resume from", run_dir));
+  std::vector<std::string> all = overrides;
+  auto absolute = fs::absolute(dir).lexically_normal();
+  if (absolute.filename().empty()) absolute = absolute.parent_path();
+  all.push_back("name=" + absolute.filename().string());
+  all.push_back("runs_dir=" + absolute.parent_path().string());
+  return load_run_config({config_path.string()}, all);
+}
+
+std::vector<MetricRow> read_metrics(const std::string& run_dir) {
+  std::ifstream in(fs::path(run_dir) / "metrics.csv");
+  if (!in) throw std::runtime_error(fmt::format("run '{}' has no metrics.csv", run_dir));
+  std::vector<MetricRow> rows;
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    const auto a = line.find(','), b = line.rfind(',');
+    if (a == std::string::npos || a == b) continue;
+    rows.push_back({std::stoll(line.substr(0, a)), line.substr(a + 1, b - a - 1), std::stod(line.substr(b + 1))});
+  }
+  return rows;
+}
+
+TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
+  RunConfig config = config_in;
+  const auto& tc = config.train;
+  const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
+  const fs::path checkpoint_path = run_dir / "checkpoints" / "latest.pt";
+  const fs::path metrics_path = run_dir / "metrics.csv";
+  EnvFactory make_env = options.make_env;
+  if (!make_env) make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
+  auto env = make_env();
+
+  // Dimensions from the env itself.
+  const auto first_obs = env->reset(0);
+  const int64_t state_dim = static_cast<int64_t>(observation_vector(first_obs, config.replay.obs_keys).size());
+  const int64_t action_dim = env->action_dim();
+
+  auto agent = make_agent(config, state_dim, action_dim);
+  auto policy = make_policy(config, *agent, state_dim, action_dim);
+  ReplayBuffer replay(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio);
+  if (options.demos) {
+    replay.set_offline(*options.demos);
+  } else if (!config.replay.offline_data.empty()) {
+    const auto demos = load_robomimic_demos(config.replay.offline_data, config.replay.filter_key, config.replay.obs_keys);
+    if (demos.state_dim() != state_dim || demos.action_dim() != action_dim)
+      throw std::runtime_error(fmt::format(
+          "demos '{}' have state/action dims {}/{} but task {} has {}/{}: check replay.obs_keys and the task",
+          config.replay.offline_data, demos.state_dim(), demos.action_dim(), config.task, state_dim, action_dim));
+    replay.set_offline(demos.transitions);
+  }
+
+  int64_t env_steps = 0, updates = 0, episodes = 0;
+  int64_t next_checkpoint = tc.checkpoint_every > 0 ? tc.checkpoint_every : -1;
+  std::deque<double> recent_success;
+  auto save_checkpoint = [&] {
+    torch::serialize::OutputArchive archive;
+    archive.write("meta/magic", torch::tensor(kCheckpointMagic));
+    archive.write("meta/counters", torch::tensor({env_steps, updates, episodes, next_checkpoint}, torch::kLong));
+    archive.write("meta/recent_success",
+                  torch::tensor(std::vector<double>(recent_success.begin(), recent_success.end()), torch::kFloat64));
+    archive.write("meta/config", text_tensor(dump_run_config(config)));
+    agent->save(archive);
+    replay.save(archive);
+    fs::create_directories(checkpoint_path.parent_path());
+    const auto temp = checkpoint_path.string() + ".tmp";
+    archive.save_to(temp);
+    fs::rename(temp, checkpoint_path);
+  };
+
+  if (options.resume) {
+    if (!fs::exists(checkpoint_path))
+      throw std::runtime_error(fmt::format("cannot resume: '{}' does not exist", checkpoint_path.string()));
+    torch::serialize::InputArchive archive;
+    try {
+      archive.load_from(checkpoint_path.string());
+    } catch (const c10::Error&) {
+      throw std::runtime_error(fmt::format("checkpoint '{}' is corrupt or not a qwm run checkpoint (delete it and "
+                                           "start a new run, or restore a backup)",
+                                           checkpoint_path.string()));
+    }
+    torch::Tensor magic, counters, recent;
+    try {
+      archive.read("meta/magic", magic);
+      archive.read("meta/counters", counters);
+      archive.read("meta/recent_success", recent);
+    } catch (const c10::Error&) {
+      throw std::runtime_error(fmt::format("'{}' is not a qwm run checkpoint", checkpoint_path.string()));
+    }
+    if (magic.item<int64_t>() != kCheckpointMagic)
+      throw std::runtime_error(fmt::format("'{}' is not a qwm run checkpoint", checkpoint_path.string()));
+    try {
+      agent->load(archive);
+      replay.load(archive);
+    } catch (const c10::Error& e) {
+      throw std::runtime_error(fmt::format("checkpoint '{}' does not match this run's config: {}",
+                                           checkpoint_path.string(), e.what_without_backtrace()));
+    }
+    env_steps = counters[0].item<int64_t>();
+    updates = counters[1].item<int64_t>();
+    episodes = counters[2].item<int64_t>();
+    next_checkpoint = tc.checkpoint_every > 0 ? (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every : -1;
+    for (int64_t i = 0; i < recent.numel(); ++i) recent_success.push_back(recent[i].item<double>());
+    // Rows written after the checkpoint (a run that went on past it) are dropped: they will be
+    // written again by the resumed run.
+    std::vector<MetricRow> kept;
+    for (const auto& row : read_metrics(run_dir.string()))
+      if (row.env_steps <= env_steps) kept.push_back(row);
+    std::ofstream out(metrics_path, std::ios::trunc);
+    out << "env_steps,metric,value\n";
+    for (const auto& row : kept) out << fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
+  } else {
+    if (fs::exists(checkpoint_path))
+      throw std::runtime_error(fmt::format("run folder '{}' already holds a run: pass --resume {} to continue it, "
+                                           "or choose another name=",
+                                           run_dir.string(), run_dir.string()));
+    fs::create_directories(run_dir);
+    std::ofstream(run_dir / "config.yaml") << dump_run_config(config, true);
+    std::ofstream(metrics_path, std::ios::trunc) << "env_steps,metric,value\n";
+  }
+  std::ofstream metrics(metrics_path, std::ios::app);
+  auto write_metric = [&](const std::string& name, double value) {
+    metrics << fmt::format("{},{},{}\n", env_steps, name, value);
+  };
+
+  TrainSummary summary;
+  summary.run_dir = run_dir.string();
+  EvalOptions eval_options;
+  eval_options.episodes = static_cast<int>(tc.eval_episodes);
+  eval_options.parallel = static_cast<int>(tc.eval_parallel);
+  auto run_eval = [&] {
+    const auto result = evaluate(*policy, make_env, config.replay.obs_keys, eval_options);
+    write_metric("eval_success_rate", result.success_rate);
+    write_metric("eval_wilson_low", result.wilson_low);
+    write_metric("eval_wilson_high", result.wilson_high);
+    write_metric("eval_mean_length", result.mean_length);
+    metrics.flush();
+    summary.last_eval = result;
+  };
+
+  const auto started = std::chrono::steady_clock::now();
+  auto last_print = started - std::chrono::seconds(10);
+  const int64_t steps_at_start = env_steps, updates_at_start = updates;
+  Metrics last_update;
+  bool running = false;
+  envs::Observation obs;
+  double episode_return = 0;
+  const bool progress = tc.progress;
+  auto elapsed = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  };
+
+  for (;;) {
+    if (!running) {
+      if (env_steps >= tc.env_steps) break;
+      obs = env->reset(static_cast<uint64_t>(config.seed) * 1'000'003ULL + static_cast<uint64_t>(episodes));
+      running = true;
+      episode_return = 0;
+    }
+    const auto state = observation_vector(obs, config.replay.obs_keys);
+    const auto state_tensor = row_tensor(state);
+    const auto action_tensor = policy->act(state_tensor, ActMode::Sample).to(torch::kCPU);
+    const auto action = to_doubles(action_tensor);
+    auto step = env->step(action);
+    ++env_steps;
+    episode_return += step.reward;
+    if (!step.unstable) {
+      const auto next_state = observation_vector(step.obs, config.replay.obs_keys);
+      replay.add(state_tensor, action_tensor.to(torch::kFloat32), step.reward, row_tensor(next_state), step.terminated);
+      if (options.on_env_step)
+        options.on_env_step({state, to_floats(action), next_state, step.reward, step.terminated, step.truncated});
+    }
+    obs = step.obs;
+    if (env_steps >= tc.start_steps && replay.online().size() + replay.offline().size() > 0) {
+      last_update = agent->update(replay.sample(tc.batch, tc.utd, agent->generator()), tc.utd);
+      updates += tc.utd;
+    }
+    const bool episode_over = step.terminated || step.truncated || step.unstable;
+    if (episode_over) {
+      running = false;
+      ++episodes;
+      recent_success.push_back(step.success ? 1.0 : 0.0);
+      if (recent_success.size() > 20) recent_success.pop_front();
+    }
+    if (env_steps % tc.log_every == 0) {
+      write_metric("episodes", static_cast<double>(episodes));
+      write_metric("updates", static_cast<double>(updates));
+      double recent = 0;
+      for (double s : recent_success) recent += s;
+      write_metric("train_success_recent", recent_success.empty() ? 0.0 : recent / recent_success.size());
+      for (const auto& [name, value] : last_update) write_metric(name, value);
+      write_metric("wall_seconds", elapsed());
+      write_metric("updates_per_second", (updates - updates_at_start) / std::max(elapsed(), 1e-9));
+      metrics.flush();
+    }
+    if (tc.eval_every > 0 && env_steps % tc.eval_every == 0) run_eval();
+    if (episode_over && next_checkpoint > 0 && env_steps >= next_checkpoint) {
+      save_checkpoint();
+      next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
+    }
+    if (progress && std::chrono::steady_clock::now() - last_print > std::chrono::milliseconds(500)) {
+      last_print = std::chrono::steady_clock::now();
+      const double seconds = elapsed();
+      const double steps_per_second = (env_steps - steps_at_start) / std::max(seconds, 1e-9);
+      const double fraction = std::min(1.0, static_cast<double>(env_steps) / tc.env_steps);
+      const int filled = static_cast<int>(fraction * 24);
+      std::string last = summary.last_eval ? fmt::format("{:.2f}", summary.last_eval->success_rate) : "-";
+      fmt::print(stderr, "\r[{}{}] {}/{} steps | {:.1f} upd/s | ETA {} | last eval success {} | episodes {}   ",
+                 std::string(filled, '#'), std::string(24 - filled, '.'), env_steps, tc.env_steps,
+                 (updates - updates_at_start) / std::max(seconds, 1e-9),
+                 format_duration((tc.env_steps - env_steps) / std::max(steps_per_second, 1e-9)), last, episodes);
+    }
+  }
+  if (progress) fmt::print(stderr, "\n");
+  if (tc.eval_every == 0) run_eval();
+  save_checkpoint();
+  if (options.on_finish) options.on_finish(replay);
+  summary.env_steps = env_steps;
+  summary.updates = updates;
+  summary.episodes = episodes;
+  return summary;
+}
+
+EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options) {
+  RunConfig config = load_run_config_for_resume(run_dir, options.overrides);
+  if (options.search == "on") {
+    config.search.at = SearchAt::Eval;
+  } else if (options.search == "off") {
+    config.search.at = SearchAt::None;
+  } else if (!options.search.empty()) {
+    throw std::invalid_argument(fmt::format("--search {}: use on or off", options.search));
+  }
+  EnvFactory make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
+  auto env = make_env();
+  const int64_t state_dim = static_cast<int64_t>(observation_vector(env->reset(0), config.replay.obs_keys).size());
+  const int64_t action_dim = env->action_dim();
+  auto agent = make_agent(config, state_dim, action_dim);
+  const auto checkpoint = (fs::path(run_dir) / "checkpoints" / "latest.pt").string();
+  torch::serialize::InputArchive archive;
+  try {
+    archive.load_from(checkpoint);
+  } catch (const c10::Error&) {
+    throw std::runtime_error(fmt::format("checkpoint '{}' is corrupt or not a qwm run checkpoint", checkpoint));
+  }
+  agent->load(archive);
+  auto policy = make_policy(config, *agent, state_dim, action_dim);
+  return evaluate(*policy, make_env, config.replay.obs_keys, options.eval);
+}
+
+}  // namespace qwm

@@ -1,0 +1,101 @@
+#pragma once
+// The online training loop (`qwm train`) and evaluation (`qwm eval`).
+//
+// A run lives in <runs_dir>/<name>/: config.yaml (the resolved config), metrics.csv (long format:
+// env_steps,metric,value), checkpoints/latest.pt (atomic: temp file then rename). Checkpoints are
+// written at the end of the episode that crosses each train.checkpoint_every boundary, and a run
+// stops at the first episode end at or after train.env_steps: so a checkpoint always sits on an
+// episode boundary and `--resume` continues exactly where the run stood (replay, optimisers,
+// temperature, RNG, counters, episode seeds), giving the same metrics as an uninterrupted run.
+// Evaluation happens at every multiple of train.eval_every over fixed seeded episodes; it runs on
+// its own seeded generator, so evaluating never changes the training stream.
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "envs/env.h"
+#include "qwm/agent.h"
+#include "qwm/replay.h"
+#include "qwm/run_config.h"
+
+namespace qwm {
+
+class QwmPolicy;
+
+using EnvFactory = std::function<std::unique_ptr<envs::Env>()>;
+
+// "reach1d" -> ReachEnv, else envs::make_env(task). horizon 0 = the task default.
+std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon);
+// The state vector of an observation: obs_keys concatenated ([S] float). reach1d ignores the keys
+// and uses its only entry "state".
+std::vector<float> observation_vector(const envs::Observation& obs, const std::vector<std::string>& keys);
+
+struct EvalResult {
+  int episodes = 0, successes = 0;
+  double success_rate = 0, wilson_low = 0, wilson_high = 0, mean_length = 0;
+};
+
+// 95 % Wilson score interval.
+std::pair<double, double> wilson_interval95(int successes, int trials);
+
+struct EvalOptions {
+  int episodes = 50;
+  int parallel = 10;             // envs stepped in lockstep, one batched act per step
+  uint64_t seed = 1'000'000'007;  // episode i resets with seed + i (the same episodes every time)
+  std::string video_dir;          // non-empty: one MP4 per episode (agentview camera)
+  int video_size = 256;
+};
+
+// Runs `episodes` evaluation episodes with the Eval mode of `policy`. The agent's generator is
+// re-seeded for the evaluation and restored afterwards.
+EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                    const EvalOptions& options);
+
+// One real transition as the trainer stores it (for tests / inspection).
+struct Transition {
+  std::vector<float> obs, action, next_obs;
+  double reward = 0;
+  bool terminated = false, truncated = false;
+};
+
+struct TrainOptions {
+  EnvFactory make_env;              // empty: make_task_env(config.task, config.train.horizon)
+  bool resume = false;              // continue <runs_dir>/<name> from its checkpoint
+  std::optional<Batch> demos;       // tests: demos in memory instead of replay.offline_data
+  std::function<void(const Transition&)> on_env_step;  // sees every real transition
+  std::function<void(const ReplayBuffer&)> on_finish;  // sees the replay at the end
+};
+
+struct TrainSummary {
+  std::string run_dir;
+  int64_t env_steps = 0, updates = 0, episodes = 0;
+  std::optional<EvalResult> last_eval;
+};
+
+TrainSummary train(const RunConfig& config, const TrainOptions& options = {});
+
+// The config of an existing run folder (its config.yaml) with `overrides` applied on top; the run
+// name and runs_dir are taken from the folder. Throws a clear error for a missing/broken folder.
+RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides);
+
+// Evaluates the checkpoint of a run folder. search: "on" (search at evaluation, needs the run's
+// world_model.path), "off", or "" (the run's own search.at).
+struct EvalRunOptions {
+  EvalOptions eval;
+  std::string search;
+  std::vector<std::string> overrides;  // applied to the run's config.yaml
+};
+EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options);
+
+// The metrics.csv of a run as rows (env_steps, metric, value).
+struct MetricRow {
+  int64_t env_steps;
+  std::string metric;
+  double value;
+};
+std::vector<MetricRow> read_metrics(const std::string& run_dir);
+
+}  // namespace qwm

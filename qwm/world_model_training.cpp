@@ -1,0 +1,134 @@
+#include "qwm/world_model_training.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <numeric>
+#include <random>
+
+namespace qwm {
+namespace {
+
+// Rows of the listed demos.
+torch::Tensor episode_rows(const DemoData& demos, const std::vector<int64_t>& episodes) {
+  std::vector<int64_t> rows;
+  for (auto e : episodes)
+    for (int64_t t = 0; t < demos.episode_lengths[e]; ++t) rows.push_back(demos.episode_starts[e] + t);
+  return torch::tensor(rows, torch::kLong);
+}
+
+// Start rows t of every window [t, t + h) that stays inside one demo.
+torch::Tensor window_starts(const DemoData& demos, const std::vector<int64_t>& episodes, int64_t h) {
+  std::vector<int64_t> rows;
+  for (auto e : episodes)
+    for (int64_t t = 0; t + h <= demos.episode_lengths[e]; ++t) rows.push_back(demos.episode_starts[e] + t);
+  return torch::tensor(rows, torch::kLong);
+}
+
+}  // namespace
+
+std::vector<HorizonError> open_loop_errors(models::DynamicsModel& model, const DemoData& demos,
+                                           const std::vector<int64_t>& episodes,
+                                           const std::vector<int64_t>& horizons) {
+  c10::InferenceMode guard;
+  const auto& all = demos.transitions;
+  const auto device = model->s_mean().device();
+  const auto scale = model->s_std().to(torch::kCPU).clamp_min(1e-6);
+  std::vector<HorizonError> out;
+  for (auto h : horizons) {
+    HorizonError e;
+    e.horizon = h;
+    const auto starts = window_starts(demos, episodes, h);
+    e.train_windows = starts.numel();
+    if (starts.numel() == 0) {
+      out.push_back(e);
+      continue;
+    }
+    auto s = all.obs.index_select(0, starts).to(device);
+    for (int64_t j = 0; j < h; ++j) s = model->predict(s, all.actions.index_select(0, starts + j).to(device));
+    const auto truth = all.next_obs.index_select(0, starts + (h - 1));
+    const auto start_obs = all.obs.index_select(0, starts);
+    e.train_mse = ((s.to(torch::kCPU) - truth) / scale).pow(2).mean().item<double>();
+    e.train_copy_mse = ((start_obs - truth) / scale).pow(2).mean().item<double>();
+    out.push_back(e);
+  }
+  return out;
+}
+
+models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelTrainingOptions& options,
+                                        WorldModelReport& report, const WorldModelProgress& progress) {
+  const int64_t n_demos = static_cast<int64_t>(demos.episode_starts.size());
+  if (n_demos == 0) throw std::runtime_error("train-wm: the data holds no demos");
+  std::vector<int64_t> order(n_demos);
+  std::iota(order.begin(), order.end(), 0);
+  std::mt19937_64 rng(options.seed);
+  std::shuffle(order.begin(), order.end(), rng);
+  int64_t n_validation = static_cast<int64_t>(std::llround(options.validation_fraction * n_demos));
+  if (options.validation_fraction > 0 && n_demos >= 2) n_validation = std::max<int64_t>(n_validation, 1);
+  n_validation = std::min(n_validation, n_demos - 1);
+  std::vector<int64_t> validation(order.begin(), order.begin() + n_validation);
+  std::vector<int64_t> training(order.begin() + n_validation, order.end());
+  std::sort(validation.begin(), validation.end());
+  std::sort(training.begin(), training.end());
+
+  const auto& all = demos.transitions;
+  const auto train_rows = episode_rows(demos, training);
+  const auto s = all.obs.index_select(0, train_rows);
+  const auto a = all.actions.index_select(0, train_rows);
+  const auto s_next = all.next_obs.index_select(0, train_rows);
+  report.train_demos = static_cast<int64_t>(training.size());
+  report.validation_demos = n_validation;
+  report.train_transitions = train_rows.numel();
+  report.validation_transitions = all.obs.size(0) - train_rows.numel();
+
+  torch::manual_seed(options.seed);
+  auto model_options = options.model;
+  model_options.state_dim = demos.state_dim();
+  model_options.action_dim = demos.action_dim();
+  model_options.validate();
+  models::DynamicsModel model(model_options);
+  model->set_normalization_from_transitions(s, a, s_next);
+  torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(options.lr));
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(options.seed + 1);
+
+  auto errors_now = [&] {
+    model->eval();
+    auto train_errors = open_loop_errors(model, demos, training, options.horizons);
+    const auto validation_errors = open_loop_errors(model, demos, validation, options.horizons);
+    for (size_t i = 0; i < train_errors.size(); ++i) {
+      train_errors[i].validation_mse = validation_errors[i].train_mse;
+      train_errors[i].validation_copy_mse = validation_errors[i].train_copy_mse;
+      train_errors[i].validation_windows = validation_errors[i].train_windows;
+    }
+    model->train();
+    return train_errors;
+  };
+
+  torch::Tensor loss_sum = torch::zeros({});
+  int64_t loss_count = 0;
+  for (int64_t step = 1; step <= options.steps; ++step) {
+    const auto index = torch::randint(train_rows.numel(), {options.batch}, generator,
+                                      torch::TensorOptions().dtype(torch::kLong));
+    const auto loss = model->loss(s.index_select(0, index), a.index_select(0, index), s_next.index_select(0, index));
+    optimizer.zero_grad();
+    loss.backward();
+    optimizer.step();
+    loss_sum += loss.detach();
+    ++loss_count;
+    if (step % options.eval_every == 0 || step == options.steps) {
+      report.final_loss = loss_sum.item<double>() / loss_count;
+      if (!std::isfinite(report.final_loss))
+        throw std::runtime_error(fmt::format("train-wm: the loss became {} at step {}: lower lr", report.final_loss, step));
+      loss_sum.zero_();
+      loss_count = 0;
+      report.errors = errors_now();
+      if (progress) progress(step, report.final_loss, report.errors);
+    }
+  }
+  model->eval();
+  return model;
+}
+
+}  // namespace qwm

@@ -1,0 +1,55 @@
+#pragma once
+// World-model pretraining (`qwm train-wm`, design/ALGORITHMS.md "World models"): a DynamicsModel
+// fit to demonstration transitions with MSE (or Gaussian NLL), Adam, batch 256, on a split that
+// holds out whole demos; reports 1-step and open-loop multi-step errors on both splits.
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "models/dynamics_model.h"
+#include "qwm/replay.h"
+
+namespace qwm {
+
+struct WorldModelTrainingOptions {
+  models::DynamicsModelOptions model;   // state_dim / action_dim are taken from the data
+  int64_t steps = 100'000;
+  int64_t batch = 256;
+  double lr = 3e-4;
+  double validation_fraction = 0.1;     // of the demos (at least one demo when there are two)
+  int64_t eval_every = 5000;
+  std::vector<int64_t> horizons{1, 2, 4};
+  uint64_t seed = 0;
+};
+
+// Open-loop error at horizon h: from s_t, apply a_t .. a_{t+h-1} through the model's mean
+// prediction and compare with the recorded s_{t+h}; mean squared error per dimension in units of
+// the dataset's state std (scale free). copy_mse is the same for the "nothing moves" guess s_t.
+struct HorizonError {
+  int64_t horizon = 1;
+  double train_mse = 0, validation_mse = 0;
+  double train_copy_mse = 0, validation_copy_mse = 0;
+  int64_t train_windows = 0, validation_windows = 0;
+};
+
+struct WorldModelReport {
+  int64_t train_demos = 0, validation_demos = 0;
+  int64_t train_transitions = 0, validation_transitions = 0;
+  double final_loss = 0;
+  std::vector<HorizonError> errors;
+};
+
+using WorldModelProgress = std::function<void(int64_t step, double loss, const std::vector<HorizonError>& errors)>;
+
+// Trains a fresh model (normalisation from the training split). `progress` (may be empty) is called
+// every eval_every steps and at the end.
+models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelTrainingOptions& options,
+                                        WorldModelReport& report, const WorldModelProgress& progress = {});
+
+// The errors of `model` over the demos listed in `episodes` (indices into demos.episode_starts).
+// Returns one entry per horizon with the train fields filled (the caller names the split).
+std::vector<HorizonError> open_loop_errors(models::DynamicsModel& model, const DemoData& demos,
+                                           const std::vector<int64_t>& episodes,
+                                           const std::vector<int64_t>& horizons);
+
+}  // namespace qwm
