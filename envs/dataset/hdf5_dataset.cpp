@@ -208,6 +208,7 @@ std::vector<std::string> read_string_dataset(const H5::DataSet& ds, const std::s
   H5::StrType stored = ds.getStrType();
   if (stored.isVariableStr()) {
     H5::StrType memory(H5::PredType::C_S1, H5T_VARIABLE);
+    memory.setCset(stored.getCset());  // h5py writes UTF-8; HDF5 won't convert between charsets
     std::vector<char*> buffer(count, nullptr);
     ds.read(buffer.data(), memory, space, space);
     for (char* s : buffer) out.emplace_back(s ? s : "");
@@ -217,6 +218,7 @@ std::vector<std::string> read_string_dataset(const H5::DataSet& ds, const std::s
     const size_t width = stored.getSize();
     H5::StrType memory(H5::PredType::C_S1, width);
     memory.setStrpad(H5T_STR_NULLPAD);
+    memory.setCset(stored.getCset());
     std::vector<char> buffer(count * width, '\0');
     ds.read(buffer.data(), memory, space, space);
     for (size_t i = 0; i < count; ++i) {

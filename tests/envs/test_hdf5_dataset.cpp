@@ -4,6 +4,7 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <unistd.h>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -12,7 +13,13 @@
 namespace qwm::envs::dataset {
 namespace {
 
-std::string temp_path(const std::string& name) { return testing::TempDir() + name; }
+// Unique per process: several build trees may run this suite at the same time.
+std::string temp_path(const std::string& name) {
+  const std::string path = testing::TempDir() + "qwm_" + std::to_string(::getpid()) + "_" + name;
+  std::remove(path.c_str());
+  std::remove((path + ".partial").c_str());
+  return path;
+}
 
 bool file_exists(const std::string& path) { return std::ifstream(path).good(); }
 
