@@ -1,6 +1,7 @@
 // Offscreen rendering of a tiny scene whose picture is known by hand: a red box in front of a
 // fixed camera on a grey background, a blue box above it.
 #include <gtest/gtest.h>
+#include <unistd.h>
 #include <mujoco/mujoco.h>
 
 #include <cstdio>
@@ -35,7 +36,7 @@ struct DataDeleter {
 };
 
 std::unique_ptr<mjModel, ModelDeleter> load_scene() {
-  const std::string path = testing::TempDir() + "render_scene.xml";
+  const std::string path = testing::TempDir() + std::to_string(::getpid()) + "_render_scene.xml";
   std::ofstream(path) << kSceneXml;
   char error[1000] = "";
   mjModel* model = mj_loadXML(path.c_str(), nullptr, error, sizeof(error));

@@ -1,5 +1,6 @@
 // MP4 and PNG writing: round trips through OpenCV's own readers.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <opencv2/videoio.hpp>
@@ -26,7 +27,7 @@ Image solid(int height, int width, uint8_t r, uint8_t g, uint8_t b) {
 TEST(RenderVideo, PngRoundTripKeepsRgbOrder) {
   Image image = solid(8, 12, 200, 10, 30);
   image.pixels[0] = 0;  // top-left pixel differs: orientation survives too
-  const std::string path = testing::TempDir() + "render_roundtrip.png";
+  const std::string path = testing::TempDir() + std::to_string(::getpid()) + "_render_roundtrip.png";
   write_png(path, image);
   const Image back = read_image(path);
   EXPECT_EQ(back.height, 8);
@@ -35,7 +36,7 @@ TEST(RenderVideo, PngRoundTripKeepsRgbOrder) {
 }
 
 TEST(RenderVideo, Mp4HasTheFramesWrittenInRgbOrder) {
-  const std::string path = testing::TempDir() + "render_video.mp4";
+  const std::string path = testing::TempDir() + std::to_string(::getpid()) + "_render_video.mp4";
   std::remove(path.c_str());
   {
     VideoWriter video(path, 64, 48, 20.0);
@@ -68,13 +69,13 @@ TEST(RenderVideo, UnwritablePathIsAClearError) {
 }
 
 TEST(RenderVideo, WrongFrameSizeOrMalformedImageIsAnError) {
-  const std::string path = testing::TempDir() + "render_wrong.mp4";
+  const std::string path = testing::TempDir() + std::to_string(::getpid()) + "_render_wrong.mp4";
   VideoWriter video(path, 32, 32);
   EXPECT_THROW(video.write(solid(16, 32, 0, 0, 0)), std::invalid_argument);
   Image broken = solid(32, 32, 0, 0, 0);
   broken.pixels.pop_back();
   EXPECT_THROW(video.write(broken), std::invalid_argument);
-  EXPECT_THROW(read_image(testing::TempDir() + "no-such-image.png"), std::runtime_error);
+  EXPECT_THROW(read_image(testing::TempDir() + std::to_string(::getpid()) + "_no-such-image.png"), std::runtime_error);
 }
 
 }  // namespace
