@@ -154,10 +154,40 @@ double sgemm_gflops(double min_seconds) {
   return 2.0 * m * k * n / seconds / 1e9;
 }
 
+// Where the critic's time goes at the paper's B = 1 layer size (512 rows): the whole ensemble
+// against its matrix multiplies and its LayerNorm on [E, B, W] and on the same data as 2-D.
+nlohmann::json critic_diagnostics(Networks& nets, double min_seconds) {
+  c10::InferenceMode guard;
+  const int64_t rows = 512, members = 10, width = 256;
+  const auto s = torch::randn({rows, kStateDim}), a = torch::randn({rows, kActionDim});
+  const auto h = torch::randn({members, rows, width}), w = torch::randn({members, width, width});
+  const auto b = torch::randn({members, 1, width});
+  const auto flat = h.view({members * rows, width});
+  nlohmann::json out{
+      {"rows", rows},
+      {"critic_mean_s", time_per_call([&] { nets.critic->mean(s, a); }, 3, min_seconds)},
+      {"baddbmm_256_s", time_per_call([&] { torch::baddbmm(b, h, w); }, 3, min_seconds)},
+      {"layer_norm_3d_s", time_per_call([&] { torch::layer_norm(h, {width}); }, 3, min_seconds)},
+      {"layer_norm_2d_s", time_per_call([&] { torch::layer_norm(flat, {width}); }, 3, min_seconds)}};
+  return out;
+}
+
 void run_benchmark(bool json_output, int reference_decisions, double min_seconds, uint64_t seed,
-                   bool quick) {
+                   bool quick, bool diagnostics_only) {
   torch::manual_seed(seed);
   Networks nets;
+  if (diagnostics_only) {
+    const auto d = critic_diagnostics(nets, min_seconds);
+    if (json_output) {
+      std::cout << d.dump(2) << "\n";
+    } else {
+      fmt::print("512 rows: CriticEnsemble::mean {:.4f} s; one [10,512,256]x[10,256,256] baddbmm "
+                 "{:.4f} s; layer_norm [10,512,256] {:.4f} s, same data as [5120,256] {:.4f} s\n",
+                 d["critic_mean_s"].get<double>(), d["baddbmm_256_s"].get<double>(),
+                 d["layer_norm_3d_s"].get<double>(), d["layer_norm_2d_s"].get<double>());
+    }
+    return;
+  }
   Counter counter;
   EnsembleCritic critic(nets.critic);
   GaussianActorSampler gaussian(nets.actor);
@@ -296,11 +326,14 @@ const cli::Command bench_search(
     [](CLI::App& cmd) {
       auto json = std::make_shared<bool>(false);
       auto quick = std::make_shared<bool>(false);
+      auto diagnostics = std::make_shared<bool>(false);
       auto reference_decisions = std::make_shared<int>(1);
       auto min_seconds = std::make_shared<double>(1.0);
       auto seed = std::make_shared<uint64_t>(0);
       cmd.add_flag("--json", *json, "print one JSON object instead of the table");
       cmd.add_flag("--quick", *quick, "only the paper-setting cases");
+      cmd.add_flag("--critic-diagnostics", *diagnostics,
+                   "only time the critic ensemble against its matmuls and LayerNorm (512 rows)");
       cmd.add_option("--reference-decisions", *reference_decisions,
                      "decisions the reference is timed over (it is slow)")
           ->check(CLI::Range(1, 1000));
@@ -308,7 +341,7 @@ const cli::Command bench_search(
           ->check(CLI::Range(0.0, 600.0));
       cmd.add_option("--seed", *seed, "seed of the random weights, states and search");
       cmd.callback([=] {
-        run_benchmark(*json, *reference_decisions, *min_seconds, *seed, *quick);
+        run_benchmark(*json, *reference_decisions, *min_seconds, *seed, *quick, *diagnostics);
       });
     });
 
