@@ -1,0 +1,321 @@
+// qwm bench update: one critic-ensemble TD update (EXPO/RLPD sizes) with the stacked ensemble
+// (one baddbmm per layer) against the same math done by E separate MLP modules in a loop, plus
+// one large sgemm as the machine's matmul ceiling (docs/performance.md, "Critic update").
+#ifdef QWM_BUILD_BENCH
+#include <ATen/CPUGeneratorImpl.h>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include <malloc.h>
+
+#include <algorithm>
+#include <chrono>
+#include <functional>
+#include <iostream>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "models/critic_ensemble.h"
+#include "models/gaussian_actor.h"
+#include "models/mlp.h"
+#include "models/module_utils.h"
+#include "qwm/runtime.h"
+#include "tools/command_registry.h"
+
+namespace qwm::models {
+namespace {
+
+struct BenchOptions {
+  bool json = false;
+  int iters = 20;          // timed updates per round and variant
+  int rounds = 2;          // rounds x iters updates per variant, each timed on its own
+  int64_t state_dim = 19;  // lift; 19..44 across the Robomimic tasks
+  int64_t action_dim = 7;
+  int64_t batch = 256;
+  int64_t ensemble = 10;
+  int64_t hidden = 256;
+  int64_t layers = 3;
+  int64_t sgemm_size = 2048;
+  uint64_t seed = 0;
+  bool keep_freed_memory = false;
+};
+
+constexpr double kGamma = 0.99;
+constexpr double kTau = 0.005;
+constexpr double kLearningRate = 3e-4;
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// One batch of transitions; several are cycled so no update sees the same tensors twice in a row.
+struct Batch {
+  torch::Tensor s, a, r, s_next, done;
+};
+
+std::vector<Batch> make_batches(const BenchOptions& o, int count) {
+  std::vector<Batch> batches;
+  for (int i = 0; i < count; ++i)
+    batches.push_back({torch::randn({o.batch, o.state_dim}),
+                       torch::rand({o.batch, o.action_dim}) * 2 - 1, torch::rand({o.batch}),
+                       torch::randn({o.batch, o.state_dim}),
+                       (torch::rand({o.batch}) < 0.05).to(torch::kFloat)});
+  return batches;
+}
+
+// 2 * in * out summed over the layers of one member: forward FLOPs per input row.
+double member_flops_per_row(int64_t in, int64_t hidden, int64_t layers, int64_t out) {
+  double flops = 0.0;
+  int64_t width = in;
+  for (int64_t l = 0; l < layers; ++l) {
+    flops += 2.0 * width * hidden;
+    width = hidden;
+  }
+  return flops + 2.0 * width * out;
+}
+
+// The stacked update: target from the actor's a' and the min of 2 random target members, MSE over
+// all E members, backward, Adam, Polyak.
+struct StackedUpdate {
+  CriticEnsemble online{nullptr}, target{nullptr};
+  std::unique_ptr<torch::optim::Adam> optimizer;
+
+  StackedUpdate(const BenchOptions& o) {
+    CriticEnsembleOptions c;
+    c.state_dim = o.state_dim;
+    c.action_dim = o.action_dim;
+    c.ensemble_size = o.ensemble;
+    c.hidden_sizes.assign(o.layers, o.hidden);
+    online = CriticEnsemble(c);
+    target = online->clone_target();
+    optimizer = std::make_unique<torch::optim::Adam>(online->parameters(),
+                                                     torch::optim::AdamOptions(kLearningRate));
+  }
+
+  void step(const Batch& b, GaussianActor& actor, at::Generator& generator) {
+    torch::Tensor y;
+    {
+      torch::NoGradGuard no_grad;
+      const torch::Tensor a_next = actor->sample(b.s_next, 1, generator).actions.squeeze(1);
+      const torch::Tensor q_next = target->min_of_random_subset(b.s_next, a_next, 2, generator);
+      y = b.r + kGamma * (1 - b.done) * q_next;
+    }
+    const torch::Tensor loss = (online->forward(b.s, b.a) - y.unsqueeze(0)).square().mean();
+    optimizer->zero_grad();
+    loss.backward();
+    optimizer->step();
+    polyak_update(*target, *online, kTau);
+  }
+};
+
+// The same math with E separate MLP modules (and E target copies) in a loop.
+struct LoopUpdate {
+  std::vector<MLP> online, target;
+  std::unique_ptr<torch::optim::Adam> optimizer;
+
+  LoopUpdate(const BenchOptions& o) {
+    MLPOptions m;
+    m.input_dim = o.state_dim + o.action_dim;
+    m.hidden_sizes.assign(o.layers, o.hidden);
+    m.output_dim = 1;
+    m.layer_norm = true;
+    std::vector<torch::Tensor> params;
+    for (int64_t e = 0; e < o.ensemble; ++e) {
+      online.emplace_back(m);
+      target.push_back(deep_copy(online.back()));
+      set_requires_grad(*target.back(), false);
+      for (const auto& p : online.back()->parameters()) params.push_back(p);
+    }
+    optimizer = std::make_unique<torch::optim::Adam>(params, torch::optim::AdamOptions(kLearningRate));
+  }
+
+  void step(const Batch& b, GaussianActor& actor, at::Generator& generator) {
+    const int64_t members = static_cast<int64_t>(online.size());
+    torch::Tensor y;
+    {
+      torch::NoGradGuard no_grad;
+      const torch::Tensor a_next = actor->sample(b.s_next, 1, generator).actions.squeeze(1);
+      const torch::Tensor next_input = torch::cat({b.s_next, a_next}, -1);
+      const torch::Tensor chosen = random_subset(members, 2, torch::kCPU, generator);
+      const int64_t first = chosen[0].item<int64_t>(), second = chosen[1].item<int64_t>();
+      const torch::Tensor q_next = torch::min(target[first]->forward(next_input),
+                                              target[second]->forward(next_input)).squeeze(-1);
+      y = b.r + kGamma * (1 - b.done) * q_next;
+    }
+    const torch::Tensor input = torch::cat({b.s, b.a}, -1);
+    std::vector<torch::Tensor> q;
+    for (auto& critic : online) q.push_back(critic->forward(input).squeeze(-1));
+    const torch::Tensor loss = (torch::stack(q) - y.unsqueeze(0)).square().mean();
+    optimizer->zero_grad();
+    loss.backward();
+    optimizer->step();
+    for (int64_t e = 0; e < members; ++e) polyak_update(*target[e], *online[e], kTau);
+  }
+};
+
+// Seconds of every single update, the two variants interleaved update by update so that load
+// from other processes on a shared machine hits both alike.
+struct Timings {
+  std::vector<double> stacked, loop;
+};
+
+Timings time_interleaved(const std::function<void(int)>& stacked, const std::function<void(int)>& loop,
+                         int updates) {
+  for (int i = 0; i < 3; ++i) {   // warm-up: allocator, BLAS buffers, Adam state
+    stacked(i);
+    loop(i);
+  }
+  Timings t;
+  for (int i = 0; i < updates; ++i) {
+    auto start = std::chrono::steady_clock::now();
+    stacked(i);
+    t.stacked.push_back(seconds_since(start));
+    start = std::chrono::steady_clock::now();
+    loop(i);
+    t.loop.push_back(seconds_since(start));
+  }
+  return t;
+}
+
+double median(std::vector<double> values) {
+  std::sort(values.begin(), values.end());
+  const size_t n = values.size();
+  return n % 2 ? values[n / 2] : 0.5 * (values[n / 2 - 1] + values[n / 2]);
+}
+
+double minimum(const std::vector<double>& values) {
+  return *std::min_element(values.begin(), values.end());
+}
+
+double sgemm_gflops(int64_t n, int rounds) {
+  const torch::Tensor a = torch::randn({n, n}), b = torch::randn({n, n});
+  torch::Tensor c = torch::empty({n, n});
+  torch::mm_out(c, a, b);   // warm-up (BLAS initialisation, page faults)
+  double best_seconds = 1e30;
+  for (int round = 0; round < std::max(rounds, 2); ++round) {
+    const auto start = std::chrono::steady_clock::now();
+    torch::mm_out(c, a, b);
+    best_seconds = std::min(best_seconds, seconds_since(start));
+  }
+  return 2.0 * n * n * n / best_seconds / 1e9;
+}
+
+void run_benchmark(const BenchOptions& o) {
+  if (o.iters < 1 || o.rounds < 1 || o.batch < 1 || o.state_dim < 1 || o.action_dim < 1 ||
+      o.hidden < 1 || o.layers < 1 || o.sgemm_size < 1)
+    throw std::invalid_argument("bench update: every size and count must be >= 1");
+  if (o.ensemble < 2)
+    throw std::invalid_argument("bench update: --ensemble must be >= 2 (the target takes the min of 2)");
+  if (o.keep_freed_memory) {
+    // glibc otherwise serves these multi-MB activations with mmap / trims them back to the kernel
+    // after each free, so every new tensor page-faults its memory in again (measured 2-4x slower).
+    mallopt(M_MMAP_THRESHOLD, 1 << 30);
+    mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  }
+  torch::manual_seed(o.seed);
+  at::Generator generator = at::detail::createCPUGenerator(o.seed + 1);
+  GaussianActorOptions actor_options;
+  actor_options.state_dim = o.state_dim;
+  actor_options.action_dim = o.action_dim;
+  GaussianActor actor(actor_options);
+  const std::vector<Batch> batches = make_batches(o, 8);
+
+  StackedUpdate stacked(o);
+  LoopUpdate loop(o);
+  const auto stacked_step = [&](int i) { stacked.step(batches[i % batches.size()], actor, generator); };
+  const auto loop_step = [&](int i) { loop.step(batches[i % batches.size()], actor, generator); };
+  const Timings timings = time_interleaved(stacked_step, loop_step, o.iters * o.rounds);
+  // Rates from the median update (robust to a shared machine); best = the fastest single update.
+  const double stacked_rate = 1.0 / median(timings.stacked);
+  const double loop_rate = 1.0 / median(timings.loop);
+  const double stacked_best = 1.0 / minimum(timings.stacked);
+  const double loop_best = 1.0 / minimum(timings.loop);
+  const double sgemm = sgemm_gflops(o.sgemm_size, o.rounds + 1);
+
+  // Analytic FLOPs per update: online forward over E members, backward ~2x forward, target forward
+  // over the 2 drawn members, the actor's forward for a'. Norms, activations and Adam not counted.
+  const double critic_row = member_flops_per_row(o.state_dim + o.action_dim, o.hidden, o.layers, 1);
+  const double actor_row = member_flops_per_row(o.state_dim, 256, 2, 2 * o.action_dim);
+  const double flops_per_update =
+      o.batch * (3.0 * o.ensemble * critic_row + 2.0 * critic_row + actor_row);
+  const double gflops = flops_per_update * stacked_rate / 1e9;
+  const double speedup = stacked_rate / loop_rate;
+
+  const nlohmann::json report{{"benchmark", "update"},
+                              {"stacked_updates_per_s", stacked_rate},
+                              {"loop_updates_per_s", loop_rate},
+                              {"stacked_best_updates_per_s", stacked_best},
+                              {"loop_best_updates_per_s", loop_best},
+                              {"best_speedup", stacked_best / loop_best},
+                              {"best_gflops", flops_per_update * stacked_best / 1e9},
+                              {"speedup", speedup},
+                              {"gflops", gflops},
+                              {"sgemm_gflops", sgemm},
+                              {"gflops_fraction_of_sgemm", gflops / sgemm},
+                              {"flops_per_update", flops_per_update},
+                              {"blas", loaded_blas_library()},
+                              {"threads", thread_count()},
+                              {"ensemble", o.ensemble},
+                              {"hidden", std::vector<int64_t>(o.layers, o.hidden)},
+                              {"batch", o.batch},
+                              {"state_dim", o.state_dim},
+                              {"action_dim", o.action_dim},
+                              {"iters", o.iters},
+                              {"rounds", o.rounds},
+                              {"sgemm_size", o.sgemm_size},
+                              {"keep_freed_memory", o.keep_freed_memory}};
+  if (o.json) {
+    std::cout << report.dump() << std::endl;
+    return;
+  }
+  std::cout << fmt::format(
+      "critic-ensemble TD update: E={} hidden={}x{} batch={} state={} action={} ({} updates per "
+      "variant, interleaved; median update, best in brackets)\n",
+      o.ensemble, o.layers, o.hidden, o.batch, o.state_dim, o.action_dim, o.iters * o.rounds);
+  std::cout << fmt::format("  stacked ensemble (baddbmm) : {:8.1f} updates/s  ({:.1f})\n",
+                           stacked_rate, stacked_best);
+  std::cout << fmt::format("  loop over {} MLP modules   : {:8.1f} updates/s  ({:.1f})\n", o.ensemble,
+                           loop_rate, loop_best);
+  std::cout << fmt::format("  speedup                    : {:8.2f}x  ({:.2f}x)\n", speedup,
+                           stacked_best / loop_best);
+  std::cout << fmt::format("  stacked update GFLOP/s     : {:8.1f}  ({:.2f} GFLOP per update)\n",
+                           gflops, flops_per_update / 1e9);
+  std::cout << fmt::format("  sgemm {}^3 GFLOP/s       : {:8.1f}\n", o.sgemm_size, sgemm);
+  std::cout << fmt::format("  update / sgemm             : {:8.2f}\n", gflops / sgemm);
+  std::cout << fmt::format("  BLAS: {}\n  threads: {}\n  keep freed memory: {}\n",
+                           loaded_blas_library(), thread_count(), o.keep_freed_memory ? "yes" : "no");
+}
+
+const qwm::cli::Command bench_update_command(
+    "bench update", "time one critic-ensemble TD update: stacked ensemble vs a loop of MLPs",
+    [](CLI::App& cmd) {
+      auto options = std::make_shared<BenchOptions>();
+      cmd.add_flag("--json", options->json, "print one JSON object instead of the table");
+      cmd.add_option("--iters", options->iters, "timed updates per variant and round")
+          ->check(CLI::Range(1, 100000));
+      cmd.add_option("--rounds", options->rounds, "rounds (total updates per variant = iters x rounds)")
+          ->check(CLI::Range(1, 1000));
+      cmd.add_option("--state-dim", options->state_dim, "state dimension (19 = lift)")
+          ->check(CLI::Range(1, 100000));
+      cmd.add_option("--action-dim", options->action_dim, "action dimension")
+          ->check(CLI::Range(1, 100000));
+      cmd.add_option("--batch", options->batch, "batch size")->check(CLI::Range(1, 1000000));
+      cmd.add_option("--ensemble", options->ensemble, "critics in the ensemble")
+          ->check(CLI::Range(2, 1000));
+      cmd.add_option("--hidden", options->hidden, "hidden width")->check(CLI::Range(1, 100000));
+      cmd.add_option("--layers", options->layers, "hidden layers")->check(CLI::Range(1, 100));
+      cmd.add_option("--sgemm-size", options->sgemm_size, "n of the n x n x n sgemm reference")
+          ->check(CLI::Range(1, 16384));
+      cmd.add_option("--seed", options->seed, "seed of the weights and batches");
+      cmd.add_flag("--keep-freed-memory", options->keep_freed_memory,
+                   "mallopt: keep freed memory in the heap instead of returning it to the kernel "
+                   "(avoids page faults on every large tensor; see docs/performance.md)");
+      cmd.callback([options] { run_benchmark(*options); });
+    });
+
+}  // namespace
+}  // namespace qwm::models
+#endif  // QWM_BUILD_BENCH
