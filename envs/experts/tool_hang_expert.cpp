@@ -104,7 +104,8 @@ class ToolHangExpert final : public WaypointExpert {
         Waypoint w;
         w.gripper = 1;
         w.target = compose(target, relative(frame, gripper.site));
-        w.speed_cap = phase == Phase::carry ? 1.0 : 0.4;
+        w.speed_cap = phase == Phase::carry ? 0.6 : 0.4;
+        w.rotation_cap = 0.15;  // turn the 18 cm frame slowly: a fast swing pulls it out of the fingers
         w.allow_noise = phase == Phase::carry;
         w.allow_pause = phase != Phase::insert;
         const double xy_error = std::hypot(tip[0] - mount[0], tip[1] - mount[1]);

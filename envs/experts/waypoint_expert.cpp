@@ -233,7 +233,7 @@ std::vector<double> WaypointExpert::to_action(const Waypoint& waypoint, const Gr
     action[3 + i] = rotation[i] / kRotationScale;
   }
   cap_components(action.data(), std::min(1.0, skill_.speed * waypoint.speed_cap));
-  cap_components(action.data() + 3, std::min(1.0, skill_.rotation_speed));
+  cap_components(action.data() + 3, std::min(1.0, skill_.rotation_speed * waypoint.rotation_cap));
   if (skill_.action_noise > 0) {
     std::normal_distribution<double> normal(0.0, 1.0);
     const double rho = skill_.noise_correlation;

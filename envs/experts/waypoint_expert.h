@@ -31,6 +31,7 @@ struct Waypoint {
   double pos_tolerance = 0.01;  // m, for reached()
   double rot_tolerance = 0.1;   // rad, for reached()
   double speed_cap = 1.0;       // extra translation cap (fraction of the skill's) for careful moves
+  double rotation_cap = 1.0;    // extra rotation cap, e.g. to turn a long object without flinging it
   bool allow_pause = true;      // hesitations allowed here (never while closing or inserting)
   bool allow_noise = true;
 };
