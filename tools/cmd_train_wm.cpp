@@ -1,0 +1,85 @@
+// `qwm train-wm`: pretrain the state-based world model on demonstrations, report its 1-step and
+// open-loop errors on a held-out split, save it with its normalisation.
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "models/checkpoint.h"
+#include "qwm/replay.h"
+#include "qwm/run_config.h"
+#include "qwm/world_model_training.h"
+#include "tools/command_registry.h"
+
+namespace {
+
+struct TrainWmArgs {
+  std::string data, out;
+  int64_t steps = -1;
+  std::vector<std::string> files, overrides;
+};
+
+void print_errors(int64_t step, double loss, const std::vector<qwm::HorizonError>& errors) {
+  std::string line = fmt::format("step {:>7} loss {:.5f}", step, loss);
+  for (const auto& e : errors)
+    line += fmt::format(" | h{} train {:.4f} val {:.4f} (copy {:.4f})", e.horizon, e.train_mse, e.validation_mse,
+                        e.validation_copy_mse);
+  fmt::print("{}\n", line);
+  std::fflush(stdout);
+}
+
+qwm::cli::Command train_wm_command("train-wm",
+    "pretrain the world model: qwm train-wm --data F.hdf5 --out DIR [--steps N] [--config F] [key=value]",
+    [](CLI::App& cmd) {
+      auto args = std::make_shared<TrainWmArgs>();
+      cmd.add_option("--data", args->data, "Robomimic HDF5 demonstrations")->required();
+      cmd.add_option("--out", args->out, "output folder (world_model.pt, report.json)")->required();
+      cmd.add_option("--steps", args->steps, "gradient steps (default world_model.steps)")->check(CLI::Range(int64_t{1}, int64_t{100000000}));
+      cmd.add_option("--config", args->files, "YAML config file, repeatable (world_model.*, replay.obs_keys, replay.filter_key, seed)")->allow_extra_args(false);
+      cmd.add_option("overrides", args->overrides, "key=value overrides");
+      cmd.callback([args] {
+        auto config = qwm::load_run_config(args->files, args->overrides);
+        const auto demos = qwm::load_robomimic_demos(args->data, config.replay.filter_key, config.replay.obs_keys);
+        qwm::WorldModelTrainingOptions options;
+        options.model = config.world_model.model;
+        options.steps = args->steps > 0 ? args->steps : config.world_model.steps;
+        options.batch = config.world_model.batch;
+        options.lr = config.world_model.lr;
+        options.validation_fraction = config.world_model.validation_fraction;
+        options.eval_every = config.world_model.eval_every;
+        options.seed = static_cast<uint64_t>(config.seed);
+        fmt::print("{} demos, {} transitions, state {} action {}; {} steps; errors are MSE per dim in units of the "
+                   "state std, open loop over h steps (copy = predicting no motion)\n",
+                   demos.episode_starts.size(), demos.transitions.size(), demos.state_dim(), demos.action_dim(),
+                   options.steps);
+        qwm::WorldModelReport report;
+        auto model = qwm::train_world_model(demos, options, report, print_errors);
+        std::filesystem::create_directories(args->out);
+        const auto model_path = (std::filesystem::path(args->out) / "world_model.pt").string();
+        qwm::models::save_model(model, model_path);
+        nlohmann::json json;
+        json["data"] = args->data;
+        json["steps"] = options.steps;
+        json["train_demos"] = report.train_demos;
+        json["validation_demos"] = report.validation_demos;
+        json["train_transitions"] = report.train_transitions;
+        json["validation_transitions"] = report.validation_transitions;
+        json["final_loss"] = report.final_loss;
+        for (const auto& e : report.errors)
+          json["errors"].push_back({{"horizon", e.horizon},
+                                    {"train_mse", e.train_mse},
+                                    {"validation_mse", e.validation_mse},
+                                    {"train_copy_mse", e.train_copy_mse},
+                                    {"validation_copy_mse", e.validation_copy_mse},
+                                    {"validation_windows", e.validation_windows}});
+        std::ofstream(std::filesystem::path(args->out) / "report.json") << json.dump(2) << "\n";
+        fmt::print("saved {} (set world_model.path={} to search with it)\n", model_path, model_path);
+      });
+    });
+
+}  // namespace
