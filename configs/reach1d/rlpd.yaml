@@ -8,8 +8,9 @@ train:
   start_steps: 200
   utd: 2
   batch: 64
-  env_steps: 1500
-  eval_every: 1500
+  env_steps: 3000
+  eval_every: 3000
+  backup_entropy: false   # on: the soft-Q entropy bonus makes staying alive beat reaching the goal
   eval_episodes: 30
   checkpoint_every: 0
   log_every: 100
