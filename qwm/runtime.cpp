@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include <malloc.h>
+
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -28,6 +30,21 @@ void set_thread_count(int threads) {
 }
 
 int thread_count() { return torch::get_num_threads(); }
+
+namespace {
+bool keeping_freed_memory = false;
+}
+
+bool keep_freed_memory(bool keep) {
+  if (!keep) return true;
+  // 32 MiB is the largest mmap threshold glibc accepts on 64-bit; larger blocks still use mmap.
+  const bool accepted =
+      mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1;
+  keeping_freed_memory = accepted;
+  return accepted;
+}
+
+bool keeps_freed_memory() { return keeping_freed_memory; }
 
 std::string loaded_blas_library() {
   // Make sure BLAS is loaded (LibTorch may load it lazily), then read our own memory map.

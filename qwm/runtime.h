@@ -13,6 +13,13 @@ int default_thread_count();
 void set_thread_count(int threads);
 int thread_count();
 
+// glibc hands freed multi-MB blocks back to the kernel, so every new activation or gradient tensor
+// page-faults its memory in again (measured 2-5x slower critic updates, docs/performance.md).
+// keep_freed_memory(true) raises the mmap and trim thresholds so freed blocks are reused; main()
+// calls it at start-up unless `--default-malloc` is given. Returns whether glibc accepted it.
+bool keep_freed_memory(bool keep);
+bool keeps_freed_memory();
+
 // The resolved path of the BLAS shared library mapped into this process (e.g.
 // ".../openblas-openmp/libblas.so.3"), or "unknown".
 std::string loaded_blas_library();

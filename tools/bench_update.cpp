@@ -7,7 +7,6 @@
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
 
-#include <malloc.h>
 
 #include <algorithm>
 #include <chrono>
@@ -40,7 +39,6 @@ struct BenchOptions {
   int64_t layers = 3;
   int64_t sgemm_size = 2048;
   uint64_t seed = 0;
-  bool keep_freed_memory = false;
 };
 
 constexpr double kGamma = 0.99;
@@ -209,12 +207,6 @@ void run_benchmark(const BenchOptions& o) {
     throw std::invalid_argument("bench update: every size and count must be >= 1");
   if (o.ensemble < 2)
     throw std::invalid_argument("bench update: --ensemble must be >= 2 (the target takes the min of 2)");
-  if (o.keep_freed_memory) {
-    // glibc otherwise serves these multi-MB activations with mmap / trims them back to the kernel
-    // after each free, so every new tensor page-faults its memory in again (measured 2-4x slower).
-    mallopt(M_MMAP_THRESHOLD, 1 << 30);
-    mallopt(M_TRIM_THRESHOLD, 1 << 30);
-  }
   torch::manual_seed(o.seed);
   at::Generator generator = at::detail::createCPUGenerator(o.seed + 1);
   GaussianActorOptions actor_options;
@@ -266,7 +258,7 @@ void run_benchmark(const BenchOptions& o) {
                               {"iters", o.iters},
                               {"rounds", o.rounds},
                               {"sgemm_size", o.sgemm_size},
-                              {"keep_freed_memory", o.keep_freed_memory}};
+                              {"keep_freed_memory", keeps_freed_memory()}};
   if (o.json) {
     std::cout << report.dump() << std::endl;
     return;
@@ -286,7 +278,8 @@ void run_benchmark(const BenchOptions& o) {
   std::cout << fmt::format("  sgemm {}^3 GFLOP/s       : {:8.1f}\n", o.sgemm_size, sgemm);
   std::cout << fmt::format("  update / sgemm             : {:8.2f}\n", gflops / sgemm);
   std::cout << fmt::format("  BLAS: {}\n  threads: {}\n  keep freed memory: {}\n",
-                           loaded_blas_library(), thread_count(), o.keep_freed_memory ? "yes" : "no");
+                           loaded_blas_library(), thread_count(),
+                           keeps_freed_memory() ? "yes" : "no (--default-malloc)");
 }
 
 const qwm::cli::Command bench_update_command(
@@ -310,9 +303,6 @@ const qwm::cli::Command bench_update_command(
       cmd.add_option("--sgemm-size", options->sgemm_size, "n of the n x n x n sgemm reference")
           ->check(CLI::Range(1, 16384));
       cmd.add_option("--seed", options->seed, "seed of the weights and batches");
-      cmd.add_flag("--keep-freed-memory", options->keep_freed_memory,
-                   "mallopt: keep freed memory in the heap instead of returning it to the kernel "
-                   "(avoids page faults on every large tensor; see docs/performance.md)");
       cmd.callback([options] { run_benchmark(*options); });
     });
 

@@ -48,7 +48,14 @@ int main(int argc, char** argv) {
                  "LibTorch intra-op threads (default: $QWM_THREADS or 1; measured faster on "
                  "small matrices, see docs/performance.md)")
       ->check(CLI::Range(1, 256));
-  app.parse_complete_callback([&] { qwm::set_thread_count(threads); });
+  bool default_malloc = false;
+  app.add_flag("--default-malloc", default_malloc,
+               "leave glibc's allocator as it is (by default QWM keeps freed memory for reuse; "
+               "see docs/performance.md)");
+  app.parse_complete_callback([&] {
+    qwm::set_thread_count(threads);
+    qwm::keep_freed_memory(!default_malloc);
+  });
   qwm::cli::install_commands(app);
   try {
     check_command_words(app, argc, argv);
