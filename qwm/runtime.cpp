@@ -37,9 +37,11 @@ bool keeping_freed_memory = false;
 
 bool keep_freed_memory(bool keep) {
   if (!keep) return true;
-  // 32 MiB is the largest mmap threshold glibc accepts on 64-bit; larger blocks still use mmap.
+  // glibc caps M_MMAP_THRESHOLD at 32 MiB, and batched searches allocate larger tensors, so serve
+  // every block from the heap (M_MMAP_MAX = 0) and never trim it (a training process keeps its
+  // working set anyway).
   const bool accepted =
-      mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1;
+      mallopt(M_MMAP_MAX, 0) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1;
   keeping_freed_memory = accepted;
   return accepted;
 }
