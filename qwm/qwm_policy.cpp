@@ -1,5 +1,7 @@
 #include "qwm/qwm_policy.h"
 
+#include "search/adapters.h"
+
 #include <fmt/format.h>
 #include <torch/torch.h>
 
@@ -9,15 +11,6 @@
 #include "models/module_utils.h"
 
 namespace qwm {
-
-DynamicsWorldModel::DynamicsWorldModel(models::DynamicsModel model) : model_(std::move(model)) {}
-
-search::State DynamicsWorldModel::step(const search::State& states, const torch::Tensor& actions, int64_t k,
-                                       at::Generator& generator) {
-  return search::State(model_->sample(states[0], actions, k, generator));
-}
-
-bool DynamicsWorldModel::is_deterministic() const { return model_->is_deterministic(); }
 
 search::State IdentityWorldModel::step(const search::State& states, const torch::Tensor& actions, int64_t k,
                                        at::Generator& generator) {
@@ -70,7 +63,7 @@ std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, in
   std::shared_ptr<search::WorldModel> world_model;
   const bool needs_model = config.search.at != SearchAt::None && config.search.params.depth > 0;
   if (!config.world_model.path.empty()) {
-    world_model = std::make_shared<DynamicsWorldModel>(
+    world_model = std::make_shared<search::DynamicsWorldModel>(
         load_frozen_world_model(config.world_model.path, state_dim, action_dim, agent.device()));
   } else if (needs_model) {
     throw std::runtime_error(fmt::format(

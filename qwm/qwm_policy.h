@@ -17,19 +17,6 @@
 
 namespace qwm {
 
-// search::WorldModel over a frozen DynamicsModel (state-based tasks: one state tensor [B, S]).
-class DynamicsWorldModel : public search::WorldModel {
- public:
-  explicit DynamicsWorldModel(models::DynamicsModel model);
-  search::State step(const search::State& states, const torch::Tensor& actions, int64_t k,
-                     at::Generator& generator) override;
-  bool is_deterministic() const override;
-  models::DynamicsModel& model() { return model_; }
-
- private:
-  models::DynamicsModel model_;
-};
-
 // The identity "world model" (s' = s): only for depth 0 (best-of-N by Q), which never steps it.
 class IdentityWorldModel : public search::WorldModel {
  public:

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "envs/experts/expert.h"
 #include "envs/render/video_writer.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/reach_env.h"
@@ -36,15 +37,6 @@ std::vector<float> observation_vector(const envs::Observation& obs, const std::v
   for (const auto& key : keys)
     for (double v : obs.at(key)) out.push_back(static_cast<float>(v));
   return out;
-}
-
-std::pair<double, double> wilson_interval95(int successes, int trials) {
-  if (trials <= 0) return {0.0, 0.0};
-  const double z = 1.96, n = trials, p = successes / n;
-  const double denominator = 1 + z * z / n;
-  const double centre = (p + z * z / (2 * n)) / denominator;
-  const double half = z * std::sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator;
-  return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
 }
 
 namespace {
@@ -130,7 +122,9 @@ EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::ve
   generator.set_state(saved_state);
   result.episodes = options.episodes;
   result.success_rate = static_cast<double>(result.successes) / result.episodes;
-  std::tie(result.wilson_low, result.wilson_high) = wilson_interval95(result.successes, result.episodes);
+  if (result.episodes > 0)
+    std::tie(result.wilson_low, result.wilson_high) =
+        envs::wilson_interval(result.successes, result.episodes);
   result.mean_length = static_cast<double>(total_length) / result.episodes;
   return result;
 }

@@ -38,9 +38,6 @@ struct EvalResult {
   double success_rate = 0, wilson_low = 0, wilson_high = 0, mean_length = 0;
 };
 
-// 95 % Wilson score interval.
-std::pair<double, double> wilson_interval95(int successes, int trials);
-
 struct EvalOptions {
   int episodes = 50;
   int parallel = 10;             // envs stepped in lockstep, one batched act per step

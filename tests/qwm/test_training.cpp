@@ -7,6 +7,7 @@
 #include <fstream>
 #include <map>
 
+#include "envs/experts/expert.h"
 #include "models/checkpoint.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/reach_env.h"
@@ -209,10 +210,10 @@ TEST(Training, BrokenCheckpointsAndConfigsGiveClearErrors) {
 }
 
 TEST(Training, WilsonInterval) {
-  const auto [low, high] = wilson_interval95(40, 50);
+  const auto [low, high] = envs::wilson_interval(40, 50);
   EXPECT_NEAR(low, 0.670, 1e-3);   // by hand: centre 0.7786, half-width 0.1090
   EXPECT_NEAR(high, 0.888, 1e-3);
-  EXPECT_EQ(wilson_interval95(0, 10).first, 0.0);
+  EXPECT_EQ(envs::wilson_interval(0, 10).first, 0.0);
 }
 
 }  // namespace
