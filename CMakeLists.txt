@@ -38,7 +38,9 @@ target_compile_options(qwm_warnings INTERFACE -Wall -Wextra)
 
 # Every target uses torch through one shared precompiled header (built once, ~40 s).
 # Executables compile with -fPIC like the libraries so that they can reuse it.
-file(WRITE ${CMAKE_BINARY_DIR}/qwm_pch.cpp "// owner of the shared torch precompiled header\n")
+# file(CONFIGURE) rewrites only on change, so reconfiguring does not rebuild the header's owner.
+file(CONFIGURE OUTPUT ${CMAKE_BINARY_DIR}/qwm_pch.cpp
+     CONTENT "// owner of the shared torch precompiled header\n")
 add_library(qwm_pch STATIC ${CMAKE_BINARY_DIR}/qwm_pch.cpp)
 target_link_libraries(qwm_pch PRIVATE ${TORCH_LIBRARIES})
 target_precompile_headers(qwm_pch PRIVATE <torch/torch.h>)
