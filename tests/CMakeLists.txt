@@ -33,3 +33,6 @@ set_tests_properties(install.find_package PROPERTIES PASS_REGULAR_EXPRESSION "do
 
 # The qwm program's error contract: one line on stderr, non-zero exit.
 add_test(NAME tools.cli_errors COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_errors.sh $<TARGET_FILE:qwm>)
+# qwm collect -> qwm info round trip through the program, and its input errors.
+add_test(NAME tools.collect_info
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/collect_info.sh $<TARGET_FILE:qwm>)

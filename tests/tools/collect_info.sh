@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# End to end through the qwm program: collect two Lift demos, read them back with `qwm info`, and
+# check that bad inputs give one-line errors. Usage: collect_info.sh <path to qwm>
+set -u
+qwm=$1
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+failures=0
+fail() { echo "FAIL: $*"; failures=$((failures + 1)); }
+
+"$qwm" collect --task lift --quality ph --episodes 2 --seed 3 --out "$work/lift.hdf5" 2>"$work/collect.err" \
+  || fail "collect exited non-zero: $(tail -1 "$work/collect.err")"
+[ -f "$work/lift.hdf5" ] || fail "collect wrote no file"
+ls "$work" | grep -q partial && fail "collect left a partial file"
+
+"$qwm" info "$work/lift.hdf5" >"$work/info.out" 2>&1 || fail "info exited non-zero"
+grep -q "2 demos" "$work/info.out" || fail "info does not report 2 demos: $(head -1 "$work/info.out")"
+grep -q "obs/object *\[N, 10\]" "$work/info.out" || fail "info does not show obs/object [N, 10]"
+
+echo "not an hdf5 file" >"$work/junk.hdf5"
+for args in "info $work/junk.hdf5" "info $work/missing.hdf5" \
+            "collect --task lfit --quality ph --episodes 1 --out $work/x.hdf5" \
+            "collect --task lift --quality best --episodes 1 --out $work/x.hdf5"; do
+  # shellcheck disable=SC2086
+  "$qwm" $args >/dev/null 2>"$work/err"
+  rc=$?
+  if [ "$rc" -eq 0 ] || [ "$(wc -l <"$work/err")" -ne 1 ] || ! grep -q '^qwm: error: ' "$work/err"; then
+    fail "qwm $args -> exit $rc, stderr: $(cat "$work/err")"
+  else
+    echo "ok: qwm $args -> $(cat "$work/err")"
+  fi
+done
+
+echo "$failures failed"
+[ "$failures" -eq 0 ]
