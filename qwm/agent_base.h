@@ -35,6 +35,12 @@ class AgentBase : public Agent {
   at::Generator& generator() override { return generator_; }
   search::Critic& search_critic() override { return search_critic_; }
   Metrics update(const Batch& batch, int64_t utd) override;
+  // One critic step towards the agent's own td_target; the same for every agent.
+  Metrics update_critic(const Batch& minibatch) override {
+    const Batch b = on_device(minibatch);
+    auto [loss, q] = critic_step(b, td_target(b));
+    return {{"critic_loss", loss.item<double>()}, {"q_mean", q.item<double>()}};
+  }
   // For tests and diagnostics.
   models::CriticEnsemble& critic_network() { return critic_; }
   models::CriticEnsemble& target_critic_network() { return target_critic_; }

@@ -92,12 +92,6 @@ class EXPO : public detail::AgentBase {
     return b.rewards + train_.gamma * (1.0 - b.terminals) * next_q;
   }
 
-  Metrics update_critic(const Batch& minibatch) override {
-    const Batch b = on_device(minibatch);
-    auto [loss, q] = critic_step(b, td_target(b));
-    return {{"critic_loss", loss.item<double>()}, {"q_mean", q.item<double>()}};
-  }
-
   Metrics update_policy(const Batch& minibatch) override {
     const Batch b = on_device(minibatch);
     // Base policy: flow-matching behaviour cloning on the mixed batch; the EMA copy follows.

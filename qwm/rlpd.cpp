@@ -54,12 +54,6 @@ class RLPD : public detail::AgentBase {
     return b.rewards + train_.gamma * (1.0 - b.terminals) * next_q;
   }
 
-  Metrics update_critic(const Batch& minibatch) override {
-    const Batch b = on_device(minibatch);
-    auto [loss, q] = critic_step(b, td_target(b));
-    return {{"critic_loss", loss.item<double>()}, {"q_mean", q.item<double>()}};
-  }
-
   Metrics update_policy(const Batch& minibatch) override {
     const Batch b = on_device(minibatch);
     const auto drawn = actor_->sample(b.obs, 1, generator_);
