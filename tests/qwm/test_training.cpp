@@ -173,7 +173,7 @@ TEST(Training, ReplayHoldsOnlyRealTransitionsWhileSearching) {
     EXPECT_EQ(contents.terminals[i].item<float>() > 0.5f, t.terminated);
     saw_truncation |= t.truncated;
   }
-  (void)saw_truncation;
+  EXPECT_TRUE(saw_truncation) << "the run never hit the horizon: the truncation row went untested";
 }
 
 TEST(Training, BrokenCheckpointsAndConfigsGiveClearErrors) {
