@@ -5,12 +5,6 @@
 function(qwm_add_library target)
   cmake_parse_arguments(ARG "TORCH;NO_TORCH_PCH" "" "DEPS" ${ARGN})
   file(GLOB_RECURSE sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-  if(NOT sources)
-    # The folder has no implementation file yet: keep the target so that others can link it.
-    set(placeholder ${CMAKE_CURRENT_BINARY_DIR}/${target}_empty.cpp)
-    file(WRITE ${placeholder} "// ${target} has no sources yet\n")
-    set(sources ${placeholder})
-  endif()
   add_library(${target} STATIC ${sources})
   add_library(qwm::${target} ALIAS ${target})
   target_include_directories(${target} PUBLIC
