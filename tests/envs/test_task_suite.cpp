@@ -125,6 +125,26 @@ TEST_P(TaskTest, SceneRestsUnderZeroActions) {
   EXPECT_EQ(env->instability_count(), 0);
 }
 
+// Every placement is at rest: over 200 seeded resets, one control step of zero action moves no
+// object by more than 2 mm (catches initial penetrations that only some placements produce).
+TEST_P(TaskTest, EverySeededPlacementStartsAtRest) {
+  auto env = make_env(GetParam().name);
+  const mjModel* m = env->model();
+  for (uint64_t seed = 0; seed < 200; ++seed) {
+    env->reset(seed);
+    std::vector<double> before(env->data()->xpos, env->data()->xpos + 3 * m->nbody);
+    auto r = env->step(std::vector<double>(7, 0.0));
+    ASSERT_FALSE(r.unstable) << "seed " << seed;
+    ASSERT_FALSE(r.success) << "seed " << seed;
+    for (int b = 0; b < m->nbody; ++b) {
+      if (m->body_jntadr[b] < 0 || m->jnt_type[m->body_jntadr[b]] != mjJNT_FREE) continue;
+      const double* now = env->data()->xpos + 3 * b;
+      ASSERT_LT(std::hypot(now[0] - before[3 * b], now[1] - before[3 * b + 1], now[2] - before[3 * b + 2]), 0.002)
+          << mj_id2name(m, mjOBJ_BODY, b) << " at seed " << seed;
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(AllTasks, TaskTest, ::testing::ValuesIn(kTasks),
                          [](const auto& info) { return std::string(info.param.name); });
 
