@@ -1,2 +1,2 @@
-qwm_add_library(qwm_core TORCH DEPS qwm_search qwm_models qwm_envs fmt::fmt yaml-cpp
+qwm_add_library(qwm_core TORCH DEPS qwm_search qwm_models qwm_envs fmt::fmt yaml-cpp ${OpenCV_LIBS}
   nlohmann_json::nlohmann_json)

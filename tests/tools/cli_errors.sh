@@ -40,5 +40,20 @@ for sub in $("$qwm" --help | awk '/^Subcommands:/{on=1; next} on && NF {print $1
   expect_error "$sub" --no-such-option
 done
 
+# plot and export: missing runs, wrong file types, unknown metrics, unwritable outputs.
+scratch=$(mktemp -d)
+mkdir -p "$scratch/run-s0"
+printf 'env_steps,metric,value\n10,eval_success_rate,0.5\n20,eval_success_rate,0.75\n' >"$scratch/run-s0/metrics.csv"
+expect_error plot --out "$scratch/curves.png"
+expect_error plot "$scratch/nothing" --out "$scratch/curves.png"
+expect_error plot "$scratch/run-s0" --out "$scratch/curves.jpg"
+expect_error plot "$scratch/run-s0" --metric no_such_metric --out "$scratch/curves.png"
+expect_error plot "$scratch/run-s0" --out "$scratch/no-such-folder/curves.png"
+expect_success plot "$scratch/run-s0" --out "$scratch/curves.png"
+expect_success plot "$scratch" --out "$scratch/curves.png"
+expect_error export --run "$scratch/run-s0" --out "$scratch/policy.pt"
+expect_error export --run "$scratch/nothing" --out "$scratch/policy.pt"
+rm -rf "$scratch"
+
 echo "$failures failed"
 [ "$failures" -eq 0 ]
