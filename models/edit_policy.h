@@ -59,6 +59,7 @@ class EditPolicyImpl : public torch::nn::Cloneable<EditPolicyImpl> {
                          const torch::Tensor& edited);
 
   const EditPolicyOptions& options() const { return options_; }
+  MLPImpl& trunk() { return *trunk_; }  // for export (qwm/torchscript_export.h)
 
  private:
   EditPolicyOptions options_;

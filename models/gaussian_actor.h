@@ -66,6 +66,7 @@ class GaussianActorImpl : public torch::nn::Cloneable<GaussianActorImpl> {
   torch::Tensor mode(const torch::Tensor& s);
 
   const GaussianActorOptions& options() const { return options_; }
+  MLPImpl& trunk() { return *trunk_; }  // for export (qwm/torchscript_export.h)
 
  private:
   GaussianActorOptions options_;

@@ -26,6 +26,7 @@ class InputArchive;
 namespace qwm {
 
 struct RunConfig;
+struct ExportMetadata;
 
 // Sample: the exploring behaviour policy (online data collection). Eval: the deterministic or
 // greedy policy used for evaluation.
@@ -60,6 +61,10 @@ class Agent {
   virtual void save(torch::serialize::OutputArchive& archive) const = 0;
   // Throws std::runtime_error when the archive was written by another agent kind or shape.
   virtual void load(torch::serialize::InputArchive& archive) = 0;
+
+  // Writes the acting policy (the Eval mode of act) as a TorchScript archive: see
+  // qwm/torchscript_export.h and docs/training.md ("Export").
+  virtual void export_policy(const std::string& path, const ExportMetadata& metadata) = 0;
 
   virtual const torch::Device& device() const = 0;
   // The agent's random generator (every draw of the agent and of its search sampler).

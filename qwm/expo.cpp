@@ -6,6 +6,7 @@
 #include "models/edit_policy.h"
 #include "models/flow_policy.h"
 #include "qwm/agent_base.h"
+#include "qwm/torchscript_export.h"
 
 namespace qwm {
 namespace {
@@ -128,6 +129,36 @@ class EXPO : public detail::AgentBase {
     detail::write_module(archive, "expo/edit", *edit_);
     detail::write_optimizer(archive, "expo/flow_optimizer", *flow_optimizer_);
     detail::write_optimizer(archive, "expo/edit_optimizer", *edit_optimizer_);
+  }
+
+  // act(obs, Eval) as TorchScript: act_from_noise(obs [B, S], noise [B, n, A]) is the OTF policy of
+  // the EMA flow, deterministic edits and the mean critic given the flow's noise; forward(obs)
+  // draws that noise with torch.randn.
+  void export_policy(const std::string& path, const ExportMetadata& metadata) override {
+    TorchScriptWriter writer("ExpoPolicy");
+    writer.add_flow_sampler("flow", *flow_ema_);
+    writer.add_mlp("edit", edit_->trunk());
+    writer.add_critic_mean("critic", *critic_);
+    const auto& edit = edit_->options();
+    const std::string edited = fmt::format("base + {:.17g} * torch.tanh(self.edit(torch.cat([s, base], -1)).narrow(-1, 0, {}))",
+                                           edit.beta, action_dim_);
+    writer.add_method(fmt::format(R"(def act_from_noise(self, obs: Tensor, noise: Tensor) -> Tensor:
+    batch = obs.size(0)
+    n = noise.size(1)
+    base = self.flow(obs, noise)
+    s = obs.unsqueeze(1).expand([batch, n, obs.size(1)])
+    edited = {edited}
+    candidates = torch.cat([base, edited], 1)
+    q = self.critic(torch.repeat_interleave(obs, 2 * n, 0), candidates.reshape([batch * 2 * n, {A}])).reshape([batch, 2 * n])
+    best = torch.argmax(q, 1)
+    return candidates[torch.arange(batch, device=obs.device), best]
+
+def forward(self, obs: Tensor) -> Tensor:
+    noise = torch.randn([obs.size(0), {n}, {A}], dtype=obs.dtype, device=obs.device)
+    return self.act_from_noise(obs, noise)
+)", fmt::arg("edited", edit.clip_to_bounds ? "torch.clamp(" + edited + ", -1.0, 1.0)" : edited),
+                                  fmt::arg("A", action_dim_), fmt::arg("n", expo_.otf_samples)));
+    writer.save(path, metadata);
   }
 
   void load(torch::serialize::InputArchive& archive) override {

@@ -4,6 +4,7 @@
 
 #include "models/gaussian_actor.h"
 #include "qwm/agent_base.h"
+#include "qwm/torchscript_export.h"
 
 namespace qwm {
 namespace {
@@ -76,6 +77,16 @@ class RLPD : public detail::AgentBase {
     save_common(archive);
     detail::write_module(archive, "rlpd/actor", *actor_);
     detail::write_optimizer(archive, "rlpd/actor_optimizer", *actor_optimizer_);
+  }
+
+  // forward(obs [B, S]) -> tanh(mean) [B, A]: the deterministic actor, as act(obs, Eval).
+  void export_policy(const std::string& path, const ExportMetadata& metadata) override {
+    TorchScriptWriter writer("RlpdPolicy");
+    writer.add_mlp("actor", actor_->trunk());
+    writer.add_method(fmt::format(R"(def forward(self, obs: Tensor) -> Tensor:
+    return torch.tanh(self.actor(obs).narrow(-1, 0, {}))
+)", action_dim_));
+    writer.save(path, metadata);
   }
 
   void load(torch::serialize::InputArchive& archive) override {

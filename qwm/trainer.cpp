@@ -144,21 +144,6 @@ RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vect
   return load_run_config({config_path.string()}, all);
 }
 
-std::vector<MetricRow> read_metrics(const std::string& run_dir) {
-  std::ifstream in(fs::path(run_dir) / "metrics.csv");
-  if (!in) throw std::runtime_error(fmt::format("run '{}' has no metrics.csv", run_dir));
-  std::vector<MetricRow> rows;
-  std::string line;
-  std::getline(in, line);  // header
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    const auto a = line.find(','), b = line.rfind(',');
-    if (a == std::string::npos || a == b) continue;
-    rows.push_back({std::stoll(line.substr(0, a)), line.substr(a + 1, b - a - 1), std::stod(line.substr(b + 1))});
-  }
-  return rows;
-}
-
 TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   RunConfig config = config_in;
   const auto& tc = config.train;
@@ -360,7 +345,8 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
 }
 
 EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options) {
-  RunConfig config = load_run_config_for_resume(run_dir, options.overrides);
+  auto run = load_run_agent(run_dir, options.overrides);
+  RunConfig& config = run.config;
   if (options.search == "on") {
     config.search.at = SearchAt::Eval;
   } else if (options.search == "off") {
@@ -369,20 +355,28 @@ EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& option
     throw std::invalid_argument(fmt::format("--search {}: use on or off", options.search));
   }
   EnvFactory make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
-  auto env = make_env();
-  const int64_t state_dim = static_cast<int64_t>(observation_vector(env->reset(0), config.replay.obs_keys).size());
-  const int64_t action_dim = env->action_dim();
-  auto agent = make_agent(config, state_dim, action_dim);
+  auto policy = make_policy(config, *run.agent, run.state_dim, run.action_dim);
+  return evaluate(*policy, make_env, config.replay.obs_keys, options.eval);
+}
+
+LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides) {
+  LoadedRun run;
+  run.config = load_run_config_for_resume(run_dir, overrides);
+  auto env = make_task_env(run.config.task, static_cast<int>(run.config.train.horizon));
+  run.state_dim = static_cast<int64_t>(observation_vector(env->reset(0), run.config.replay.obs_keys).size());
+  run.action_dim = env->action_dim();
+  run.agent = make_agent(run.config, run.state_dim, run.action_dim);
   const auto checkpoint = (fs::path(run_dir) / "checkpoints" / "latest.pt").string();
+  if (!fs::exists(checkpoint))
+    throw std::runtime_error(fmt::format("run '{}' has no checkpoint yet ({}): let qwm train write one (train.checkpoint_every)", run_dir, checkpoint));
   torch::serialize::InputArchive archive;
   try {
     archive.load_from(checkpoint);
   } catch (const c10::Error&) {
     throw std::runtime_error(fmt::format("checkpoint '{}' is corrupt or not a qwm run checkpoint", checkpoint));
   }
-  agent->load(archive);
-  auto policy = make_policy(config, *agent, state_dim, action_dim);
-  return evaluate(*policy, make_env, config.replay.obs_keys, options.eval);
+  run.agent->load(archive);
+  return run;
 }
 
 }  // namespace qwm

@@ -18,6 +18,7 @@
 
 #include "envs/env.h"
 #include "qwm/agent.h"
+#include "qwm/learning_curves.h"  // MetricRow, read_metrics
 #include "qwm/replay.h"
 #include "qwm/run_config.h"
 
@@ -87,12 +88,13 @@ struct EvalRunOptions {
 };
 EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options);
 
-// The metrics.csv of a run as rows (env_steps, metric, value).
-struct MetricRow {
-  int64_t env_steps;
-  std::string metric;
-  double value;
+// The agent of a run folder, loaded from its latest checkpoint (config.yaml plus `overrides`).
+// Throws a one-line error for a missing, corrupt or mismatched checkpoint.
+struct LoadedRun {
+  RunConfig config;
+  std::unique_ptr<Agent> agent;
+  int64_t state_dim = 0, action_dim = 0;
 };
-std::vector<MetricRow> read_metrics(const std::string& run_dir);
+LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides = {});
 
 }  // namespace qwm

@@ -1,0 +1,171 @@
+#include "qwm/torchscript_export.h"
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <stdexcept>
+
+#include "qwm/trainer.h"
+
+namespace qwm {
+namespace {
+
+std::string activation_source(models::Activation activation, const std::string& x) {
+  switch (activation) {
+    case models::Activation::ReLU: return fmt::format("torch.relu({})", x);
+    case models::Activation::SiLU: return fmt::format("torch.silu({})", x);
+    case models::Activation::GELU: return fmt::format("torch.gelu({})", x);
+    case models::Activation::Tanh: return fmt::format("torch.tanh({})", x);
+  }
+  throw std::invalid_argument("invalid Activation enum value");
+}
+
+torch::Tensor named_parameter(torch::nn::Module& module, const std::string& name) {
+  const auto parameters = module.named_parameters(/*recurse=*/true);
+  if (!parameters.contains(name))
+    throw std::logic_error(fmt::format("export: module {} has no parameter '{}'", module.name(), name));
+  return parameters[name];
+}
+
+template <typename Impl>
+Impl& named_child(torch::nn::Module& module, const std::string& name) {
+  for (const auto& child : module.named_children())
+    if (child.key() == name)
+      if (auto impl = std::dynamic_pointer_cast<Impl>(child.value())) return *impl;
+  throw std::logic_error(fmt::format("export: module {} has no child '{}'", module.name(), name));
+}
+
+}  // namespace
+
+TorchScriptWriter::TorchScriptWriter(const std::string& class_name) : module_("__torch__.qwm." + class_name) {}
+
+std::string TorchScriptWriter::add_tensor(const std::string& name, const torch::Tensor& value) {
+  module_.register_parameter(name, value.detach().to(torch::kCPU, torch::kFloat32).clone().contiguous(), /*is_buffer=*/false);
+  ++tensors_;
+  return "self." + name;
+}
+
+std::string TorchScriptWriter::linear(const std::string& prefix, const torch::nn::LinearImpl& layer, const std::string& x) {
+  const auto weight_t = add_tensor(prefix + "_weight_t", layer.weight.t());  // stored [in, out]
+  const auto bias = add_tensor(prefix + "_bias", layer.bias);
+  return fmt::format("torch.matmul({}, {}) + {}", x, weight_t, bias);
+}
+
+void TorchScriptWriter::add_mlp(const std::string& name, models::MLPImpl& mlp) {
+  std::string body;
+  const auto& linears = mlp.linears();
+  for (size_t i = 0; i < linears.size(); ++i) {
+    body += fmt::format("    x = {}\n", linear(fmt::format("{}_linear{}", name, i), *linears[i], "x"));
+    if (i + 1 == linears.size()) break;
+    if (mlp.options().layer_norm) {
+      auto& norm = *mlp.norms()[i];
+      body += fmt::format("    x = torch.layer_norm(x, [{}], {}, {}, {})\n", linears[i]->options.out_features(),
+                          add_tensor(fmt::format("{}_norm{}_weight", name, i), norm.weight),
+                          add_tensor(fmt::format("{}_norm{}_bias", name, i), norm.bias), norm.options.eps());
+    }
+    body += fmt::format("    x = {}\n", activation_source(mlp.options().activation, "x"));
+  }
+  add_method(fmt::format("def {}(self, x: Tensor) -> Tensor:\n{}    return x\n", name, body));
+}
+
+void TorchScriptWriter::add_critic_mean(const std::string& name, models::CriticEnsembleImpl& critic) {
+  auto& network = *critic.network();
+  const auto& options = critic.options();
+  const int64_t members = options.ensemble_size;
+  std::string body = fmt::format(
+      "    x = torch.cat([s, a], -1)\n    h = x.unsqueeze(0).expand([{}, x.size(0), x.size(1)])\n", members);
+  const size_t layers = options.hidden_sizes.size() + 1;
+  for (size_t l = 0; l < layers; ++l) {
+    const auto weight = add_tensor(fmt::format("{}_weight{}", name, l), named_parameter(network, fmt::format("weight_{}", l)));
+    const auto bias = add_tensor(fmt::format("{}_bias{}", name, l), named_parameter(network, fmt::format("bias_{}", l)));
+    body += fmt::format("    h = torch.baddbmm({}, h, {})\n", bias, weight);
+    if (l + 1 == layers) break;
+    if (options.layer_norm) {
+      const auto gain = add_tensor(fmt::format("{}_norm_weight{}", name, l), named_parameter(network, fmt::format("norm_weight_{}", l)));
+      const auto shift = add_tensor(fmt::format("{}_norm_bias{}", name, l), named_parameter(network, fmt::format("norm_bias_{}", l)));
+      body += fmt::format("    h = torch.addcmul({}, torch.layer_norm(h, [{}]), {})\n", shift, options.hidden_sizes[l], gain);
+    }
+    body += fmt::format("    h = {}\n", activation_source(options.activation, "h"));
+  }
+  add_method(fmt::format("def {}(self, s: Tensor, a: Tensor) -> Tensor:\n{}    return h.squeeze(-1).mean(0)\n", name, body));
+}
+
+void TorchScriptWriter::add_flow_sampler(const std::string& name, models::FlowPolicyImpl& flow) {
+  const auto& o = flow.options();
+  add_mlp(name + "_time_mlp", named_child<models::MLPImpl>(flow, "time_mlp"));
+  const auto frequencies = add_tensor(name + "_fourier_frequencies", named_parameter(flow, "fourier_frequencies"));
+  // The input layer split into its state, action and time columns, as sample_from_noise does.
+  const auto input_weight = named_parameter(flow, "input.weight");
+  const auto w_state = add_tensor(name + "_input_state_t", input_weight.narrow(1, 0, o.state_dim).t());
+  const auto w_action = add_tensor(name + "_input_action_t", input_weight.narrow(1, o.state_dim, o.action_dim).t());
+  const auto w_time = add_tensor(name + "_input_time_t", input_weight.narrow(1, o.state_dim + o.action_dim, o.time_embedding_dim).t());
+  const auto input_bias = add_tensor(name + "_input_bias", named_parameter(flow, "input.bias"));
+  std::string trunk;
+  for (int64_t b = 0; b < o.blocks; ++b) {
+    std::string branch = "h";
+    if (o.layer_norm) {
+      trunk += fmt::format("    branch = torch.layer_norm(h, [{}], {}, {})\n", o.width,
+                           add_tensor(fmt::format("{}_block_norm{}_weight", name, b), named_parameter(flow, fmt::format("block_norm{}.weight", b))),
+                           add_tensor(fmt::format("{}_block_norm{}_bias", name, b), named_parameter(flow, fmt::format("block_norm{}.bias", b))));
+      branch = "branch";
+    }
+    const auto inner = linear(fmt::format("{}_block_in{}", name, b), named_child<torch::nn::LinearImpl>(flow, fmt::format("block_in{}", b)), branch);
+    trunk += fmt::format("    branch = {}\n", activation_source(o.activation, inner));
+    trunk += fmt::format("    h = h + {}\n", linear(fmt::format("{}_block_out{}", name, b), named_child<torch::nn::LinearImpl>(flow, fmt::format("block_out{}", b)), "branch"));
+  }
+  trunk += fmt::format("    return {}\n", linear(name + "_output", named_child<torch::nn::LinearImpl>(flow, "output"), activation_source(o.activation, "h")));
+  add_method(fmt::format("def {}_trunk(self, h: Tensor) -> Tensor:\n{}", name, trunk));
+  add_method(fmt::format(R"(def {name}_time_embedding(self, t: Tensor) -> Tensor:
+    phase = 2.0 * {pi} * t.reshape([-1, 1]) * {freq}.unsqueeze(0)
+    return self.{name}_time_mlp(torch.cat([torch.cos(phase), torch.sin(phase)], -1))
+)", fmt::arg("name", name), fmt::arg("pi", fmt::format("{:.17g}", M_PI)), fmt::arg("freq", frequencies)));
+  add_method(fmt::format(R"(def {name}(self, s: Tensor, noise: Tensor) -> Tensor:
+    batch = s.size(0)
+    n = noise.size(1)
+    state_part = (torch.matmul(s, {w_state}) + {bias}).unsqueeze(1).expand([batch, n, {width}]).reshape([batch * n, {width}])
+    x = noise.reshape([batch * n, {A}])
+    dt = 1.0 / {steps}
+    for step in range({steps}):
+        t = torch.full([1], step * dt, dtype=s.dtype, device=s.device)
+        time_part = torch.matmul(self.{name}_time_embedding(t), {w_time})
+        h = state_part + time_part + torch.matmul(x, {w_action})
+        x = x + dt * self.{name}_trunk(h)
+    return torch.clamp(x, -{clip}, {clip}).reshape([batch, n, {A}])
+)", fmt::arg("name", name), fmt::arg("w_state", w_state), fmt::arg("bias", input_bias), fmt::arg("width", o.width),
+      fmt::arg("A", o.action_dim), fmt::arg("steps", o.sampling_steps), fmt::arg("w_time", w_time),
+      fmt::arg("w_action", w_action), fmt::arg("clip", fmt::format("{:.17g}", o.action_clip))));
+}
+
+void TorchScriptWriter::add_method(const std::string& source) { source_ += source + "\n"; }
+
+void TorchScriptWriter::save(const std::string& path, const ExportMetadata& metadata) {
+  module_.register_attribute("kind", c10::StringType::get(), metadata.kind);
+  module_.register_attribute("task", c10::StringType::get(), metadata.task);
+  c10::List<std::string> keys;
+  for (const auto& key : metadata.obs_keys) keys.push_back(key);
+  module_.register_attribute("obs_keys", c10::ListType::ofStrings(), keys);
+  module_.register_attribute("state_dim", c10::IntType::get(), metadata.state_dim);
+  module_.register_attribute("action_dim", c10::IntType::get(), metadata.action_dim);
+  try {
+    module_.define(source_);
+  } catch (const c10::Error& error) {
+    throw std::logic_error(fmt::format("export: the generated TorchScript does not compile: {}", error.what_without_backtrace()));
+  }
+  module_.eval();
+  const std::string temp = path + ".tmp";
+  try {
+    module_.save(temp);
+  } catch (const c10::Error&) {
+    throw std::runtime_error(fmt::format("cannot write '{}': check that its folder exists and is writable", path));
+  }
+  std::filesystem::rename(temp, path);
+}
+
+void export_run(const std::string& run_dir, const std::string& out) {
+  auto run = load_run_agent(run_dir);
+  ExportMetadata metadata{run.agent->kind(), run.config.task, run.config.replay.obs_keys, run.state_dim, run.action_dim};
+  run.agent->export_policy(out, metadata);
+}
+
+}  // namespace qwm

@@ -1,0 +1,63 @@
+#pragma once
+// Writes an acting policy as a self-contained TorchScript module (`qwm export`): the weights are
+// copied into a torch::jit::Module and its methods are TorchScript source mirroring the native
+// modules op for op, so `torch::jit::load` (C++) and `torch.jit.load` (Python) run it with the
+// native outputs and without QWM. LibTorch C++ cannot trace or script C++ modules; this writer
+// is how the native networks get into TorchScript.
+//
+//   TorchScriptWriter writer("RlpdPolicy");
+//   writer.add_mlp("actor", *actor_trunk);                      // def actor(self, x) -> Tensor
+//   writer.add_method("def forward(self, obs: Tensor) -> Tensor:\n    return torch.tanh(self.actor(obs))\n");
+//   writer.save("policy.pt", metadata);
+#include <torch/script.h>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "models/critic_ensemble.h"
+#include "models/flow_policy.h"
+#include "models/mlp.h"
+
+namespace qwm {
+
+// Written as module attributes (policy.kind, policy.obs_keys, ...) so a user can check what they
+// loaded and build its observation vector.
+struct ExportMetadata {
+  std::string kind, task;
+  std::vector<std::string> obs_keys;
+  int64_t state_dim = 0, action_dim = 0;
+};
+
+class TorchScriptWriter {
+ public:
+  explicit TorchScriptWriter(const std::string& class_name);
+
+  // A frozen copy of `value` (float32, CPU) as attribute `name`; returns "self.<name>".
+  std::string add_tensor(const std::string& name, const torch::Tensor& value);
+  // def <name>(self, x: Tensor) -> Tensor: the MLP on [..., in].
+  void add_mlp(const std::string& name, models::MLPImpl& mlp);
+  // def <name>(self, s: Tensor, a: Tensor) -> Tensor: the ensemble-mean Q of s [B, S], a [B, A] -> [B].
+  void add_critic_mean(const std::string& name, models::CriticEnsembleImpl& critic);
+  // def <name>(self, s: Tensor, noise: Tensor) -> Tensor: Euler sampling of the flow policy from
+  // noise [B, n, A] -> actions [B, n, A] (as FlowPolicy::sample_from_noise).
+  void add_flow_sampler(const std::string& name, models::FlowPolicyImpl& flow);
+  // Any further TorchScript method source (one or more `def`s, 4-space indented bodies).
+  void add_method(const std::string& source);
+
+  // Compiles every method, adds the metadata and writes the archive atomically. Throws with the
+  // TorchScript compiler's message if the generated source does not compile.
+  void save(const std::string& path, const ExportMetadata& metadata);
+
+ private:
+  std::string linear(const std::string& prefix, const torch::nn::LinearImpl& layer, const std::string& x);
+
+  torch::jit::Module module_;
+  std::string source_;
+  int64_t tensors_ = 0;
+};
+
+// `qwm export`: the acting policy of a run's latest checkpoint, written to `out`.
+void export_run(const std::string& run_dir, const std::string& out);
+
+}  // namespace qwm

@@ -1,0 +1,121 @@
+// `qwm export`: the TorchScript policy written by Agent::export_policy gives the native act(obs,
+// Eval) outputs in C++ (torch::jit::load) and in Python (torch.jit.load, Debian's python3-torch).
+#include <gtest/gtest.h>
+#include <torch/script.h>
+#include <torch/torch.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+
+#include "models/random.h"
+#include "qwm/agent.h"
+#include "qwm/run_config.h"
+#include "qwm/torchscript_export.h"
+#include "qwm/trainer.h"
+
+namespace fs = std::filesystem;
+
+namespace qwm {
+namespace {
+
+constexpr int64_t kStateDim = 5, kActionDim = 3, kBatch = 6;
+
+RunConfig export_config(const std::string& agent) {
+  RunConfig config;
+  config.agent = agent;
+  config.seed = 3;
+  config.critic.ensemble_size = 3;
+  config.critic.hidden_sizes = {16, 16};
+  config.actor.hidden_sizes = {16, 16};
+  config.actor.layer_norm = true;  // both MLP paths: with and without LayerNorm (edit)
+  config.flow.width = 16;
+  config.flow.blocks = 2;
+  config.flow.time_embedding_dim = 8;
+  config.flow.sampling_steps = 3;
+  config.edit.hidden_sizes = {16};
+  config.edit.beta = 0.3;  // large enough that edits, and so the argmax, matter
+  config.expo.otf_samples = 4;
+  return config;
+}
+
+std::string python_with_torch() {
+  for (const std::string python : {"/usr/bin/python3", "python3"})
+    if (std::system((python + " -c 'import torch' > /dev/null 2>&1").c_str()) == 0) return python;
+  return "";
+}
+
+class Export : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
+  const std::string kind = GetParam();
+  auto agent = make_agent(export_config(kind), kStateDim, kActionDim);
+  const fs::path dir = fs::temp_directory_path() / ("qwm_export_" + kind);
+  fs::create_directories(dir);
+  const std::string policy_path = (dir / "policy.pt").string();
+  agent->export_policy(policy_path, {kind, "toy", {"state"}, kStateDim, kActionDim});
+
+  torch::manual_seed(11);
+  const auto obs = torch::randn({kBatch, kStateDim});
+  auto loaded = torch::jit::load(policy_path);
+  EXPECT_EQ(loaded.attr("kind").toStringRef(), kind);
+  EXPECT_EQ(loaded.attr("action_dim").toInt(), kActionDim);
+  EXPECT_EQ(loaded.attr("obs_keys").toListRef().size(), 1u);
+
+  torch::Tensor expected, got, noise = torch::zeros({1});
+  if (kind == "expo") {
+    // act(Eval) draws the flow's noise [B, n, A] from the agent's generator first: replay it.
+    auto replay = agent->generator().clone();
+    expected = agent->act(obs, ActMode::Eval);
+    noise = models::standard_normal({kBatch, 4, kActionDim}, obs.options(), replay);
+    got = loaded.run_method("act_from_noise", obs, noise).toTensor();
+    const auto sampled = loaded.forward({obs}).toTensor();
+    EXPECT_EQ(sampled.sizes(), expected.sizes());
+    EXPECT_LE(sampled.abs().max().item<float>(), 1.0f);
+  } else {
+    expected = agent->act(obs, ActMode::Eval);
+    got = loaded.forward({obs}).toTensor();
+  }
+  ASSERT_EQ(got.sizes(), expected.sizes());
+  EXPECT_LT((got - expected).abs().max().item<float>(), 1e-5f);
+  // Not a constant policy: different states give different actions.
+  EXPECT_GT((expected[0] - expected[1]).abs().max().item<float>(), 1e-3f);
+
+  torch::jit::Module fixture("__torch__.ExportFixture");
+  fixture.register_buffer("obs", obs);
+  fixture.register_buffer("noise", noise);
+  fixture.register_buffer("expected", expected);
+  const std::string fixture_path = (dir / "fixture.pt").string();
+  fixture.save(fixture_path);
+  const std::string python = python_with_torch();
+  ASSERT_FALSE(python.empty()) << "no python3 with torch (Debian python3-torch; run tools/setup)";
+  const std::string command = python + " " + QWM_SOURCE_DIR + "/tests/qwm/check_export.py " + policy_path + " " + fixture_path;
+  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+}
+
+INSTANTIATE_TEST_SUITE_P(BothAgents, Export, ::testing::Values("rlpd", "expo"));
+
+TEST(ExportErrors, RunWithoutCheckpointOrWithACorruptOneSaysSo) {
+  const fs::path dir = fs::temp_directory_path() / "qwm_export_errors";
+  fs::remove_all(dir);
+  EXPECT_THROW(export_run(dir.string(), (dir / "p.pt").string()), std::runtime_error);
+  fs::create_directories(dir / "checkpoints");
+  std::ofstream(dir / "config.yaml") << "task: reach1d\nagent: rlpd\n";
+  try {
+    export_run(dir.string(), (dir / "p.pt").string());
+    FAIL() << "a run without a checkpoint exported";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("no checkpoint"), std::string::npos) << e.what();
+  }
+  std::ofstream(dir / "checkpoints" / "latest.pt") << "not a checkpoint";
+  try {
+    export_run(dir.string(), (dir / "p.pt").string());
+    FAIL() << "a corrupt checkpoint exported";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("corrupt"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(dir / "p.pt"));
+}
+
+}  // namespace
+}  // namespace qwm

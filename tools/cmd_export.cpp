@@ -1,0 +1,25 @@
+// `qwm export`: a run's acting policy as TorchScript, loadable with torch::jit::load (C++) and
+// torch.jit.load (Python) without QWM.
+#include <fmt/format.h>
+
+#include <memory>
+#include <string>
+
+#include "qwm/torchscript_export.h"
+#include "tools/command_registry.h"
+
+namespace {
+
+qwm::cli::Command export_command("export", "write a run's acting policy as TorchScript: qwm export --run DIR --out policy.pt",
+    [](CLI::App& cmd) {
+      auto run = std::make_shared<std::string>();
+      auto out = std::make_shared<std::string>();
+      cmd.add_option("--run", *run, "run folder (runs/<name>) with a checkpoint")->required();
+      cmd.add_option("--out", *out, "TorchScript file to write (policy.pt)")->required();
+      cmd.callback([run, out] {
+        qwm::export_run(*run, *out);
+        fmt::print("wrote {}: policy(obs [B, S]) -> actions [B, A]; obs is the run's replay.obs_keys concatenated\n", *out);
+      });
+    });
+
+}  // namespace
