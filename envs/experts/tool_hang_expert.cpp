@@ -1,8 +1,10 @@
-// Tool hang: two picks. Stage 1 picks the frame (lying flat) by its shaft, turns it upright about
-// the finger axis, lowers its tip into the stand's mount and lets go. Stage 2 picks the tool by its
-// handle, turns the ring's axis along the frame's hook line, threads the ring on from the line's
-// free end, slides it toward the shaft and lets go.
-// Phases per stage: approach -> descend -> grasp -> lift -> carry -> align -> insert -> release -> retreat.
+// Tool hang: two picks. Stage 1 picks the frame (lying flat) by its shaft, turns it upright in
+// place (arm pointing -y), carries its tip over the stand's mount, lowers it in and lets go.
+// Stage 2 picks the tool by its handle, turns it in place so the handle hangs down and the ring's
+// axis lies along the frame's hook arm, brings the ring in line with the arm beyond its free end,
+// threads it on over the hook, slides it toward the shaft and lets go: the ring drops onto the arm.
+// Phases per stage: approach -> descend -> grasp -> lift -> carry (turn in place, then move) ->
+// align -> insert -> release -> retreat.
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -16,9 +18,12 @@
 namespace qwm::envs::experts {
 namespace {
 
-constexpr double kShaftHalf = 0.09;          // frame shaft half length (local z)
-constexpr double kFrameGraspZ = 0.02;        // grasp the shaft this far above its centre
-constexpr double kToolHandleGraspX = 0.0655; // middle of the tool handle (local x)
+constexpr double kShaftHalf = 0.09;            // frame shaft half length (local z), tip at -z
+constexpr double kFrameGraspZ = 0.02;          // grasp the shaft this far above its centre
+constexpr double kToolHandleGraspX = 0.0655;   // middle of the tool handle (local x)
+constexpr double kPadClearance = 0.009;        // grip site this high above the table: pads just clear it
+constexpr double kThreadLift = 0.003;          // ring centre this far above the arm's axis while threading
+constexpr double kTurnedCos = 0.9968;          // "turned": within 0.08 rad of the target (cos)
 
 int site_id(const Env& env, const char* name) {
   const int id = mj_name2id(env.model(), mjOBJ_SITE, name);
@@ -45,12 +50,22 @@ class ToolHangExpert final : public WaypointExpert {
     hook_end_ = site_id(env, "frame_hook_end");
     const int mount_wall = find_geom(env, {"stand_mount_px"});
     mount_top_ = geom_pose(env, mount_wall).pos[2] + geom_size(env, mount_wall)[2];
-    table_z_ = body_pose(env, frame_).pos[2];
+    table_z_ = geom_pose(env, find_geom(env, {"table_collision"})).pos[2];
+    // The upright frame's arm points -y: the frame goes in with the fingers pointing back at the
+    // robot, the tool goes on with them pointing +y (the wrist has room for both there).
+    arm_heading_ = {0, -1, 0};
     stage_tool_ = false;
+    turned_ = false;
   }
 
   Waypoint plan(const Observation&, Env& env, const Gripper& gripper) override {
     return stage_tool_ ? plan_tool(env, gripper) : plan_frame(env, gripper);
+  }
+
+  // Held: the grasped point of the object stays between the fingers.
+  bool holds(const Pose& object, const Vec3& local_grasp, const Gripper& gripper) const {
+    const Vec3 grasp = add(object.pos, rotate(object.rot, local_grasp));
+    return norm(sub(grasp, gripper.site.pos)) < 0.03 && gripper.opening > 0.002;
   }
 
   Waypoint hold_open(const Gripper& gripper, int settle, Phase next) {
@@ -59,13 +74,31 @@ class ToolHangExpert final : public WaypointExpert {
     w.target = gripper.site;
     w.allow_pause = false;
     w.allow_noise = false;
-    if (phase_steps() >= settle_steps(settle)) enter(next);
+    if (phase_steps() >= settle_steps(settle)) {
+      enter(next);
+      retreat_from_ = gripper.site.pos;
+    }
+    return w;
+  }
+
+  // Back out along the fingers (and up), then run `then`.
+  template <typename Then>
+  Waypoint retreat(const Gripper& gripper, double back, double up, Then then) {
+    Waypoint w;
+    w.gripper = -1;
+    w.target = gripper.site;
+    w.target.pos = add(retreat_from_, scale(gripper.approach_axis, -back));
+    w.target.pos[2] = std::max(w.target.pos[2], retreat_from_[2] + up);
+    w.pos_tolerance = 0.02;
+    w.allow_noise = false;
+    if (reached(w, gripper) || phase_steps() > 40) then();
     return w;
   }
 
   Waypoint plan_frame(Env& env, const Gripper& gripper) {
     const Pose frame = body_pose(env, frame_);
     const Vec3 shaft = column(frame.rot, 2);
+    const Vec3 grasp_local{0, 0, kFrameGraspZ};
     switch (current_phase()) {
       case Phase::approach:
       case Phase::descend:
@@ -74,63 +107,66 @@ class ToolHangExpert final : public WaypointExpert {
       case Phase::retry: {
         PickPlan p;
         p.grasp.pos = add(frame.pos, scale(shaft, kFrameGraspZ));
-        p.grasp.pos[2] = frame.pos[2] + 0.006;  // pads just clear the table
+        p.grasp.pos[2] = table_z_ + kPadClearance;
         // Close across the shaft: fingers perpendicular to it in the table plane.
         p.grasp.rot = top_down(nearest_finger_heading(gripper, heading(shaft) + M_PI / 2, M_PI));
         p.object_z = frame.pos[2];
-        p.lift_height = 0.16;  // the shaft swings 11 cm below the grasp when it turns upright
+        p.lift_height = 0.17;  // upright, the tip hangs 11 cm below the grasp
+        p.grasp_steps = 14;    // the fingers must be closed on the 12 mm shaft before it lifts
         if (auto w = pick(p, gripper)) return *w;
         enter(Phase::carry);
+        over_mount_ = turned_ = false;
+        carry_rot_ = gripper.site.rot;
         [[fallthrough]];
       }
       case Phase::carry:
       case Phase::align:
       case Phase::insert: {
-        if (!still_held(frame.pos[2], gripper) && current_phase() != Phase::insert) return retry_from(gripper);
-        // Upright: local z up, local x (the arm) kept at its current heading.
-        const Vec3 arm = column(frame.rot, 0);
-        const Vec3 x{arm[0], arm[1], 0};
+        const Phase phase = current_phase();
+        if (!holds(frame, grasp_local, gripper) && phase != Phase::insert) return retry_from(gripper);
+        // Upright: local z up, local x (the arm) along arm_heading_.
         const Vec3 up{0, 0, 1};
         Pose target;
-        target.rot = from_columns(normalized(x), cross(up, normalized(x)), up);
+        target.rot = from_columns(arm_heading_, cross(up, arm_heading_), up);
         const Vec3 mount = site_position(env, mount_);
         const Vec3 tip = site_position(env, tip_);
-        const Phase phase = current_phase();
-        double tip_z = mount_top_ + (phase == Phase::carry ? 0.05 : 0.015);
-        if (phase == Phase::insert) tip_z = mount[2] + 0.008;
+        double tip_z = mount_top_ + (phase == Phase::carry ? 0.03 : 0.01);
+        if (phase == Phase::insert) tip_z = mount[2] + 0.004;
         target.pos = {mount[0], mount[1], tip_z + kShaftHalf};
-        const bool upright = column(frame.rot, 2)[2] > std::cos(0.08);
-        if (phase == Phase::carry && !upright) target.pos = {frame.pos[0], frame.pos[1], std::max(frame.pos[2], mount_top_ + 0.05 + kShaftHalf)};
         Waypoint w;
         w.gripper = 1;
         w.target = compose(target, relative(frame, gripper.site));
-        w.speed_cap = phase == Phase::carry ? 0.6 : 0.4;
-        w.rotation_cap = 0.15;  // turn the 18 cm frame slowly: a fast swing pulls it out of the fingers
+        const double turn = rotation_angle(target.rot, frame.rot);
+        if (!turned_) {
+          // Carry it flat (fingers down) high over the mount, then turn it there about the grip
+          // site: the tip swings down above the mount and the wrist turns where the arm has room.
+          w.target.pos = {mount[0], mount[1], mount_top_ + kShaftHalf + kFrameGraspZ + 0.09};
+          if (!over_mount_) {
+            w.target.rot = carry_rot_;
+            if (norm(sub(w.target.pos, gripper.site.pos)) < 0.02) over_mount_ = true;
+          }
+          if (turn < 0.08) turned_ = true;
+        }
+        w.speed_cap = phase == Phase::carry ? 0.7 : 0.35;
+        w.rotation_cap = 0.3;  // turn the 18 cm frame slowly: a fast swing pulls it out of the fingers
         w.allow_noise = phase == Phase::carry;
         w.allow_pause = phase != Phase::insert;
         const double xy_error = std::hypot(tip[0] - mount[0], tip[1] - mount[1]);
-        if (phase == Phase::carry && upright && xy_error < 0.01 && tip[2] > mount_top_ + 0.01) enter(Phase::align);
-        if (phase == Phase::carry && phase_steps() > 250) enter(Phase::align);
-        if (phase == Phase::align && ((xy_error < 0.002 && phase_steps() > 3) || phase_steps() > 100)) enter(Phase::insert);
-        if (phase == Phase::insert && (tip[2] < mount[2] + 0.012 || phase_steps() > 80)) enter(Phase::release);
+        const double tip_height = tip[2] - mount_top_;
+        if (phase == Phase::carry && turned_ && xy_error < 0.006 && std::abs(tip_height - 0.03) < 0.01) enter(Phase::align);
+        if (phase == Phase::carry && phase_steps() > 200) enter(Phase::align);
+        if (phase == Phase::align && ((xy_error < 0.0015 && turn < 0.05 && tip_height < 0.015) || phase_steps() > 60))
+          enter(Phase::insert);
+        if (phase == Phase::insert && (tip[2] < mount[2] + 0.008 || phase_steps() > 60)) enter(Phase::release);
         return w;
       }
       case Phase::release:
-        return hold_open(gripper, 10, Phase::retreat);
-      default: {  // retreat: back out along the fingers, then start the tool stage
-        Waypoint w;
-        w.gripper = -1;
-        w.target = gripper.site;
-        w.target.pos = add(retreat_from_, scale(gripper.approach_axis, -0.10));
-        if (phase_steps() == 1) retreat_from_ = gripper.site.pos;
-        w.target.pos = add(retreat_from_, scale(gripper.approach_axis, -0.10));
-        w.target.pos[2] = std::max(w.target.pos[2], retreat_from_[2] + 0.05);
-        if (reached(w, gripper) || phase_steps() > 40) {
+        return hold_open(gripper, 8, Phase::retreat);
+      default:  // retreat, then the tool stage
+        return retreat(gripper, 0.08, 0.04, [this] {
           stage_tool_ = true;
           enter(Phase::approach);
-        }
-        return w;
-      }
+        });
     }
   }
 
@@ -138,6 +174,7 @@ class ToolHangExpert final : public WaypointExpert {
     const Pose tool = body_pose(env, tool_);
     const Vec3 start = site_position(env, hook_start_), end = site_position(env, hook_end_);
     const Vec3 line = normalized(sub(end, start));
+    const Vec3 grasp_local{kToolHandleGraspX, 0, 0};
     switch (current_phase()) {
       case Phase::approach:
       case Phase::descend:
@@ -147,10 +184,11 @@ class ToolHangExpert final : public WaypointExpert {
         const Vec3 handle = column(tool.rot, 0), across = column(tool.rot, 1);
         PickPlan p;
         p.grasp.pos = add(tool.pos, scale(handle, kToolHandleGraspX));
-        p.grasp.pos[2] = table_z_ + 0.003;
+        p.grasp.pos[2] = table_z_ + kPadClearance;
         p.grasp.rot = top_down(nearest_finger_heading(gripper, heading(across), M_PI));
         p.object_z = tool.pos[2];
-        p.lift_height = 0.2;
+        p.lift_height = 0.16;  // turned, the handle hangs 7 cm below the grasp
+        p.grasp_steps = 14;
         if (auto w = pick(p, gripper)) return *w;
         enter(Phase::carry);
         [[fallthrough]];
@@ -158,44 +196,53 @@ class ToolHangExpert final : public WaypointExpert {
       case Phase::carry:
       case Phase::align:
       case Phase::insert: {
-        if (!still_held(tool.pos[2], gripper)) return retry_from(gripper);
+        const Phase phase = current_phase();
+        if (!holds(tool, grasp_local, gripper)) return retry_from(gripper);
         // Ring axis (local z) along the hook line, handle (local x) hanging down.
         Pose target;
         const Vec3 down{0, 0, -1};
-        target.rot = from_columns(down, cross(line, down), line);
-        const Phase phase = current_phase();
+        target.rot = from_columns(down, normalized(cross(line, down)), line);
         const double length = norm(sub(end, start));
-        Vec3 ring = add(end, scale(line, phase == Phase::carry ? 0.06 : 0.02));
-        if (phase == Phase::insert) ring = add(start, scale(line, 0.5 * length));
+        const Vec3 lift{0, 0, kThreadLift};
+        // Carry: turn while moving to a point 6 cm beyond the free end and 3 cm above the line,
+        // clear of the hook; align: ring in line just off the end; insert: slide along.
+        Vec3 ring = add(add(end, scale(line, phase == Phase::carry ? 0.06 : 0.02)), lift);
+        if (phase == Phase::carry) ring[2] += 0.03;
+        if (phase == Phase::insert) ring = add(add(start, scale(line, 0.45 * length)), lift);
         target.pos = ring;
         Waypoint w;
         w.gripper = 1;
         w.target = compose(target, relative(tool, gripper.site));
-        w.speed_cap = phase == Phase::carry ? 1.0 : 0.3;
+        const double turn = rotation_angle(target.rot, tool.rot);
+        w.speed_cap = phase == Phase::carry ? 0.8 : (phase == Phase::align ? 0.3 : 0.25);
+        w.rotation_cap = 0.4;
         w.allow_noise = phase == Phase::carry;
         w.allow_pause = phase != Phase::insert;
-        const double error = norm(sub(tool.pos, target.pos));
-        const double turn = rotation_angle(target.rot, tool.rot);
-        if (phase == Phase::carry && ((error < 0.01 && turn < 0.1) || phase_steps() > 250)) enter(Phase::align);
-        if (phase == Phase::align && ((error < 0.003 && turn < 0.05) || phase_steps() > 100)) enter(Phase::insert);
-        if (phase == Phase::insert && (error < 0.005 || phase_steps() > 120)) enter(Phase::release);
+        const Vec3 offset = sub(tool.pos, target.pos);
+        // Error across the line (what must be small to pass over the hook) and along it.
+        const double along = dot(offset, line);
+        const double across_error = norm(sub(offset, scale(line, along)));
+        if (phase == Phase::carry && turn < 0.08 && norm(offset) < 0.01) enter(Phase::align);
+        if (phase == Phase::carry && phase_steps() > 200) enter(Phase::align);
+        if (phase == Phase::align && ((across_error < 0.0015 && std::abs(along) < 0.004 && turn < 0.04) || phase_steps() > 80))
+          enter(Phase::insert);
+        if (phase == Phase::insert && (std::abs(along) < 0.004 || phase_steps() > 120)) enter(Phase::release);
         return w;
       }
       case Phase::release:
-        return hold_open(gripper, 10, Phase::retreat);
-      default: {
-        Waypoint w;
-        w.gripper = -1;
-        w.target = gripper.site;
-        w.target.pos = add(gripper.site.pos, scale(gripper.approach_axis, -0.1));
-        return w;
-      }
+        return hold_open(gripper, 8, Phase::retreat);
+      case Phase::retreat:
+        return retreat(gripper, 0.1, 0.0, [this] { enter(Phase::done); });
+      default:  // done: stay clear, open
+        return hold_open(gripper, 1 << 30, Phase::done);
     }
   }
 
   int frame_ = -1, tool_ = -1, mount_ = -1, tip_ = -1, hook_start_ = -1, hook_end_ = -1;
   double mount_top_ = 0, table_z_ = 0;
-  bool stage_tool_ = false;
+  Vec3 arm_heading_{-1, 0, 0};
+  bool stage_tool_ = false, over_mount_ = false, turned_ = false;
+  Mat3 carry_rot_{};
   Vec3 retreat_from_{};
 };
 

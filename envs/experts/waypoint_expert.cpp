@@ -169,7 +169,7 @@ std::optional<Waypoint> WaypointExpert::pick(const PickPlan& plan, const Gripper
       w.gripper = 1;
       w.allow_pause = false;
       w.allow_noise = false;
-      if (phase_steps_ >= settle_steps(8)) enter(Phase::lift);
+      if (phase_steps_ >= settle_steps(plan.grasp_steps)) enter(Phase::lift);
       return w;
     }
     case Phase::lift: {

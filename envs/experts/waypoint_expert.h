@@ -42,6 +42,7 @@ struct PickPlan {
   double approach_height = 0.08; // approach from this far above the grasp
   double lift_height = 0.10;     // lift the grip site this far above the grasp height
   double object_z = 0;           // current height of the object's reference point
+  int grasp_steps = 8;           // actions spent closing before the lift (scaled by the skill)
 };
 
 class WaypointExpert : public qwm::envs::Expert {

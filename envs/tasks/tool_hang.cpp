@@ -14,33 +14,43 @@ namespace qwm::envs::tasks {
 namespace {
 
 constexpr double kTableTop = 0.8;
-// Stand: base plate 12 x 14 cm, a 16 cm post, a 4 cm deep square mount cavity on top.
-constexpr double kStandPos[2] = {0.0, 0.15};
+// Stand (fixed): base plate 12 x 14 cm, a 16 cm post, a 4 cm deep square mount cavity on top.
+constexpr double kStandPos[2] = {-0.15, 0.2};
 constexpr double kBaseHalf[3] = {0.06, 0.07, 0.005};
 constexpr double kPostHeight = 0.16;
 constexpr double kMountDepth = 0.04, kMountInnerHalf = 0.0075, kMountWallHalf = 0.004;
-// Frame: an 18 cm shaft (local z) and a 9.5 cm arm (local +x) at its top ending in a hook.
-constexpr double kFrameHalfThick = 0.006, kShaftHalf = 0.09, kArmLength = 0.095;
-// Tool: a ring (outer r 1.75 cm, inner r 1.05 cm, 8 box pieces, axis = local z) and a handle.
+// Frame: an 18 cm shaft (local z, a 1.2 cm square box, tip at -z) and a 9.5 cm arm (local +x)
+// at its top, a thin rod of radius 4 mm ending in a hook that rises 6 mm above it (local +z).
+// Lying flat (local y up) all three rest on the table: the arm's axis sits 2 mm below the shaft's.
+constexpr double kShaftRadius = 0.006, kShaftHalf = 0.09, kArmLength = 0.095;
+constexpr double kArmRadius = 0.004, kHookRise = 0.006;
+constexpr double kArmZ = kShaftHalf - kShaftRadius;      // arm axis height on the shaft (local z)
+constexpr double kArmY = kArmRadius - kShaftRadius;      // arm axis offset (local y)
+constexpr double kHookX = kArmLength - kArmRadius;       // hook axis (local x)
+// Tool: a ring (outer r 1.75 cm, inner r 1.05 cm, 8 box pieces, axis = local z), a handle along
+// local +x and a head at its end. The handle is 1.2 cm thick, its bottom flush with the ring's.
 constexpr double kRingOuter = 0.0175, kRingInner = 0.0105, kRingHalfThick = 0.0035;
-constexpr double kHandleHalf[3] = {0.05, 0.008, 0.0035};
-constexpr double kFramePos[2] = {-0.02, -0.12};
-constexpr double kToolPos[2] = {0.15, -0.05};
+constexpr double kHandleHalf[3] = {0.05, 0.008, 0.006};
+constexpr double kHandleZ = kHandleHalf[2] - kRingHalfThick;
+// Reset placements (our own: ENVS.md's source table is not available): the frame lies with its
+// shaft along world x (top toward the robot) and its arm pointing -y; the tool lies with its
+// handle pointing -y. Upright in the stand, the frame's arm points -y, toward the table's middle.
+constexpr double kFramePos[2] = {0.05, -0.15};
+constexpr double kToolPos[2] = {0.1, 0.1};
 
-// Eight capsules on a regular octagon (smooth to slide over the hook, few contact points). Their
-// axes pass at kRingInner + radius from the centre, so the hole's narrowest radius is kRingInner.
+// Eight boxes on a regular octagon: inner faces at kRingInner from the centre, outer at kRingOuter.
 std::string ring_geoms() {
-  const double radius = (kRingOuter - kRingInner) / 2;
-  const double chord_distance = kRingInner + radius;
-  const double corner = chord_distance / std::cos(kPi / 8);
+  const double radial_half = (kRingOuter - kRingInner) / 2;
+  const double middle = (kRingOuter + kRingInner) / 2;
+  const double tangential_half = kRingOuter * std::tan(kPi / 8);
   std::string out;
   for (int i = 0; i < 8; ++i) {
-    double a0 = 2 * kPi * (i - 0.5) / 8, a1 = 2 * kPi * (i + 0.5) / 8;
+    const double a = 2 * kPi * i / 8;
     out += fmt::format(
-        R"(      <geom name="tool_ring{i}" type="capsule" fromto="{x0:.6f} {y0:.6f} 0 {x1:.6f} {y1:.6f} 0" size="{r}" density="500" rgba="0.25 0.25 0.3 1"/>
+        R"(      <geom name="tool_ring{i}" type="box" pos="{x:.6f} {y:.6f} 0" euler="0 0 {a:.6f}" size="{r} {t:.6f} {h}" density="500" rgba="0.25 0.25 0.3 1"/>
 )",
-        fmt::arg("i", i), fmt::arg("x0", corner * std::cos(a0)), fmt::arg("y0", corner * std::sin(a0)),
-        fmt::arg("x1", corner * std::cos(a1)), fmt::arg("y1", corner * std::sin(a1)), fmt::arg("r", radius));
+        fmt::arg("i", i), fmt::arg("x", middle * std::cos(a)), fmt::arg("y", middle * std::sin(a)),
+        fmt::arg("a", a), fmt::arg("r", radial_half), fmt::arg("t", tangential_half), fmt::arg("h", kRingHalfThick));
   }
   return out;
 }
@@ -65,29 +75,28 @@ std::string tool_hang_xml() {
       fmt::arg("pw", wall_span), fmt::arg("ph", kPostHeight / 2), fmt::arg("wc", wall_centre),
       fmt::arg("mz", post_top - kTableTop + kMountDepth / 2), fmt::arg("wh", kMountWallHalf),
       fmt::arg("ws", wall_span), fmt::arg("mh", kMountDepth / 2), fmt::arg("floor", post_top - kTableTop));
-  const double t = kFrameHalfThick;
   std::string frame = fmt::format(R"(
-    <body name="frame" pos="{fx} {fy} {fz}" quat="0.5 0.5 0.5 0.5">
+    <body name="frame" pos="{fx} {fy} {fz}">
       <freejoint name="frame_joint"/>
-      <geom name="frame_shaft" type="box" size="{t} {t} {sh}" density="500" rgba="0.7 0.5 0.3 1"/>
-      <geom name="frame_arm" type="box" pos="{ax} 0 {az}" size="{ah} {t} {t}" density="500" rgba="0.7 0.5 0.3 1"/>
-      <geom name="frame_hook" type="box" pos="{hx} 0 {hz}" size="0.004 {t} 0.012" density="500" rgba="0.7 0.5 0.3 1"/>
+      <geom name="frame_shaft" type="capsule" fromto="0 0 -{sc} 0 0 {sc}" size="{sr}" density="500" rgba="0.7 0.5 0.3 1"/>
+      <geom name="frame_arm" type="capsule" fromto="0 {ay} {az} {hx} {ay} {az}" size="{ar}" density="500" rgba="0.7 0.5 0.3 1"/>
+      <geom name="frame_hook" type="capsule" fromto="{hx} {ay} {az} {hx} {ay} {ht}" size="{ar}" density="500" rgba="0.7 0.5 0.3 1"/>
       <site name="frame_tip" pos="0 0 -{sh}" size="0.004" group="1" rgba="0 1 0 0.5"/>
-      <site name="frame_hook_start" pos="{t} 0 {az}" size="0.003" group="1" rgba="0 0 1 0.5"/>
-      <site name="frame_hook_end" pos="{he} 0 {az}" size="0.003" group="1" rgba="0 0 1 0.5"/>
+      <site name="frame_hook_start" pos="{sr} {ay} {az}" size="0.003" group="1" rgba="0 0 1 0.5"/>
+      <site name="frame_hook_end" pos="{he} {ay} {az}" size="0.003" group="1" rgba="0 0 1 0.5"/>
     </body>
-)", fmt::arg("fx", kFramePos[0]), fmt::arg("fy", kFramePos[1]), fmt::arg("fz", kTableTop + t),
-      fmt::arg("t", t), fmt::arg("sh", kShaftHalf), fmt::arg("ax", kArmLength / 2),
-      fmt::arg("az", kShaftHalf - t), fmt::arg("ah", kArmLength / 2), fmt::arg("hx", kArmLength - 0.004),
-      fmt::arg("hz", kShaftHalf + 0.012), fmt::arg("he", kArmLength - 0.008));
+)", fmt::arg("fx", kFramePos[0]), fmt::arg("fy", kFramePos[1]), fmt::arg("fz", kTableTop + kShaftRadius),
+      fmt::arg("sc", kShaftHalf - kShaftRadius), fmt::arg("sr", kShaftRadius), fmt::arg("sh", kShaftHalf),
+      fmt::arg("ay", kArmY), fmt::arg("az", kArmZ), fmt::arg("hx", kHookX), fmt::arg("ar", kArmRadius),
+      fmt::arg("ht", kArmZ + kHookRise), fmt::arg("he", kHookX - kArmRadius));
   std::string tool = fmt::format(R"(
     <body name="tool" pos="{x} {y} {z}">
       <freejoint name="tool_joint"/>
-{ring}      <geom name="tool_handle" type="box" pos="{hx} 0 0" size="{h0} {h1} {h2}" density="500" rgba="0.25 0.25 0.3 1"/>
-      <geom name="tool_head" type="box" pos="{ex} 0 0" size="0.01 0.014 {h2}" density="500" rgba="0.25 0.25 0.3 1"/>
+{ring}      <geom name="tool_handle" type="box" pos="{hx} 0 {hz}" size="{h0} {h1} {h2}" density="500" rgba="0.25 0.25 0.3 1"/>
+      <geom name="tool_head" type="box" pos="{ex} 0 {hz}" size="0.01 0.014 {h2}" density="500" rgba="0.25 0.25 0.3 1"/>
     </body>
 )", fmt::arg("x", kToolPos[0]), fmt::arg("y", kToolPos[1]), fmt::arg("z", kTableTop + kRingHalfThick),
-      fmt::arg("ring", ring_geoms()), fmt::arg("hx", kRingOuter - 0.002 + kHandleHalf[0]),
+      fmt::arg("ring", ring_geoms()), fmt::arg("hx", kRingOuter - 0.002 + kHandleHalf[0]), fmt::arg("hz", kHandleZ),
       fmt::arg("h0", kHandleHalf[0]), fmt::arg("h1", kHandleHalf[1]), fmt::arg("h2", kHandleHalf[2]),
       fmt::arg("ex", kRingOuter - 0.002 + 2 * kHandleHalf[0] + 0.008));
   return scene_xml("qwm_tool_hang", {-0.56, 0.0, 0.912}, "", table_xml(kTableTop) + stand + frame + tool);
@@ -141,12 +150,13 @@ class ToolHang final : public TaskEnv {
  protected:
   void place_objects(std::mt19937_64& rng, bool randomize) override {
     auto noise = [&](double half) { return randomize ? uniform(rng, -half, half) : 0.0; };
-    // Frame lies flat (local y up): local x -> world y, y -> z, z -> x, then a yaw.
-    double frame_yaw = noise(kPi / 12);
-    double yaw_q[4] = {std::cos(frame_yaw / 2), 0, 0, std::sin(frame_yaw / 2)};
-    double flat_q[4] = {0.5, 0.5, 0.5, 0.5}, frame_q[4];
-    mju_mulQuat(frame_q, yaw_q, flat_q);
-    set_free_pose(frame_, {kFramePos[0] + noise(0.02), kFramePos[1] + noise(0.02), kTableTop + kFrameHalfThick},
+    // Frame lies flat: local x (arm) -> world -y, local y -> world z (up), local z (shaft) ->
+    // world -x; then a yaw about its centre.
+    const double flat_q[4] = {0.5, 0.5, -0.5, -0.5};
+    const auto yaw_q = yaw_quat(noise(kPi / 12));
+    double frame_q[4];
+    mju_mulQuat(frame_q, yaw_q.data(), flat_q);
+    set_free_pose(frame_, {kFramePos[0] + noise(0.02), kFramePos[1] + noise(0.02), kTableTop + kShaftRadius},
                   {frame_q[0], frame_q[1], frame_q[2], frame_q[3]});
     set_free_pose(tool_, {kToolPos[0] + noise(0.02), kToolPos[1] + noise(0.02), kTableTop + kRingHalfThick},
                   yaw_quat(-kPi / 2 + noise(kPi / 12)));

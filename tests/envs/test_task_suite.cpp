@@ -197,24 +197,50 @@ TEST_F(TaskSuccessTest, SquareNutOnSquarePegSucceeds) {
   EXPECT_FALSE(env->success());
 }
 
+// Contacts between any geom of body `a` and any geom of body `b`.
+int contacts_between(const Env& env, const std::string& a, const std::string& b) {
+  const mjModel* m = env.model();
+  const mjData* d = env.data();
+  const int body_a = require_id(m, mjOBJ_BODY, a), body_b = require_id(m, mjOBJ_BODY, b);
+  int count = 0;
+  for (int c = 0; c < d->ncon; ++c) {
+    const int g1 = m->geom_bodyid[d->contact[c].geom1], g2 = m->geom_bodyid[d->contact[c].geom2];
+    if ((g1 == body_a && g2 == body_b) || (g1 == body_b && g2 == body_a)) ++count;
+  }
+  return count;
+}
+
 TEST_F(TaskSuccessTest, ToolHangNeedsFrameInStandAndToolOnHook) {
   auto env = make_env("tool_hang");
   env->reset(0);
   auto mount = env->site_pos("stand_mount_site");
-  // Frame upright with its tip on the mount floor.
+  // Frame upright with its tip on the mount floor, arm along world +x.
   set_free_body(*env, "frame", {mount[0], mount[1], mount[2] + 0.09}, {1, 0, 0, 0});
   auto object = env->observe().at("object");
   EXPECT_EQ(object[42], 1.0);
   EXPECT_EQ(object[43], 0.0);
   EXPECT_FALSE(env->success());
-  // Ring around the middle of the hook arm, ring axis along the arm (world x), handle down.
+  EXPECT_EQ(contacts_between(*env, "tool", "frame"), 0);
+  // The ring threads onto the arm from beyond its free end: coaxial with the arm (ring axis =
+  // world x, handle down) and 3 mm above its axis, it passes over the hook and along the arm to
+  // its root without touching the frame anywhere: the arm + hook section fits the 2.1 cm hole.
+  const auto start = env->site_pos("frame_hook_start"), end = env->site_pos("frame_hook_end");
+  ASSERT_NEAR(start[2], end[2], 1e-9);
+  ASSERT_GT(end[0] - start[0], 0.07);
   const double s = std::sqrt(0.5);
-  set_free_body(*env, "tool", {mount[0] + 0.0465, mount[1], mount[2] + 0.174}, {s, 0, s, 0});
+  const std::array<double, 4> ring_along_x{s, 0, s, 0};
+  for (double x = end[0] + 0.03; x > start[0] + 0.004; x -= 0.002) {
+    set_free_body(*env, "tool", {x, end[1], end[2] + 0.003}, ring_along_x);
+    ASSERT_EQ(contacts_between(*env, "tool", "frame"), 0) << "the ring hits the frame at x = " << x;
+  }
+  // Lowered 8 mm onto the arm (still not touching it), ring around the middle of the arm.
+  set_free_body(*env, "tool", {(start[0] + end[0]) / 2, end[1], end[2] - 0.005}, ring_along_x);
+  EXPECT_EQ(contacts_between(*env, "tool", "frame"), 0);
   object = env->observe().at("object");
   EXPECT_EQ(object[43], 1.0);
   EXPECT_TRUE(env->success());
-  // The assembled state is physically consistent: with the arm gravity-compensated, frame and
-  // tool settle (the ring slides towards the hook) and it stays a success for 1 s.
+  // The assembled state is physically consistent: with the arm gravity-compensated, the ring
+  // drops onto the arm and hangs there, the frame stays in the mount, a success for 1 s.
   const mjModel* m = env->model();
   mjData* d = env->data();
   const auto state = env->get_state();
@@ -225,6 +251,15 @@ TEST_F(TaskSuccessTest, ToolHangNeedsFrameInStandAndToolOnHook) {
   }
   mj_forward(m, d);
   EXPECT_TRUE(env->success()) << "the hung tool fell off or the frame tipped over";
+  EXPECT_GT(contacts_between(*env, "tool", "frame"), 0) << "the ring should rest on the arm";
+  // Resting on the 4 mm arm, the ring centre hangs inner radius - arm radius = 6.5 mm below the
+  // arm's axis (measured across the line through the hook sites: the frame leans in the mount).
+  const double* ring = d->xpos + 3 * require_id(m, mjOBJ_BODY, "tool");
+  const auto a = env->site_pos("frame_hook_start"), b = env->site_pos("frame_hook_end");
+  const double t = ((ring[0] - a[0]) * (b[0] - a[0]) + (ring[2] - a[2]) * (b[2] - a[2])) /
+                   ((b[0] - a[0]) * (b[0] - a[0]) + (b[2] - a[2]) * (b[2] - a[2]));
+  EXPECT_GT(t, 0.1);
+  EXPECT_NEAR(a[2] + t * (b[2] - a[2]) - ring[2], 0.0065, 0.0015);
   env->set_state(state);
   // Tilted frame (20 degrees about y): not assembled.
   const double half = 10 * M_PI / 180;
