@@ -6,6 +6,8 @@ train:
   env_steps: 200000
   eval_every: 10000
   eval_episodes: 20       # 50 -> 20: evaluation episodes cost env time, not learning
+  init_temperature: 0.05  # 1 -> 0.05: sparse rewards bound Q by 1, so alpha = 1 makes the actor chase entropy for the first ~10k updates, a third of a cpu run
+  backup_entropy: false   # as EXPO's scripts: with success terminals the entropy bonus pays for staying alive (docs/training.md)
 critic:
   ensemble_size: 5        # 10 -> 5 (2x); the random-2 min target still has 10 pairs to draw from
   hidden_sizes: [128, 128]  # 256 -> 128 (about 4x fewer hidden FLOPs)

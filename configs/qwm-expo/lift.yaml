@@ -5,6 +5,7 @@ task: lift
 agent: expo
 replay:
   offline_data: data/lift_ph.hdf5   # qwm collect lift --quality ph (200 demos)
+  filter_key: 10_demos             # the paper's Lift setting: a 10-episode subset
   offline_ratio: 0.5
 train:
   start_steps: 5000
@@ -31,7 +32,7 @@ expo:
   otf_samples: 8
   ema_rate: 0.001
 world_model:
-  path: runs/wm-lift/world_model.pt   # qwm train-wm --data data/lift_ph.hdf5 --out runs/wm-lift
+  path: runs/wm-lift/world_model.pt   # qwm train-wm --data data/lift_ph.hdf5 --out runs/wm-lift --config <this file> (10 demos)
 search:
   at: both
   n: 8

@@ -5,6 +5,7 @@ task: lift
 agent: rlpd
 replay:
   offline_data: data/lift_ph.hdf5   # qwm collect lift --quality ph (200 demos)
+  filter_key: 10_demos             # the paper's Lift setting: a 10-episode subset
   offline_ratio: 0.5
 train:
   start_steps: 5000
@@ -24,7 +25,7 @@ critic:
 actor:
   hidden_sizes: [256, 256]
 world_model:
-  path: runs/wm-lift/world_model.pt   # qwm train-wm --data data/lift_ph.hdf5 --out runs/wm-lift
+  path: runs/wm-lift/world_model.pt   # qwm train-wm --data data/lift_ph.hdf5 --out runs/wm-lift --config <this file> (10 demos)
 search:
   at: both
   n: 8

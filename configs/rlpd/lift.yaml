@@ -5,6 +5,7 @@ task: lift
 agent: rlpd
 replay:
   offline_data: data/lift_ph.hdf5   # qwm collect lift --quality ph (200 demos)
+  filter_key: 10_demos             # the paper's Lift setting: a 10-episode subset
   offline_ratio: 0.5
 train:
   start_steps: 5000
