@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# End to end through the qwm program: collect two Lift demos, read them back with `qwm info`, and
-# check that bad inputs give one-line errors. Usage: collect_info.sh <path to qwm>
+# End to end through the qwm program: collect two Lift demos, read them back with `qwm info`,
+# render a scene picture with `qwm render`, and check that bad inputs give one-line errors. Usage: collect_info.sh <path to qwm>
 set -u
 qwm=$1
 work=$(mktemp -d)
@@ -17,10 +17,18 @@ ls "$work" | grep -q partial && fail "collect left a partial file"
 grep -q "2 demos" "$work/info.out" || fail "info does not report 2 demos: $(head -1 "$work/info.out")"
 grep -q "obs/object *\[N, 10\]" "$work/info.out" || fail "info does not show obs/object [N, 10]"
 
+# qwm render: a PNG of the requested size (IHDR width and height are bytes 17-24, big endian).
+"$qwm" render --task lift --camera robot0_eye_in_hand --size 96 --height 64 --fast --out "$work/lift.png" >/dev/null 2>"$work/render.err" \
+  || fail "render exited non-zero: $(tail -1 "$work/render.err")"
+[ "$(head -c 4 "$work/lift.png" | tail -c 3)" = "PNG" ] || fail "render did not write a PNG"
+[ "$(od -An -tu1 -j16 -N8 "$work/lift.png" | tr -s ' ')" = " 0 0 0 96 0 0 0 64" ] || fail "render PNG is not 96 x 64"
+
 echo "not an hdf5 file" >"$work/junk.hdf5"
 for args in "info $work/junk.hdf5" "info $work/missing.hdf5" \
             "collect --task lfit --quality ph --episodes 1 --out $work/x.hdf5" \
-            "collect --task lift --quality best --episodes 1 --out $work/x.hdf5"; do
+            "collect --task lift --quality best --episodes 1 --out $work/x.hdf5" \
+            "render --task lfit --out $work/x.png" "render --task lift --camera nope --out $work/x.png" \
+            "render --task lift --out $work/no-such-folder/x.png"; do
   # shellcheck disable=SC2086
   "$qwm" $args >/dev/null 2>"$work/err"
   rc=$?
