@@ -131,7 +131,7 @@ class ToolHangExpert final : public WaypointExpert {
         const Vec3 mount = site_position(env, mount_);
         const Vec3 tip = site_position(env, tip_);
         double tip_z = mount_top_ + (phase == Phase::carry ? 0.03 : 0.01);
-        if (phase == Phase::insert) tip_z = mount[2] + 0.004;
+        if (phase == Phase::insert) tip_z = mount[2] - 0.01;  // aim below the floor: it stops the tip
         target.pos = {mount[0], mount[1], tip_z + kShaftHalf};
         Waypoint w;
         w.gripper = 1;
@@ -147,7 +147,7 @@ class ToolHangExpert final : public WaypointExpert {
           }
           if (turn < 0.08) turned_ = true;
         }
-        w.speed_cap = phase == Phase::carry ? 0.7 : 0.35;
+        w.speed_cap = phase == Phase::carry ? (turned_ ? 0.7 : 1.0) : 0.35;
         w.rotation_cap = 0.3;  // turn the 18 cm frame slowly: a fast swing pulls it out of the fingers
         w.allow_noise = phase == Phase::carry;
         w.allow_pause = phase != Phase::insert;
@@ -155,7 +155,7 @@ class ToolHangExpert final : public WaypointExpert {
         const double tip_height = tip[2] - mount_top_;
         if (phase == Phase::carry && turned_ && xy_error < 0.006 && std::abs(tip_height - 0.03) < 0.01) enter(Phase::align);
         if (phase == Phase::carry && phase_steps() > 200) enter(Phase::align);
-        if (phase == Phase::align && ((xy_error < 0.0015 && turn < 0.05 && tip_height < 0.015) || phase_steps() > 60))
+        if (phase == Phase::align && ((xy_error < 0.0025 && turn < 0.05 && tip_height < 0.016) || phase_steps() > 60))
           enter(Phase::insert);
         if (phase == Phase::insert && (tip[2] < mount[2] + 0.008 || phase_steps() > 60)) enter(Phase::release);
         return w;
@@ -208,7 +208,12 @@ class ToolHangExpert final : public WaypointExpert {
         // clear of the hook; align: ring in line just off the end; insert: slide along.
         Vec3 ring = add(add(end, scale(line, phase == Phase::carry ? 0.06 : 0.02)), lift);
         if (phase == Phase::carry) ring[2] += 0.03;
-        if (phase == Phase::insert) ring = add(add(start, scale(line, 0.45 * length)), lift);
+        if (phase == Phase::insert) {
+          // A target 1.2 cm ahead of the ring along the line (never past 30 % of the arm): the hand
+          // then never lags far behind, and the ring stays centred on the arm as it slides.
+          const double ring_along = dot(sub(tool.pos, start), line);
+          ring = add(add(start, scale(line, std::max(0.3 * length, ring_along - 0.012))), lift);
+        }
         target.pos = ring;
         Waypoint w;
         w.gripper = 1;
@@ -224,9 +229,17 @@ class ToolHangExpert final : public WaypointExpert {
         const double across_error = norm(sub(offset, scale(line, along)));
         if (phase == Phase::carry && turn < 0.08 && norm(offset) < 0.01) enter(Phase::align);
         if (phase == Phase::carry && phase_steps() > 200) enter(Phase::align);
-        if (phase == Phase::align && ((across_error < 0.0015 && std::abs(along) < 0.004 && turn < 0.04) || phase_steps() > 80))
+        if (phase == Phase::align && ((across_error < 0.002 && std::abs(along) < 0.005 && turn < 0.05) || phase_steps() > 80)) {
           enter(Phase::insert);
-        if (phase == Phase::insert && (std::abs(along) < 0.004 || phase_steps() > 120)) enter(Phase::release);
+          insert_hook_ = start;
+        }
+        // The ring caught on the hook and is dragging the frame: back out and align again.
+        if (phase == Phase::insert && norm(sub(start, insert_hook_)) > 0.004) {
+          enter(Phase::align);
+          count_retry();
+        }
+        // Let go once the ring is past the middle of the arm.
+        if (phase == Phase::insert && (dot(sub(tool.pos, start), line) < 0.5 * length || phase_steps() > 120)) enter(Phase::release);
         return w;
       }
       case Phase::release:
@@ -243,7 +256,7 @@ class ToolHangExpert final : public WaypointExpert {
   Vec3 arm_heading_{-1, 0, 0};
   bool stage_tool_ = false, over_mount_ = false, turned_ = false;
   Mat3 carry_rot_{};
-  Vec3 retreat_from_{};
+  Vec3 retreat_from_{}, insert_hook_{};
 };
 
 }  // namespace

@@ -14,11 +14,13 @@ namespace qwm::envs::tasks {
 namespace {
 
 constexpr double kTableTop = 0.8;
-// Stand (fixed): base plate 12 x 14 cm, a 16 cm post, a 4 cm deep square mount cavity on top.
+// Stand (fixed): base plate 12 x 14 cm and a 16 cm shaft: a 10 cm solid post under a 6 cm deep
+// square mount cavity, 1.4 cm wide for the frame's 1.2 cm shaft (deep and snug enough that the
+// inserted frame leans at most ~2 degrees).
 constexpr double kStandPos[2] = {-0.15, 0.2};
 constexpr double kBaseHalf[3] = {0.06, 0.07, 0.005};
-constexpr double kPostHeight = 0.16;
-constexpr double kMountDepth = 0.04, kMountInnerHalf = 0.0075, kMountWallHalf = 0.004;
+constexpr double kPostHeight = 0.10;
+constexpr double kMountDepth = 0.06, kMountInnerHalf = 0.007, kMountWallHalf = 0.004;
 // Frame: an 18 cm shaft (local z, a 1.2 cm square box, tip at -z) and a 9.5 cm arm (local +x)
 // at its top, a thin rod of radius 4 mm ending in a hook that rises 6 mm above it (local +z).
 // Lying flat (local y up) all three rest on the table: the arm's axis sits 2 mm below the shaft's.
@@ -78,7 +80,7 @@ std::string tool_hang_xml() {
   std::string frame = fmt::format(R"(
     <body name="frame" pos="{fx} {fy} {fz}">
       <freejoint name="frame_joint"/>
-      <geom name="frame_shaft" type="capsule" fromto="0 0 -{sc} 0 0 {sc}" size="{sr}" density="500" rgba="0.7 0.5 0.3 1"/>
+      <geom name="frame_shaft" type="capsule" fromto="0 0 -{sc} 0 0 {sc}" size="{sr}" condim="4" friction="1 0.02 0.0001" density="500" rgba="0.7 0.5 0.3 1"/>
       <geom name="frame_arm" type="capsule" fromto="0 {ay} {az} {hx} {ay} {az}" size="{ar}" density="500" rgba="0.7 0.5 0.3 1"/>
       <geom name="frame_hook" type="capsule" fromto="{hx} {ay} {az} {hx} {ay} {ht}" size="{ar}" density="500" rgba="0.7 0.5 0.3 1"/>
       <site name="frame_tip" pos="0 0 -{sh}" size="0.004" group="1" rgba="0 1 0 0.5"/>
