@@ -21,7 +21,7 @@ namespace {
 constexpr double kShaftHalf = 0.09;            // frame shaft half length (local z), tip at -z
 constexpr double kFrameGraspZ = 0.02;          // grasp the shaft this far above its centre
 constexpr double kToolHandleGraspX = 0.0655;   // middle of the tool handle (local x)
-constexpr double kPadClearance = 0.009;        // grip site this high above the table: pads just clear it
+constexpr double kPadClearance = 0.011;        // grip site this high above the table: pads just clear it
 constexpr double kThreadLift = 0.003;          // ring centre this far above the arm's axis while threading
 constexpr double kTurnedCos = 0.9968;          // "turned": within 0.08 rad of the target (cos)
 
@@ -143,12 +143,12 @@ class ToolHangExpert final : public WaypointExpert {
           w.target.pos = {mount[0], mount[1], mount_top_ + kShaftHalf + kFrameGraspZ + 0.09};
           if (!over_mount_) {
             w.target.rot = carry_rot_;
-            if (norm(sub(w.target.pos, gripper.site.pos)) < 0.02) over_mount_ = true;
+            if (norm(sub(w.target.pos, gripper.site.pos)) < 0.05) over_mount_ = true;
           }
           if (turn < 0.08) turned_ = true;
         }
-        w.speed_cap = phase == Phase::carry ? (turned_ ? 0.7 : 1.0) : 0.35;
-        w.rotation_cap = 0.3;  // turn the 18 cm frame slowly: a fast swing pulls it out of the fingers
+        w.speed_cap = phase == Phase::carry ? (turned_ ? 0.7 : 1.0) : (phase == Phase::insert ? 0.5 : 0.35);
+        w.rotation_cap = 0.5;  // turn the 18 cm frame slowly: a fast swing pulls it out of the fingers
         w.allow_noise = phase == Phase::carry;
         w.allow_pause = phase != Phase::insert;
         const double xy_error = std::hypot(tip[0] - mount[0], tip[1] - mount[1]);
