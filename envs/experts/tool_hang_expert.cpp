@@ -1,10 +1,11 @@
-// Tool hang: two picks. Stage 1 picks the frame (lying flat) by its shaft, turns it upright in
-// place (arm pointing -y), carries its tip over the stand's mount, lowers it in and lets go.
-// Stage 2 picks the tool by its handle, turns it in place so the handle hangs down and the ring's
-// axis lies along the frame's hook arm, brings the ring in line with the arm beyond its free end,
-// threads it on over the hook, slides it toward the shaft and lets go: the ring drops onto the arm.
-// Phases per stage: approach -> descend -> grasp -> lift -> carry (turn in place, then move) ->
-// align -> insert -> release -> retreat.
+// Tool hang: two picks. Stage 1 picks the frame (lying flat) by its shaft, carries it flat high
+// over the stand's mount, turns it upright there about the grip site (arm pointing -y), lowers its
+// tip into the mount and lets go. Stage 2 picks the tool by its handle and, while carrying it,
+// turns it so the handle hangs down and the ring's axis lies along the frame's hook arm; it brings
+// the ring in line with the arm just beyond its free end, threads it on over the hook, slides it
+// toward the shaft and lets go: the ring drops onto the arm.
+// Phases per stage: approach -> descend -> grasp -> lift -> carry -> align -> insert -> release ->
+// retreat (then done).
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -23,7 +24,6 @@ constexpr double kFrameGraspZ = 0.02;          // grasp the shaft this far above
 constexpr double kToolHandleGraspX = 0.0655;   // middle of the tool handle (local x)
 constexpr double kPadClearance = 0.011;        // grip site this high above the table: pads just clear it
 constexpr double kThreadLift = 0.003;          // ring centre this far above the arm's axis while threading
-constexpr double kTurnedCos = 0.9968;          // "turned": within 0.08 rad of the target (cos)
 
 int site_id(const Env& env, const char* name) {
   const int id = mj_name2id(env.model(), mjOBJ_SITE, name);
@@ -148,7 +148,7 @@ class ToolHangExpert final : public WaypointExpert {
           if (turn < 0.08) turned_ = true;
         }
         w.speed_cap = phase == Phase::carry ? (turned_ ? 0.7 : 1.0) : (phase == Phase::insert ? 0.5 : 0.35);
-        w.rotation_cap = 0.5;  // turn the 18 cm frame slowly: a fast swing pulls it out of the fingers
+        w.rotation_cap = 0.5;  // turn the 18 cm frame at half speed: a fast swing pulls it out of the fingers
         w.allow_noise = phase == Phase::carry;
         w.allow_pause = phase != Phase::insert;
         const double xy_error = std::hypot(tip[0] - mount[0], tip[1] - mount[1]);
@@ -239,7 +239,8 @@ class ToolHangExpert final : public WaypointExpert {
           count_retry();
         }
         // Let go once the ring is past the middle of the arm.
-        if (phase == Phase::insert && (dot(sub(tool.pos, start), line) < 0.5 * length || phase_steps() > 120)) enter(Phase::release);
+        if (current_phase() == Phase::insert && (dot(sub(tool.pos, start), line) < 0.5 * length || phase_steps() > 120))
+          enter(Phase::release);
         return w;
       }
       case Phase::release:
