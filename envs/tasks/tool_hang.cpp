@@ -155,13 +155,13 @@ class ToolHang final : public TaskEnv {
     // Frame lies flat: local x (arm) -> world -y, local y -> world z (up), local z (shaft) ->
     // world -x; then a yaw about its centre.
     const double flat_q[4] = {0.5, 0.5, -0.5, -0.5};
-    const auto yaw_q = yaw_quat(noise(kPi / 12));
+    const auto yaw_q = yaw_quat(noise(kPi / 18));
     double frame_q[4];
     mju_mulQuat(frame_q, yaw_q.data(), flat_q);
     set_free_pose(frame_, {kFramePos[0] + noise(0.02), kFramePos[1] + noise(0.02), kTableTop + kShaftRadius},
                   {frame_q[0], frame_q[1], frame_q[2], frame_q[3]});
     set_free_pose(tool_, {kToolPos[0] + noise(0.02), kToolPos[1] + noise(0.02), kTableTop + kRingHalfThick},
-                  yaw_quat(-kPi / 2 + noise(kPi / 12)));
+                  yaw_quat(-kPi / 2 + noise(kPi / 18)));
   }
 
   bool check_success() const override { return frame_is_assembled() && tool_on_frame(); }
