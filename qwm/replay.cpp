@@ -1,6 +1,5 @@
 #include "qwm/replay.h"
 
-#include <H5Cpp.h>
 #include <fmt/format.h>
 #include <torch/torch.h>
 
@@ -8,6 +7,8 @@
 #include <cmath>
 #include <set>
 #include <stdexcept>
+
+#include "envs/dataset/hdf5_dataset.h"
 
 namespace qwm {
 
@@ -24,74 +25,25 @@ Batch Batch::to(const torch::Device& device) const {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Robomimic HDF5
+// Robomimic HDF5 (through envs/dataset, the one reader and writer of the layout)
 
 namespace {
 
-struct Matrix {
-  std::vector<double> values;
-  int64_t rows = 0, cols = 0;
-};
+namespace dataset = envs::dataset;
 
-bool has_link(const H5::Group& group, const std::string& name) {
-  return H5Lexists(group.getId(), name.c_str(), H5P_DEFAULT) > 0;
+// A low-dim array as float32 [N, cols], checked to have `rows` rows.
+torch::Tensor float_rows(const dataset::Array& array, int64_t rows, const std::string& where) {
+  if (array.is_image()) throw std::runtime_error(fmt::format("{} is an image, not a low-dim key: drop it from replay.obs_keys", where));
+  if (static_cast<int64_t>(array.rows()) != rows)
+    throw std::runtime_error(fmt::format("{}: {} rows but actions has {}", where, array.rows(), rows));
+  const int64_t cols = rows == 0 ? 0 : static_cast<int64_t>(array.row_size());
+  return torch::tensor(array.f64, torch::kFloat64).reshape({rows, cols}).to(torch::kFloat32);
 }
 
-// A 1-D or 2-D numeric dataset as doubles (HDF5 converts from its stored type).
-Matrix read_matrix(const H5::Group& group, const std::string& name, const std::string& where) {
-  if (!has_link(group, name)) throw std::runtime_error(fmt::format("{}: missing dataset '{}'", where, name));
-  H5::DataSet dataset = group.openDataSet(name);
-  H5::DataSpace space = dataset.getSpace();
-  const int rank = space.getSimpleExtentNdims();
-  if (rank < 1 || rank > 2)
-    throw std::runtime_error(fmt::format("{}/{}: expected a 1-D or 2-D dataset, found rank {}", where, name, rank));
-  hsize_t dims[2] = {0, 1};
-  space.getSimpleExtentDims(dims);
-  Matrix m;
-  m.rows = static_cast<int64_t>(dims[0]);
-  m.cols = rank == 2 ? static_cast<int64_t>(dims[1]) : 1;
-  m.values.resize(static_cast<size_t>(m.rows * m.cols));
-  if (!m.values.empty()) dataset.read(m.values.data(), H5::PredType::NATIVE_DOUBLE);
-  return m;
-}
-
-std::vector<std::string> read_strings(const H5::DataSet& dataset) {
-  H5::DataSpace space = dataset.getSpace();
-  hsize_t count = 0;
-  if (space.getSimpleExtentNdims() == 1) space.getSimpleExtentDims(&count);
-  std::vector<std::string> out;
-  H5::DataType type = dataset.getDataType();
-  if (type.getClass() != H5T_STRING) throw std::runtime_error("is not a string dataset");
-  H5::StrType str_type = dataset.getStrType();
-  if (str_type.isVariableStr()) {
-    std::vector<char*> raw(count);
-    dataset.read(raw.data(), str_type);
-    for (char* s : raw) out.emplace_back(s ? s : "");
-    H5Dvlen_reclaim(str_type.getId(), space.getId(), H5P_DEFAULT, raw.data());
-  } else {
-    const size_t width = str_type.getSize();
-    std::vector<char> raw(count * width);
-    dataset.read(raw.data(), str_type);
-    for (hsize_t i = 0; i < count; ++i) {
-      std::string s(raw.data() + i * width, width);
-      s.erase(std::find(s.begin(), s.end(), '\0'), s.end());
-      out.push_back(s);
-    }
-  }
-  return out;
-}
-
-int64_t demo_number(const std::string& name) {
-  const auto underscore = name.rfind('_');
-  try {
-    return underscore == std::string::npos ? -1 : std::stoll(name.substr(underscore + 1));
-  } catch (...) {
-    return -1;
-  }
-}
-
-torch::Tensor as_tensor(const Matrix& m) {
-  return torch::tensor(m.values, torch::kFloat64).reshape({m.rows, m.cols}).to(torch::kFloat32);
+dataset::Array float64_array(const torch::Tensor& tensor) {
+  const auto t = tensor.to(torch::kFloat64).contiguous();
+  std::vector<std::size_t> shape(t.sizes().begin(), t.sizes().end());
+  return dataset::Array::float64(shape, std::vector<double>(t.data_ptr<double>(), t.data_ptr<double>() + t.numel()));
 }
 
 }  // namespace
@@ -99,78 +51,42 @@ torch::Tensor as_tensor(const Matrix& m) {
 DemoData load_robomimic_demos(const std::string& path, const std::string& filter_key,
                               const std::vector<std::string>& obs_keys) {
   if (obs_keys.empty()) throw std::runtime_error("replay.obs_keys is empty: name the observation keys");
-  H5::Exception::dontPrint();
-  DemoData data;
-  try {
-    H5::H5File file(path, H5F_ACC_RDONLY);
-    if (!has_link(file, "data"))
-      throw std::runtime_error(fmt::format("'{}' has no 'data' group: not a Robomimic demo file", path));
-    H5::Group root = file.openGroup("data");
-    std::vector<std::string> names;
-    if (filter_key.empty()) {
-      for (hsize_t i = 0; i < root.getNumObjs(); ++i) names.push_back(root.getObjnameByIdx(i));
-    } else {
-      if (!has_link(file, "mask") || !has_link(file.openGroup("mask"), filter_key)) {
-        std::vector<std::string> keys;
-        if (has_link(file, "mask")) {
-          H5::Group mask = file.openGroup("mask");
-          for (hsize_t i = 0; i < mask.getNumObjs(); ++i) keys.push_back(mask.getObjnameByIdx(i));
-        }
-        std::string list;
-        for (const auto& k : keys) list += (list.empty() ? "" : ", ") + k;
-        throw std::runtime_error(fmt::format("'{}' has no filter key mask/{} (available: {})", path,
-                                             filter_key, list.empty() ? "none" : list));
-      }
-      names = read_strings(file.openGroup("mask").openDataSet(filter_key));
-    }
-    std::sort(names.begin(), names.end(), [](const std::string& a, const std::string& b) {
-      return demo_number(a) != demo_number(b) ? demo_number(a) < demo_number(b) : a < b;
-    });
-    if (names.empty()) throw std::runtime_error(fmt::format("'{}' holds no demos", path));
-
-    std::vector<torch::Tensor> obs, next_obs, actions, rewards, terminals;
-    int64_t row = 0;
-    for (const auto& name : names) {
-      if (!has_link(root, name))
-        throw std::runtime_error(fmt::format("'{}': filter lists '{}' but data/{} does not exist", path, name, name));
-      H5::Group demo = root.openGroup(name);
-      const std::string where = fmt::format("{}:data/{}", path, name);
-      const Matrix a = read_matrix(demo, "actions", where);
-      const int64_t length = a.rows;
-      auto read_obs = [&](const std::string& group_name) {
-        if (!has_link(demo, group_name))
-          throw std::runtime_error(fmt::format("{}: missing group '{}'", where, group_name));
-        H5::Group group = demo.openGroup(group_name);
-        std::vector<torch::Tensor> parts;
-        for (const auto& key : obs_keys) {
-          const Matrix m = read_matrix(group, key, where + "/" + group_name);
-          if (m.rows != length)
-            throw std::runtime_error(fmt::format("{}/{}/{}: {} rows but actions has {}", where,
-                                                 group_name, key, m.rows, length));
-          parts.push_back(as_tensor(m));
-        }
-        return torch::cat(parts, 1);
-      };
-      obs.push_back(read_obs("obs"));
-      next_obs.push_back(read_obs("next_obs"));
-      actions.push_back(as_tensor(a));
-      const Matrix r = read_matrix(demo, "rewards", where);
-      const Matrix d = read_matrix(demo, "dones", where);
-      if (r.rows != length || d.rows != length)
-        throw std::runtime_error(fmt::format("{}: rewards/dones lengths differ from actions ({})", where, length));
-      rewards.push_back(as_tensor(r).reshape({length}));
-      terminals.push_back((as_tensor(d).reshape({length}) > 0.5).to(torch::kFloat32));
-      data.episode_starts.push_back(row);
-      data.episode_lengths.push_back(length);
-      data.demo_names.push_back(name);
-      row += length;
-    }
-    data.transitions = {torch::cat(obs), torch::cat(actions), torch::cat(rewards),
-                        torch::cat(next_obs), torch::cat(terminals)};
-  } catch (const H5::Exception& e) {
-    throw std::runtime_error(fmt::format("cannot read demos from '{}': {} ({})", path,
-                                         e.getDetailMsg(), e.getFuncName()));
+  const dataset::DatasetReader reader(path);
+  // Demos in index order (demo_2 before demo_10), restricted to the filter key's list.
+  std::vector<std::string> names = reader.demo_names();
+  if (!filter_key.empty()) {
+    const auto listed = reader.filter(filter_key);
+    const std::set<std::string> wanted(listed.begin(), listed.end());
+    for (const auto& name : wanted)
+      if (std::find(names.begin(), names.end(), name) == names.end())
+        throw std::runtime_error(fmt::format("'{}': mask/{} lists '{}' but data/{} does not exist", path, filter_key, name, name));
+    names.erase(std::remove_if(names.begin(), names.end(), [&](const std::string& n) { return !wanted.count(n); }), names.end());
   }
+  if (names.empty())
+    throw std::runtime_error(fmt::format("'{}' holds no demos{}", path, filter_key.empty() ? "" : " under mask/" + filter_key));
+
+  DemoData data;
+  std::vector<torch::Tensor> obs, next_obs, actions, rewards, terminals;
+  int64_t row = 0;
+  for (const auto& name : names) {
+    const std::string where = fmt::format("{}:data/{}", path, name);
+    const auto action_array = reader.read_array(name, "actions");
+    const int64_t length = static_cast<int64_t>(action_array.rows());
+    actions.push_back(float_rows(action_array, length, where + "/actions"));
+    for (const std::string group : {"obs", "next_obs"}) {
+      std::vector<torch::Tensor> parts;
+      for (const auto& key : obs_keys)
+        parts.push_back(float_rows(reader.read_array(name, group + "/" + key), length, where + "/" + group + "/" + key));
+      (group == "obs" ? obs : next_obs).push_back(torch::cat(parts, 1));
+    }
+    rewards.push_back(float_rows(reader.read_array(name, "rewards"), length, where + "/rewards").reshape({length}));
+    terminals.push_back((float_rows(reader.read_array(name, "dones"), length, where + "/dones").reshape({length}) > 0.5).to(torch::kFloat32));
+    data.episode_starts.push_back(row);
+    data.episode_lengths.push_back(length);
+    data.demo_names.push_back(name);
+    row += length;
+  }
+  data.transitions = {torch::cat(obs), torch::cat(actions), torch::cat(rewards), torch::cat(next_obs), torch::cat(terminals)};
   if (!torch::isfinite(data.transitions.obs).all().item<bool>() ||
       !torch::isfinite(data.transitions.actions).all().item<bool>() ||
       !torch::isfinite(data.transitions.next_obs).all().item<bool>())
@@ -178,51 +94,25 @@ DemoData load_robomimic_demos(const std::string& path, const std::string& filter
   return data;
 }
 
-namespace {
-void write_matrix(H5::Group& group, const std::string& name, const torch::Tensor& tensor) {
-  const auto t = tensor.to(torch::kFloat64).contiguous();
-  std::vector<hsize_t> dims;
-  for (auto d : t.sizes()) dims.push_back(static_cast<hsize_t>(d));
-  H5::DataSpace space(static_cast<int>(dims.size()), dims.data());
-  auto dataset = group.createDataSet(name, H5::PredType::NATIVE_DOUBLE, space);
-  dataset.write(t.data_ptr<double>(), H5::PredType::NATIVE_DOUBLE);
-}
-}  // namespace
-
 void save_robomimic_demos(const std::string& path, const DemoData& demos, const std::string& obs_key,
                           const std::vector<std::pair<std::string, std::vector<std::string>>>& filters) {
-  H5::Exception::dontPrint();
-  try {
-    H5::H5File file(path, H5F_ACC_TRUNC);
-    H5::Group root = file.createGroup("data");
-    for (size_t e = 0; e < demos.episode_starts.size(); ++e) {
-      const Batch rows = demos.transitions.slice(demos.episode_starts[e], demos.episode_lengths[e]);
-      const std::string name = e < demos.demo_names.size() ? demos.demo_names[e] : fmt::format("demo_{}", e);
-      H5::Group demo = root.createGroup(name);
-      H5::Group obs = demo.createGroup("obs");
-      H5::Group next_obs = demo.createGroup("next_obs");
-      write_matrix(obs, obs_key, rows.obs);
-      write_matrix(next_obs, obs_key, rows.next_obs);
-      write_matrix(demo, "actions", rows.actions);
-      write_matrix(demo, "rewards", rows.rewards);
-      write_matrix(demo, "dones", rows.terminals);
-    }
-    if (!filters.empty()) {
-      H5::Group mask = file.createGroup("mask");
-      for (const auto& [key, names] : filters) {
-        size_t width = 1;
-        for (const auto& n : names) width = std::max(width, n.size());
-        std::vector<char> raw(names.size() * width, '\0');
-        for (size_t i = 0; i < names.size(); ++i) std::copy(names[i].begin(), names[i].end(), raw.begin() + i * width);
-        H5::StrType type(H5::PredType::C_S1, width);
-        hsize_t count = names.size();
-        H5::DataSpace space(1, &count);
-        mask.createDataSet(key, type, space).write(raw.data(), type);
-      }
-    }
-  } catch (const H5::Exception& e) {
-    throw std::runtime_error(fmt::format("cannot write demos to '{}': {}", path, e.getDetailMsg()));
+  dataset::DatasetWriter writer(path, "{}");
+  for (size_t e = 0; e < demos.episode_starts.size(); ++e) {
+    const Batch rows = demos.transitions.slice(demos.episode_starts[e], demos.episode_lengths[e]);
+    dataset::Demo demo;
+    demo.name = e < demos.demo_names.size() ? demos.demo_names[e] : fmt::format("demo_{}", e);
+    demo.states = float64_array(rows.obs);  // a toy's simulator state is its observation
+    demo.actions = float64_array(rows.actions);
+    demo.obs[obs_key] = float64_array(rows.obs);
+    demo.next_obs[obs_key] = float64_array(rows.next_obs);
+    const auto rewards = rows.rewards.to(torch::kFloat64).contiguous();
+    demo.rewards.assign(rewards.data_ptr<double>(), rewards.data_ptr<double>() + rewards.numel());
+    const auto dones = rows.terminals.to(torch::kLong).contiguous();
+    demo.dones.assign(dones.data_ptr<int64_t>(), dones.data_ptr<int64_t>() + dones.numel());
+    writer.write_demo(demo);
   }
+  for (const auto& [key, names] : filters) writer.write_filter_key(key, names);
+  writer.commit();
 }
 
 // ---------------------------------------------------------------------------------------------

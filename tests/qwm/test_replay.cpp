@@ -102,9 +102,9 @@ TEST(Replay, RobomimicFileRoundTripWithFilterKey) {
   // Every expert demo ends in success: exactly one terminal per demo, on its last row.
   EXPECT_EQ(train.transitions.terminals.sum().item<float>(), 2.f);
 
-  EXPECT_NE(error_of([&] { load_robomimic_demos(path, "test", {"state"}); }).find("available: train, valid"),
+  EXPECT_NE(error_of([&] { load_robomimic_demos(path, "test", {"state"}); }).find("its filter keys are: train, valid"),
             std::string::npos);
-  EXPECT_NE(error_of([&] { load_robomimic_demos(path, "", {"object"}); }).find("missing dataset 'object'"),
+  EXPECT_NE(error_of([&] { load_robomimic_demos(path, "", {"object"}); }).find("no key 'obs/object'"),
             std::string::npos);
   EXPECT_NE(error_of([&] { load_robomimic_demos("/nonexistent/x.hdf5", "", {"state"}); }).find("/nonexistent/x.hdf5"),
             std::string::npos);
