@@ -73,11 +73,15 @@ RunCurve read_run_curve(const std::string& run_dir, const std::string& metric) {
   return curve;
 }
 
-std::string seed_group(const std::string& run_dir) {
+std::string run_folder_name(const std::string& run_dir) {
   auto path = fs::path(run_dir).lexically_normal();
   if (path.filename().empty()) path = path.parent_path();
+  return path.filename().string();
+}
+
+std::string seed_group(const std::string& run_dir) {
   static const std::regex seed_suffix("-s[0-9]+$");
-  return std::regex_replace(path.filename().string(), seed_suffix, "");
+  return std::regex_replace(run_folder_name(run_dir), seed_suffix, "");
 }
 
 double normalized_auc(const std::vector<double>& steps, const std::vector<double>& values) {

@@ -25,6 +25,8 @@ struct RunCurve {
 // metrics it has).
 RunCurve read_run_curve(const std::string& run_dir, const std::string& metric);
 
+// The name of a run folder: "runs/a" and "runs/a/" are both run "a".
+std::string run_folder_name(const std::string& run_dir);
 // The group of a run folder: its name without a trailing seed suffix "-s<digits>", so
 // runs/qwm-rlpd-lift-s0 .. -s2 form one curve.
 std::string seed_group(const std::string& run_dir);

@@ -42,7 +42,6 @@ TorchScriptWriter::TorchScriptWriter(const std::string& class_name) : module_("_
 
 std::string TorchScriptWriter::add_tensor(const std::string& name, const torch::Tensor& value) {
   module_.register_parameter(name, value.detach().to(torch::kCPU, torch::kFloat32).clone().contiguous(), /*is_buffer=*/false);
-  ++tensors_;
   return "self." + name;
 }
 

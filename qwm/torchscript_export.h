@@ -54,7 +54,6 @@ class TorchScriptWriter {
 
   torch::jit::Module module_;
   std::string source_;
-  int64_t tensors_ = 0;
 };
 
 // `qwm export`: the acting policy of a run's latest checkpoint, written to `out`.

@@ -56,11 +56,7 @@ qwm::cli::Command plot_command("plot", "learning curves of runs as a PNG: qwm pl
         std::vector<qwm::RunCurve> curves;
         for (const auto& run : expand_run_folders(o->runs)) {
           curves.push_back(qwm::read_run_curve(run, o->metric));
-          if (o->separate) {
-            auto folder = fs::path(run).lexically_normal();
-            if (folder.filename().empty()) folder = folder.parent_path();  // "runs/a/" names run a
-            curves.back().label = folder.filename().string();
-          }
+          if (o->separate) curves.back().label = qwm::run_folder_name(run);
         }
         const auto groups = qwm::aggregate_curves(curves);
         o->plot.unit_range = o->metric.find("success") != std::string::npos;

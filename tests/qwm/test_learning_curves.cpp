@@ -43,6 +43,7 @@ TEST(LearningCurves, SeedSuffixFormsTheGroup) {
   EXPECT_EQ(seed_group("runs/qwm-rlpd-lift-s12/"), "qwm-rlpd-lift");
   EXPECT_EQ(seed_group("runs/rlpd-lift"), "rlpd-lift");
   EXPECT_EQ(seed_group("runs/lift-s2x"), "lift-s2x");
+  EXPECT_EQ(run_folder_name("runs/qwm-rlpd-lift-s12/"), "qwm-rlpd-lift-s12");
 }
 
 TEST(LearningCurves, AreaUnderTheCurveIsTheAverageOverTheStepRange) {
