@@ -28,20 +28,13 @@ torch::Device parse_device(const std::string& name) {
   throw std::invalid_argument(fmt::format("device = '{}': use cpu or cuda", name));
 }
 
-torch::Tensor EnsembleSearchCritic::q(const search::State& states, const torch::Tensor& actions) {
-  const auto& s = states[0];
-  if (min_of_pair_) return (*critic_)->min_of_random_subset(s, actions, 2, *generator_);
-  return (*critic_)->mean(s, actions);
-}
-
 AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim)
     : train_(config.train),
       state_dim_(state_dim),
       action_dim_(action_dim),
       device_(parse_device(config.device)),
       generator_(at::make_generator<at::CPUGeneratorImpl>(static_cast<uint64_t>(config.seed) * 7919 + 17)),
-      target_entropy_(-config.train.target_entropy_scale * static_cast<double>(action_dim)),
-      search_critic_(&critic_, config.search.critic == "min2", &generator_) {
+      target_entropy_(-config.train.target_entropy_scale * static_cast<double>(action_dim)) {
   // Module initialisation draws from torch's global generator: seed it for reproducible weights.
   torch::manual_seed(static_cast<uint64_t>(config.seed));
   auto critic_options = config.critic;
@@ -51,6 +44,7 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
   critic_ = models::CriticEnsemble(critic_options);
   critic_->to(device_);
   target_critic_ = critic_->clone_target();
+  search_critic_ = std::make_unique<search::EnsembleCritic>(critic_, config.search.critic, &generator_);
   target_critic_->to(device_);
   log_temperature_ = torch::full({1}, std::log(config.train.init_temperature),
                                  torch::TensorOptions().device(device_))
@@ -59,6 +53,12 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
                                                            torch::optim::AdamOptions(config.train.lr));
   temperature_optimizer_ = std::make_unique<torch::optim::Adam>(
       std::vector<torch::Tensor>{log_temperature_}, torch::optim::AdamOptions(config.train.lr));
+}
+
+search::Critic::Estimate AgentBase::q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) {
+  c10::InferenceMode guard;
+  const auto q = critic_->forward(obs.to(device_, torch::kFloat32), actions.to(device_, torch::kFloat32));  // [E, B]
+  return {q.mean(0), q.std(0)};
 }
 
 std::pair<torch::Tensor, torch::Tensor> AgentBase::critic_step(const Batch& minibatch,

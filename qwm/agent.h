@@ -53,6 +53,10 @@ class Agent {
   // The TD target r + gamma (1 - terminal) Q'(s', a') of a batch (no gradient): [B].
   virtual torch::Tensor td_target(const Batch& minibatch) = 0;
 
+  // The critic ensemble's mean and std (over members) at obs [B, S], actions [B, A]: both [B]
+  // (diagnostics; `qwm diagnose`).
+  virtual search::Critic::Estimate q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) = 0;
+
   // Policy proposals and Q for the search (valid for the agent's lifetime).
   virtual search::ActionSampler& search_sampler() = 0;
   virtual search::Critic& search_critic() = 0;

@@ -9,23 +9,11 @@
 #include "models/critic_ensemble.h"
 #include "qwm/agent.h"
 #include "qwm/run_config.h"
+#include "search/adapters.h"
 
 namespace qwm::detail {
 
 torch::Device parse_device(const std::string& name);
-
-// A search::Critic over an ensemble: the mean of all members, or the min of a random pair.
-class EnsembleSearchCritic : public search::Critic {
- public:
-  EnsembleSearchCritic(models::CriticEnsemble* critic, bool min_of_pair, at::Generator* generator)
-      : critic_(critic), min_of_pair_(min_of_pair), generator_(generator) {}
-  torch::Tensor q(const search::State& states, const torch::Tensor& actions) override;
-
- private:
-  models::CriticEnsemble* critic_;
-  bool min_of_pair_;
-  at::Generator* generator_;
-};
 
 class AgentBase : public Agent {
  public:
@@ -33,7 +21,8 @@ class AgentBase : public Agent {
 
   const torch::Device& device() const override { return device_; }
   at::Generator& generator() override { return generator_; }
-  search::Critic& search_critic() override { return search_critic_; }
+  search::Critic& search_critic() override { return *search_critic_; }
+  search::Critic::Estimate q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) override;
   Metrics update(const Batch& batch, int64_t utd) override;
   // One critic step towards the agent's own td_target; the same for every agent.
   Metrics update_critic(const Batch& minibatch) override {
@@ -66,7 +55,7 @@ class AgentBase : public Agent {
   models::CriticEnsemble critic_{nullptr}, target_critic_{nullptr};
   torch::Tensor log_temperature_;
   std::unique_ptr<torch::optim::Adam> critic_optimizer_, temperature_optimizer_;
-  EnsembleSearchCritic search_critic_;
+  std::unique_ptr<search::EnsembleCritic> search_critic_;  // search.critic over critic_
 };
 
 // Sub-archive helpers.

@@ -11,21 +11,10 @@
 namespace qwm {
 namespace {
 
-class EXPO;
-
-class ExpoSampler : public search::ActionSampler {
- public:
-  explicit ExpoSampler(EXPO* agent) : agent_(agent) {}
-  torch::Tensor sample(const search::State& states, int64_t n, at::Generator& generator) override;
-
- private:
-  EXPO* agent_;
-};
-
 class EXPO : public detail::AgentBase {
  public:
   EXPO(const RunConfig& config, int64_t state_dim, int64_t action_dim)
-      : AgentBase(config, state_dim, action_dim), expo_(config.expo), sampler_(this) {
+      : AgentBase(config, state_dim, action_dim), expo_(config.expo) {
     auto flow_options = config.flow;
     flow_options.state_dim = state_dim;
     flow_options.action_dim = action_dim;
@@ -40,6 +29,8 @@ class EXPO : public detail::AgentBase {
     edit_options.validate();
     edit_ = models::EditPolicy(edit_options);
     edit_->to(device_);
+    sampler_ = std::make_unique<search::ExpoSampler>(flow_ema_, edit_, expo_.proposal, search_critic_.get(),
+                                                     expo_.otf_samples);
     flow_optimizer_ = std::make_unique<torch::optim::AdamW>(flow_->parameters(),
                                                             torch::optim::AdamWOptions(config.train.lr));
     edit_optimizer_ = std::make_unique<torch::optim::Adam>(edit_->parameters(),
@@ -120,7 +111,7 @@ class EXPO : public detail::AgentBase {
             {"temperature", temperature().item<double>()}};
   }
 
-  search::ActionSampler& search_sampler() override { return sampler_; }
+  search::ActionSampler& search_sampler() override { return *sampler_; }
 
   void save(torch::serialize::OutputArchive& archive) const override {
     save_common(archive);
@@ -170,39 +161,14 @@ def forward(self, obs: Tensor) -> Tensor:
     detail::read_optimizer(archive, "expo/edit_optimizer", *edit_optimizer_);
   }
 
-  const ExpoConfig& expo() const { return expo_; }
-  models::FlowPolicy& flow_ema() { return flow_ema_; }
-  models::EditPolicy& edit() { return edit_; }
-
  private:
   ExpoConfig expo_;
   models::FlowPolicy flow_{nullptr}, flow_ema_{nullptr};
   models::EditPolicy edit_{nullptr};
   std::unique_ptr<torch::optim::AdamW> flow_optimizer_;
   std::unique_ptr<torch::optim::Adam> edit_optimizer_;
-  ExpoSampler sampler_;
+  std::unique_ptr<search::ExpoSampler> sampler_;
 };
-
-torch::Tensor ExpoSampler::sample(const search::State& states, int64_t n, at::Generator& generator) {
-  const auto& s = states[0];
-  const auto& proposal = agent_->expo().proposal;
-  (void)generator;  // the agent's generator drives its networks' draws (same seed, same run)
-  if (proposal == "edited") {
-    const auto base = agent_->flow_ema()->sample(s, n, agent_->generator());
-    return agent_->edit()->edit(s, base, agent_->generator()).edited;
-  }
-  if (proposal == "base_and_edited") {
-    // n/2 base samples and the edits of as many of them as fill the n slots (the OTF set).
-    const int64_t base_count = (n + 1) / 2;
-    const auto base = agent_->flow_ema()->sample(s, base_count, agent_->generator());
-    const auto edited = agent_->edit()->edit(s, base, agent_->generator()).edited.narrow(1, 0, n - base_count);
-    return torch::cat({base, edited}, 1);
-  }
-  // otf: every candidate is the OTF argmax of its own 8 + 8 draw.
-  const int64_t batch = s.size(0);
-  const auto picks = agent_->otf(s.repeat_interleave(n, 0), true, false, false);
-  return picks.reshape({batch, n, picks.size(-1)});
-}
 
 }  // namespace
 

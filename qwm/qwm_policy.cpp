@@ -50,12 +50,29 @@ bool QwmPolicy::search_active(ActMode mode) const {
   return mode == ActMode::Sample ? search_when_sampling(at_) : search_when_evaluating(at_);
 }
 
-torch::Tensor QwmPolicy::act(const torch::Tensor& obs, ActMode mode) {
-  if (!search_active(mode)) return agent_.act(obs, mode);
+Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action) {
+  Decision decision;
+  const bool searching = search_active(mode);
+  const bool anchored = searching && search_->params().anchor;
+  if (!searching || anchored) {
+    decision.policy_action = agent_.act(obs, mode);
+    if (!searching) {
+      decision.action = decision.policy_action;
+      return decision;
+    }
+  } else if (with_policy_action) {
+    auto& generator = agent_.generator();
+    const auto state = generator.get_state();
+    decision.policy_action = agent_.act(obs, mode);
+    generator.set_state(state);
+  }
   c10::InferenceMode guard;
   const auto s = obs.to(agent_.device(), torch::kFloat32);
   ++search_calls_;
-  return search_->search(search::State(s), agent_.generator()).action;
+  decision.search = search_->search(search::State(s), agent_.generator(),
+                                    anchored ? decision.policy_action : torch::Tensor());
+  decision.action = decision.search->action;
+  return decision;
 }
 
 std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, int64_t state_dim,

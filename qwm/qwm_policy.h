@@ -7,6 +7,7 @@
 #include <torch/types.h>
 
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "models/dynamics_model.h"
@@ -30,19 +31,32 @@ class IdentityWorldModel : public search::WorldModel {
 models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t state_dim,
                                               int64_t action_dim, const torch::Device& device);
 
+// One decision and what led to it (`qwm diagnose`).
+struct Decision {
+  torch::Tensor action;         // [B, A]: what is executed
+  torch::Tensor policy_action;  // [B, A]: the agent's own act(mode); undefined unless computed
+  std::optional<search::SearchResult> search;  // set when the search chose the action
+};
+
 class QwmPolicy {
  public:
   // `world_model` may be null when the search is off or depth is 0.
   QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
             std::shared_ptr<search::WorldModel> world_model);
 
-  // obs [B, S] -> actions [B, A]; the search decides when search_active(mode).
-  torch::Tensor act(const torch::Tensor& obs, ActMode mode);
+  // obs [B, S] -> actions [B, A]; the search decides when search_active(mode). With
+  // search.anchor the agent's own act(mode) is root candidate 0.
+  torch::Tensor act(const torch::Tensor& obs, ActMode mode) { return decide(obs, mode).action; }
+  // act with its evidence. with_policy_action: also compute the agent's own action when the
+  // search does not need it (on a copy of the generator's state, so the stream is unchanged and
+  // the decisions equal act()'s).
+  Decision decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action = false);
   bool search_active(ActMode mode) const;
   void set_search_at(SearchAt at) { at_ = at; }
   SearchAt search_at() const { return at_; }
   int64_t search_calls() const { return search_calls_; }
   Agent& agent() { return agent_; }
+  const search::SearchParams& search_params() const { return search_->params(); }
 
  private:
   Agent& agent_;

@@ -9,29 +9,17 @@
 namespace qwm {
 namespace {
 
-class RLPD;
-
-class GaussianSampler : public search::ActionSampler {
- public:
-  explicit GaussianSampler(models::GaussianActor* actor) : actor_(actor) {}
-  torch::Tensor sample(const search::State& states, int64_t n, at::Generator& generator) override {
-    return (*actor_)->sample(states[0], n, generator).actions;
-  }
-
- private:
-  models::GaussianActor* actor_;
-};
-
 class RLPD : public detail::AgentBase {
  public:
   RLPD(const RunConfig& config, int64_t state_dim, int64_t action_dim)
-      : AgentBase(config, state_dim, action_dim), sampler_(&actor_) {
+      : AgentBase(config, state_dim, action_dim) {
     auto options = config.actor;
     options.state_dim = state_dim;
     options.action_dim = action_dim;
     options.validate();
     actor_ = models::GaussianActor(options);
     actor_->to(device_);
+    sampler_ = std::make_unique<search::GaussianActorSampler>(actor_);
     actor_optimizer_ = std::make_unique<torch::optim::Adam>(actor_->parameters(),
                                                             torch::optim::AdamOptions(config.train.lr));
   }
@@ -71,7 +59,7 @@ class RLPD : public detail::AgentBase {
             {"temperature", temperature().item<double>()}};
   }
 
-  search::ActionSampler& search_sampler() override { return sampler_; }
+  search::ActionSampler& search_sampler() override { return *sampler_; }
 
   void save(torch::serialize::OutputArchive& archive) const override {
     save_common(archive);
@@ -98,7 +86,7 @@ class RLPD : public detail::AgentBase {
  private:
   models::GaussianActor actor_{nullptr};
   std::unique_ptr<torch::optim::Adam> actor_optimizer_;
-  GaussianSampler sampler_;
+  std::unique_ptr<search::GaussianActorSampler> sampler_;
 };
 
 }  // namespace

@@ -78,8 +78,11 @@ void ExpoConfig::describe(config::FieldVisitor& v) {
   v.field("otf_samples", otf_samples,
           "base actions of the on-the-fly policy (each is edited: 2N candidates)", at_least(1));
   v.field("ema_rate", ema_rate, "EMA rate of the acting copy of the flow policy", between(0, 1));
-  v.field("proposal", proposal, "search candidates: n edited samples, n/2 base + n/2 edits, or n OTF picks",
-          std::vector<std::string>{"edited", "base_and_edited", "otf"});
+  v.text("proposal",
+         {[this] { return search::to_string(proposal); },
+          [this](const std::string& text) { proposal = search::parse_expo_proposal(text); }},
+         "search candidates: edited (n edited samples) | base_and_edited (n/2 base + n/2 edits) | "
+         "otf (n OTF picks)");
 }
 
 void WorldModelConfig::describe(config::FieldVisitor& v) {
@@ -100,8 +103,11 @@ void SearchConfig::describe(config::FieldVisitor& v) {
          {[this] { return to_string(at); },
           [this](const std::string& text) { at = parse_search_at(text); }},
          "where the search chooses actions: sample | eval | both | none");
-  v.field("critic", critic, "ensemble reduction scoring search nodes",
-          std::vector<std::string>{"mean", "min2"});
+  v.text("critic",
+         {[this] { return search::to_string(critic); },
+          [this](const std::string& text) { critic = search::parse_critic_reduction(text); }},
+         "ensemble reduction scoring search nodes: mean | min | max | min2 (random pair) | "
+         "lcb(k) (mean - k std)");
 }
 
 RunConfig::RunConfig() = default;
@@ -201,6 +207,11 @@ void describe(config::FieldVisitor& v, search::SearchParams& p) {
          "root choice: argmax | softmax(temperature)");
   v.field("collapse_deterministic", p.collapse_deterministic,
           "call a deterministic world model once and broadcast to the K copies");
+  v.field("anchor", p.anchor, "root candidate 0 is the policy's own action (N - 1 are sampled)");
+  v.field("margin", p.margin,
+          "with anchor: override the policy only when the score gain exceeds margin * the critic's "
+          "ensemble std of the difference (0: plain argmax)",
+          at_least(0));
 }
 
 RunConfig load_run_config(const std::vector<std::string>& files,

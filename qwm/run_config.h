@@ -61,7 +61,7 @@ struct TrainConfig {
 struct ExpoConfig {
   int64_t otf_samples = 8;          // N base actions of the on-the-fly policy (8 + 8 edited candidates)
   double ema_rate = 0.001;          // EMA of the flow policy used for acting
-  std::string proposal = "edited";  // search sampler: edited | base_and_edited | otf
+  search::ExpoProposal proposal = search::ExpoProposal::Edited;  // what the search's sampler proposes
   void describe(config::FieldVisitor& v);
 };
 
@@ -79,7 +79,7 @@ struct WorldModelConfig {
 struct SearchConfig {
   search::SearchParams params;
   SearchAt at = SearchAt::None;
-  std::string critic = "mean";      // how the ensemble scores search nodes: mean | min2
+  search::CriticReduction critic;   // how the ensemble scores search nodes (default: mean)
   void describe(config::FieldVisitor& v);
 };
 

@@ -3,7 +3,8 @@
 #include <fmt/format.h>
 #include <torch/torch.h>
 
-#include <cctype>
+#include "models/random.h"
+
 #include <stdexcept>
 
 namespace qwm::search {
@@ -19,34 +20,11 @@ const torch::Tensor& state_vector(const State& states, const char* who) {
   return states[0];
 }
 
-std::string lower(std::string text) {
-  for (auto& c : text) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return text;
-}
-
 }  // namespace
 
 torch::Tensor GaussianActorSampler::sample(const State& states, int64_t n,
                                            at::Generator& generator) {
   return actor_->sample(state_vector(states, "GaussianActorSampler"), n, generator).actions;
-}
-
-ExpoProposal parse_expo_proposal(const std::string& text) {
-  const auto t = lower(text);
-  if (t == "edited") return ExpoProposal::Edited;
-  if (t == "base_and_edited") return ExpoProposal::BaseAndEdited;
-  if (t == "otf") return ExpoProposal::Otf;
-  throw std::invalid_argument(fmt::format(
-      "unknown expo.proposal '{}': valid names are edited, base_and_edited, otf", text));
-}
-
-std::string to_string(ExpoProposal proposal) {
-  switch (proposal) {
-    case ExpoProposal::Edited: return "edited";
-    case ExpoProposal::BaseAndEdited: return "base_and_edited";
-    case ExpoProposal::Otf: return "otf";
-  }
-  throw std::logic_error("to_string: invalid ExpoProposal");
 }
 
 ExpoSampler::ExpoSampler(models::FlowPolicy base, models::EditPolicy edit, ExpoProposal proposal,
@@ -99,32 +77,46 @@ State DynamicsWorldModel::step(const State& states, const torch::Tensor& actions
   return State(model_->sample(state_vector(states, "DynamicsWorldModel"), actions, k, generator));
 }
 
-CriticReduction parse_critic_reduction(const std::string& text) {
-  const auto t = lower(text);
-  if (t == "mean") return CriticReduction::Mean;
-  if (t == "min") return CriticReduction::Min;
-  if (t == "max") return CriticReduction::Max;
-  throw std::invalid_argument(
-      fmt::format("unknown critic reduction '{}': valid names are mean, min, max", text));
+EnsembleCritic::EnsembleCritic(models::CriticEnsemble ensemble, CriticReduction reduction,
+                               at::Generator* generator)
+    : ensemble_(std::move(ensemble)), reduction_(reduction), generator_(generator) {
+  if (reduction_.kind == CriticReduction::Kind::MinPair && generator_ == nullptr)
+    throw std::invalid_argument("EnsembleCritic: search.critic = min2 needs a generator");
 }
 
-std::string to_string(CriticReduction reduction) {
-  switch (reduction) {
-    case CriticReduction::Mean: return "mean";
-    case CriticReduction::Min: return "min";
-    case CriticReduction::Max: return "max";
+torch::Tensor EnsembleCritic::reduce(const torch::Tensor& members, const torch::Tensor& spread) const {
+  switch (reduction_.kind) {
+    case CriticReduction::Kind::Mean: return members.mean(0);
+    case CriticReduction::Kind::Min: return members.amin(0);
+    case CriticReduction::Kind::Max: return members.amax(0);
+    case CriticReduction::Kind::Lcb: return members.mean(0) - reduction_.k * spread;
+    case CriticReduction::Kind::MinPair: break;
   }
-  throw std::logic_error("to_string: invalid CriticReduction");
+  throw std::logic_error("EnsembleCritic: reduce does not handle min2");
 }
 
 torch::Tensor EnsembleCritic::q(const State& states, const torch::Tensor& actions) {
   const auto& s = state_vector(states, "EnsembleCritic");
-  switch (reduction_) {
-    case CriticReduction::Mean: return ensemble_->mean(s, actions);
-    case CriticReduction::Min: return ensemble_->forward(s, actions).amin(0);
-    case CriticReduction::Max: return ensemble_->forward(s, actions).amax(0);
+  switch (reduction_.kind) {
+    case CriticReduction::Kind::Mean: return ensemble_->mean(s, actions);
+    case CriticReduction::Kind::MinPair:
+      return ensemble_->min_of_random_subset(s, actions, 2, *generator_);
+    case CriticReduction::Kind::Lcb: {
+      const auto members = ensemble_->forward(s, actions);
+      return reduce(members, members.std(0));
+    }
+    default: return reduce(ensemble_->forward(s, actions), torch::Tensor());
   }
-  throw std::logic_error("EnsembleCritic: invalid reduction");
+}
+
+Critic::Estimate EnsembleCritic::q_with_spread(const State& states, const torch::Tensor& actions) {
+  const auto& s = state_vector(states, "EnsembleCritic");
+  const auto members = ensemble_->forward(s, actions);  // [E, B]
+  const auto spread = members.std(0);
+  if (reduction_.kind != CriticReduction::Kind::MinPair) return {reduce(members, spread), spread};
+  // The random pair, drawn as min_of_random_subset draws it, from the members already computed.
+  const auto pair = models::random_subset(ensemble_->ensemble_size(), 2, members.device(), *generator_);
+  return {members.index_select(0, pair).amin(0), spread};
 }
 
 }  // namespace qwm::search

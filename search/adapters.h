@@ -12,6 +12,7 @@
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
 #include "search/interfaces.h"
+#include "search/params.h"
 
 namespace qwm::search {
 
@@ -24,15 +25,6 @@ class GaussianActorSampler : public ActionSampler {
  private:
   models::GaussianActor actor_;
 };
-
-// expo.proposal: what EXPO's sampler proposes at every node (design/SEARCH.md).
-enum class ExpoProposal {
-  Edited,         // n base-policy samples, each edited (default)
-  BaseAndEdited,  // ceil(n/2) base samples followed by the edits of the first floor(n/2)
-  Otf,            // each candidate is the OTF argmax of its own otf_draws base + edited draws
-};
-ExpoProposal parse_expo_proposal(const std::string& text);  // "edited", "base_and_edited", "otf"
-std::string to_string(ExpoProposal proposal);
 
 // EXPO's on-the-fly sampler: flow base policy + edit policy; `otf` scores with `critic`.
 class ExpoSampler : public ActionSampler {
@@ -64,21 +56,23 @@ class DynamicsWorldModel : public WorldModel {
   models::DynamicsModel model_;
 };
 
-// How the search reduces the ensemble's E values of Q(s, a).
-enum class CriticReduction { Mean, Min, Max };
-CriticReduction parse_critic_reduction(const std::string& text);  // "mean", "min", "max"
-std::string to_string(CriticReduction reduction);
-
 class EnsembleCritic : public Critic {
  public:
+  // `generator` (outliving the critic) drives the random pair of MinPair, which needs one.
   explicit EnsembleCritic(models::CriticEnsemble ensemble,
-                          CriticReduction reduction = CriticReduction::Mean)
-      : ensemble_(std::move(ensemble)), reduction_(reduction) {}
+                          CriticReduction reduction = CriticReduction::mean(),
+                          at::Generator* generator = nullptr);
   torch::Tensor q(const State& states, const torch::Tensor& actions) override;
+  // q as configured, spread = the std over all E members (unbiased), from one ensemble pass.
+  Estimate q_with_spread(const State& states, const torch::Tensor& actions) override;
+  const CriticReduction& reduction() const { return reduction_; }
 
  private:
+  torch::Tensor reduce(const torch::Tensor& members, const torch::Tensor& spread) const;
+
   models::CriticEnsemble ensemble_;
   CriticReduction reduction_;
+  at::Generator* generator_;
 };
 
 }  // namespace qwm::search

@@ -65,4 +65,22 @@ torch::Tensor select_root(const torch::Tensor& scores, const Selection& selectio
   return torch::where(none_valid, torch::zeros_like(chosen), chosen);
 }
 
+torch::Tensor gate_override(const torch::Tensor& index, const torch::Tensor& scores,
+                            const torch::Tensor& spread, double margin) {
+  const auto pick = index.view({-1, 1});
+  const auto gain = scores.gather(1, pick).squeeze(1) - scores.select(1, 0);
+  auto threshold = torch::zeros_like(gain);
+  if (margin > 0.0) {
+    if (!spread.defined()) {
+      throw std::invalid_argument(
+          "search.margin > 0 needs a critic that reports its spread (an ensemble critic)");
+    }
+    const auto s = spread.to(scores.scalar_type());
+    threshold = margin * (s.gather(1, pick).squeeze(1).square() + s.select(1, 0).square()).sqrt();
+  }
+  const auto anchor_nan = torch::isnan(scores.select(1, 0));
+  const auto override_ok = (gain > threshold) | anchor_nan;
+  return torch::where(override_ok, index, torch::zeros_like(index));
+}
+
 }  // namespace qwm::search

@@ -22,4 +22,11 @@ torch::Tensor combine_values(const torch::Tensor& v_q, const torch::Tensor& v_r,
 torch::Tensor select_root(const torch::Tensor& scores, const Selection& selection,
                           at::Generator& generator, torch::Tensor* all_nan = nullptr);
 
+// The anchor gate of SearchParams::margin: index [B] (from select_root) falls back to candidate 0
+// unless scores[pick] - scores[0] > margin * sqrt(spread[pick]^2 + spread[0]^2). A NaN anchor
+// score never blocks a valid pick. `spread` [B, N] may be undefined when margin is 0; otherwise
+// it is an error (std::invalid_argument) naming the missing critic spread.
+torch::Tensor gate_override(const torch::Tensor& index, const torch::Tensor& scores,
+                            const torch::Tensor& spread, double margin);
+
 }  // namespace qwm::search

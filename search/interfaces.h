@@ -34,6 +34,15 @@ class Critic {
   virtual ~Critic() = default;
   // states [B, ...], actions [B, A] -> [B].
   virtual torch::Tensor q(const State& states, const torch::Tensor& actions) = 0;
+
+  // Q and its uncertainty (an ensemble: the std over members), both [B], in one evaluation. A
+  // critic without an uncertainty estimate leaves `spread` undefined (the default).
+  struct Estimate {
+    torch::Tensor q, spread;
+  };
+  virtual Estimate q_with_spread(const State& states, const torch::Tensor& actions) {
+    return {q(states, actions), torch::Tensor()};
+  }
 };
 
 // Optional reward model; absent means r = 0 everywhere (the sparse setting).

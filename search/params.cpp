@@ -120,6 +120,57 @@ std::string to_string(const Selection& selection) {
   throw std::logic_error("to_string: invalid Selection kind");
 }
 
+ExpoProposal parse_expo_proposal(const std::string& text) {
+  const auto t = normalised(text);
+  if (t == "edited") return ExpoProposal::Edited;
+  if (t == "base_and_edited") return ExpoProposal::BaseAndEdited;
+  if (t == "otf") return ExpoProposal::Otf;
+  throw std::invalid_argument(fmt::format(
+      "unknown expo.proposal '{}': valid names are edited, base_and_edited, otf", text));
+}
+
+std::string to_string(ExpoProposal proposal) {
+  switch (proposal) {
+    case ExpoProposal::Edited: return "edited";
+    case ExpoProposal::BaseAndEdited: return "base_and_edited";
+    case ExpoProposal::Otf: return "otf";
+  }
+  throw std::logic_error("to_string: invalid ExpoProposal");
+}
+
+CriticReduction parse_critic_reduction(const std::string& text) {
+  const auto t = normalised(text);
+  if (t == "mean") return CriticReduction::mean();
+  if (t == "min") return {CriticReduction::Kind::Min, 1.0};
+  if (t == "max") return {CriticReduction::Kind::Max, 1.0};
+  if (t == "min2") return {CriticReduction::Kind::MinPair, 1.0};
+  if (t.size() > 5 && t.compare(0, 4, "lcb(") == 0 && t.back() == ')') {
+    const std::string number = t.substr(4, t.size() - 5);
+    size_t used = 0;
+    double k = 0;
+    try {
+      k = std::stod(number, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == number.size() && std::isfinite(k) && k >= 0) return CriticReduction::lcb(k);
+  }
+  throw std::invalid_argument(fmt::format(
+      "unknown critic reduction '{}': valid forms are mean, min, max, min2, lcb(k) with k >= 0",
+      text));
+}
+
+std::string to_string(const CriticReduction& reduction) {
+  switch (reduction.kind) {
+    case CriticReduction::Kind::Mean: return "mean";
+    case CriticReduction::Kind::Min: return "min";
+    case CriticReduction::Kind::Max: return "max";
+    case CriticReduction::Kind::MinPair: return "min2";
+    case CriticReduction::Kind::Lcb: return fmt::format("lcb({})", reduction.k);
+  }
+  throw std::logic_error("to_string: invalid CriticReduction");
+}
+
 void SearchParams::validate() const {
   auto fail = [](const std::string& message) { throw std::invalid_argument(message); };
   if (n < 1) fail(fmt::format("search.n = {}: need at least 1 candidate action per node", n));
@@ -132,6 +183,14 @@ void SearchParams::validate() const {
   }
   if (!std::isfinite(alpha) || alpha < 0.0 || alpha > 1.0) {
     fail(fmt::format("search.alpha = {}: must be in [0, 1]", alpha));
+  }
+  if (!std::isfinite(margin) || margin < 0.0) {
+    fail(fmt::format("search.margin = {}: must be a finite number >= 0", margin));
+  }
+  if (margin > 0.0 && !anchor) {
+    fail(fmt::format("search.margin = {} needs search.anchor = true: the margin is measured "
+                     "against the policy's own action",
+                     margin));
   }
   check_aggregation("agg_node", agg_node);
   check_aggregation("agg_leaf", agg_leaf);

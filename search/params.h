@@ -38,6 +38,37 @@ struct Selection {
   static Selection softmax(double temperature) { return {Kind::Softmax, temperature}; }
 };
 
+// expo.proposal: what EXPO's sampler proposes at every node (design/SEARCH.md).
+enum class ExpoProposal {
+  Edited,         // n base-policy samples, each edited (default)
+  BaseAndEdited,  // ceil(n/2) base samples followed by the edits of the first floor(n/2)
+  Otf,            // each candidate is the OTF argmax of its own otf_draws base + edited draws
+};
+ExpoProposal parse_expo_proposal(const std::string& text);  // "edited", "base_and_edited", "otf"
+std::string to_string(ExpoProposal proposal);
+
+// How the search reduces the ensemble's E values of Q(s, a) (config key search.critic).
+struct CriticReduction {
+  enum class Kind {
+    Mean,     // mean over members (the paper's choice for acting)
+    Min,      // min over all members
+    Max,      // max over all members
+    MinPair,  // min of a random pair of members (the TD target's reduction), fresh per call
+    Lcb,      // mean - k * std over members: a lower confidence bound, pessimistic off-data
+  };
+  Kind kind = Kind::Mean;
+  double k = 1.0;  // Lcb only
+
+  static CriticReduction mean() { return {Kind::Mean, 1.0}; }
+  static CriticReduction lcb(double k) { return {Kind::Lcb, k}; }
+  bool operator==(const CriticReduction& other) const {
+    return kind == other.kind && (kind != Kind::Lcb || k == other.k);
+  }
+};
+// "mean", "min", "max", "min2", "lcb(1.5)"; throws std::invalid_argument listing the forms.
+CriticReduction parse_critic_reduction(const std::string& text);
+std::string to_string(const CriticReduction& reduction);  // parse_critic_reduction inverts it
+
 struct SearchParams {
   int64_t n = 8;       // N: candidate actions per state node (and at the root)
   int64_t k = 8;       // K: world-model samples per action
@@ -54,6 +85,13 @@ struct SearchParams {
   // When the world model reports is_deterministic(), call it with k = 1 and broadcast the one
   // next state to the K copies (identical results, K times fewer world-model rows).
   bool collapse_deterministic = true;
+  // The safe search (docs/search.md, "When the search hurts"). anchor: root candidate 0 is the
+  // policy's own action, passed by the caller; the other N - 1 are sampled.
+  bool anchor = false;
+  // With anchor: the search's pick replaces candidate 0 only when its score beats candidate 0's
+  // by more than margin * sqrt(sd_pick^2 + sd_0^2), sd the critic's spread (ensemble std) at the
+  // root. 0 = plain argmax (a tie keeps the anchor).
+  double margin = 0.0;
 
   // Throws std::invalid_argument naming the first bad field and its value.
   void validate() const;

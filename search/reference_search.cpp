@@ -168,20 +168,28 @@ ReferenceSearch::ReferenceSearch(const SearchParams& params, const SearchModels&
   models_.check();
 }
 
-SearchResult ReferenceSearch::search(const State& root, at::Generator& generator) const {
+SearchResult ReferenceSearch::search(const State& root, at::Generator& generator,
+                                     const torch::Tensor& anchor) const {
   c10::InferenceMode inference;
   root.check(1);
   const int64_t batch = root.batch_size();
   if (batch == 0) throw std::invalid_argument("search: the root state batch is empty");
+  if (params_.anchor != anchor.defined())
+    throw std::invalid_argument("search: give an anchor action exactly when search.anchor is on");
   const Node node{params_, models_, generator};
   std::vector<torch::Tensor> candidates;
-  std::vector<double> scores, plain_q;
+  std::vector<double> scores, plain_q, spreads;
+  bool has_spread = true;
   for (int64_t b = 0; b < batch; ++b) {
     const State s0 = root.slice(b, b + 1);
-    const auto a0 = node.actions(s0, params_.n);
+    auto a0 = params_.anchor ? anchor.slice(0, b, b + 1) : node.actions(s0, params_.n);
+    if (params_.anchor && params_.n > 1) a0 = torch::cat({a0, node.actions(s0, params_.n - 1)}, 0);
     candidates.push_back(a0);
     for (int64_t i = 0; i < params_.n; ++i) {
-      const double q0 = node.q(s0, a0[i]);
+      const auto estimate = models_.critic->q_with_spread(s0, a0[i].unsqueeze(0));
+      const double q0 = estimate.q.item<double>();
+      has_spread = has_spread && estimate.spread.defined();
+      spreads.push_back(estimate.spread.defined() ? estimate.spread.item<double>() : 0.0);
       plain_q.push_back(q0);
       if (params_.depth == 0) {
         scores.push_back(q0);
@@ -197,7 +205,9 @@ SearchResult ReferenceSearch::search(const State& root, at::Generator& generator
   const auto options = torch::TensorOptions().dtype(torch::kDouble);
   result.scores = torch::tensor(scores, options).view({batch, params_.n});
   result.q = torch::tensor(plain_q, options).view({batch, params_.n});
+  if (has_spread) result.spread = torch::tensor(spreads, options).view({batch, params_.n});
   result.index = select_root(result.scores, params_.select, generator, &result.all_nan);
+  if (params_.anchor) result.index = gate_override(result.index, result.scores, result.spread, params_.margin);
   result.action = result.candidates.index({torch::arange(batch), result.index});
   return result;
 }

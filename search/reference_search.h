@@ -12,7 +12,8 @@ class ReferenceSearch {
  public:
   ReferenceSearch(const SearchParams& params, const SearchModels& models);
 
-  SearchResult search(const State& root, at::Generator& generator) const;
+  SearchResult search(const State& root, at::Generator& generator,
+                      const torch::Tensor& anchor = {}) const;
 
   const SearchParams& params() const { return params_; }
 

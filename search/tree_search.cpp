@@ -18,6 +18,16 @@ std::string shape_string(const torch::Tensor& t) {
   return fmt::format("[{}]", fmt::join(t.sizes(), ", "));
 }
 
+// A critic output for m states x n actions must be [m * n]; returned as [m, n].
+torch::Tensor check_q(const torch::Tensor& q, int64_t m, int64_t n) {
+  if (q.dim() != 1 || q.size(0) != m * n) {
+    throw std::runtime_error(fmt::format(
+        "search: the critic returned {} for {} state-action pairs; expected [{}]",
+        shape_string(q), m * n, m * n));
+  }
+  return q.view({m, n});
+}
+
 }  // namespace
 
 void SearchModels::check() const {
@@ -63,13 +73,7 @@ State TreeSearch::next_states(const State& states, const torch::Tensor& actions,
 
 torch::Tensor TreeSearch::q_values(const State& states, const torch::Tensor& actions) const {
   const int64_t m = actions.size(0), n = actions.size(1);
-  auto q = models_.critic->q(states.repeat_interleave(n), actions.flatten(0, 1));
-  if (q.dim() != 1 || q.size(0) != m * n) {
-    throw std::runtime_error(fmt::format(
-        "search: the critic returned {} for {} state-action pairs; expected [{}]",
-        shape_string(q), m * n, m * n));
-  }
-  return q.view({m, n});
+  return check_q(models_.critic->q(states.repeat_interleave(n), actions.flatten(0, 1)), m, n);
 }
 
 torch::Tensor TreeSearch::rewards(const State& states, const torch::Tensor& actions) const {
@@ -84,15 +88,45 @@ torch::Tensor TreeSearch::rewards(const State& states, const torch::Tensor& acti
   return r.view({m, n});
 }
 
-SearchResult TreeSearch::search(const State& root, at::Generator& generator) const {
+torch::Tensor TreeSearch::root_candidates(const State& root, const torch::Tensor& anchor,
+                                          at::Generator& generator) const {
+  const int64_t batch = root.batch_size();
+  if (!params_.anchor) {
+    if (anchor.defined())
+      throw std::invalid_argument("search: an anchor action was given but search.anchor is off");
+    return sample(root, params_.n, generator);
+  }
+  if (!anchor.defined() || anchor.dim() != 2 || anchor.size(0) != batch) {
+    throw std::invalid_argument(fmt::format(
+        "search: search.anchor needs the policy's action [{}, A] for {} states, got {}", batch,
+        batch, anchor.defined() ? shape_string(anchor) : std::string("none")));
+  }
+  const auto first = anchor.unsqueeze(1);
+  if (params_.n == 1) return first.clone();
+  const auto sampled = sample(root, params_.n - 1, generator);
+  if (sampled.size(2) != anchor.size(1)) {
+    throw std::invalid_argument(fmt::format(
+        "search: the anchor action has {} dims but the sampler proposes {}", anchor.size(1),
+        sampled.size(2)));
+  }
+  return torch::cat({first.to(sampled.options()), sampled}, 1);
+}
+
+SearchResult TreeSearch::search(const State& root, at::Generator& generator,
+                                const torch::Tensor& anchor) const {
   c10::InferenceMode inference;
   root.check(1);
   const int64_t batch = root.batch_size();
   if (batch == 0) throw std::invalid_argument("search: the root state batch is empty");
 
   SearchResult result;
-  result.candidates = sample(root, params_.n, generator);  // [B, N, A]
-  result.q = q_values(root, result.candidates);             // [B, N]
+  result.candidates = root_candidates(root, anchor, generator);  // [B, N, A]
+  // The root Q with the critic's spread, in one critic call (the margin gate needs both).
+  const int64_t n = params_.n;
+  const auto root_estimate = models_.critic->q_with_spread(
+      root.repeat_interleave(n), result.candidates.flatten(0, 1));
+  result.q = check_q(root_estimate.q, batch, n);  // [B, N]
+  if (root_estimate.spread.defined()) result.spread = check_q(root_estimate.spread, batch, n);
   if (params_.depth == 0) {
     result.scores = result.q.clone();  // D = 0: best-of-N by Q
   } else {
@@ -102,6 +136,7 @@ SearchResult TreeSearch::search(const State& root, at::Generator& generator) con
                         : beam_scores(root, result.candidates, result.q, r0, generator);
   }
   result.index = select_root(result.scores, params_.select, generator, &result.all_nan);
+  if (params_.anchor) result.index = gate_override(result.index, result.scores, result.spread, params_.margin);
   result.action =
       result.candidates.gather(1, result.index.view({batch, 1, 1}).expand(
                                       {batch, 1, result.candidates.size(2)}))

@@ -17,6 +17,7 @@ struct SearchResult {
   torch::Tensor candidates;  // [B, N, A]: the root candidates a_0^n
   torch::Tensor scores;      // [B, N]: the search scores Q_ts(s_0, a_0^n)
   torch::Tensor q;           // [B, N]: the plain Q(s_0, a_0^n) (diagnostics)
+  torch::Tensor spread;      // [B, N]: the critic's spread at the root (undefined if it has none)
   torch::Tensor all_nan;     // [B] bool: every score NaN, so index 0 was taken (see docs)
 };
 
@@ -37,7 +38,10 @@ class TreeSearch {
 
   // One decision for each of the B root states (every member [B, ...]). Runs under
   // c10::InferenceMode; all randomness comes from `generator` (same seed, same result).
-  SearchResult search(const State& root, at::Generator& generator) const;
+  // `anchor` [B, A] is the policy's own action, required exactly when params().anchor: it is root
+  // candidate 0 and the margin gate measures overrides against it.
+  SearchResult search(const State& root, at::Generator& generator,
+                      const torch::Tensor& anchor = {}) const;
 
   const SearchParams& params() const { return params_; }
 
@@ -56,6 +60,9 @@ class TreeSearch {
   torch::Tensor q_values(const State& states, const torch::Tensor& actions) const;
   torch::Tensor rewards(const State& states, const torch::Tensor& actions) const;
   torch::Tensor sample(const State& states, int64_t n, at::Generator& generator) const;
+  // The root candidates [B, N, A]: N samples, or the anchor followed by N - 1 samples.
+  torch::Tensor root_candidates(const State& root, const torch::Tensor& anchor,
+                                at::Generator& generator) const;
 
   SearchParams params_;
   SearchModels models_;

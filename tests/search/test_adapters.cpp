@@ -109,11 +109,43 @@ TEST(SearchAdapters, WorldModelAndCritic) {
   EXPECT_TRUE(torch::allclose(next[0].select(1, 2), nets.dynamics->predict(s, a)));
   const auto all = nets.critic->forward(s, a);  // [E, B]
   EXPECT_TRUE(torch::allclose(EnsembleCritic(nets.critic).q(State(s), a), all.mean(0), 1e-5, 1e-6));
-  EXPECT_TRUE(torch::equal(EnsembleCritic(nets.critic, CriticReduction::Min).q(State(s), a),
+  EXPECT_TRUE(torch::equal(EnsembleCritic(nets.critic, CriticReduction{CriticReduction::Kind::Min}).q(State(s), a),
                            all.amin(0)));
   EXPECT_TRUE(torch::equal(EnsembleCritic(nets.critic, parse_critic_reduction("max")).q(State(s), a),
                            all.amax(0)));
   EXPECT_THROW(parse_critic_reduction("median"), std::invalid_argument);
+}
+
+TEST(SearchAdapters, PessimisticReductionsAndSpreadByHand) {
+  Nets nets;
+  const auto s = torch::randn({5, S}), a = torch::rand({5, A}) * 2 - 1;
+  const auto all = nets.critic->forward(s, a);  // [E, B]
+  const auto mean = all.mean(0), sd = all.std(0);
+  // lcb(k) = mean - k * std over the members; its spread is that same std.
+  EnsembleCritic lcb(nets.critic, parse_critic_reduction("lcb(2)"));
+  EXPECT_TRUE(torch::allclose(lcb.q(State(s), a), mean - 2 * sd, 1e-5, 1e-6));
+  const auto estimate = lcb.q_with_spread(State(s), a);
+  EXPECT_TRUE(torch::allclose(estimate.q, mean - 2 * sd, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(estimate.spread, sd, 1e-5, 1e-6));
+  // min2: the min of two distinct members, never below the min of all nor above the mean of all.
+  auto g = generator(3);
+  EnsembleCritic pair(nets.critic, parse_critic_reduction("min2"), &g);
+  for (int draw = 0; draw < 5; ++draw) {
+    const auto q = pair.q_with_spread(State(s), a).q;
+    EXPECT_TRUE((q >= all.amin(0) - 1e-6).all().item<bool>());
+    EXPECT_TRUE((q <= all.amax(0) + 1e-6).all().item<bool>());
+    // It equals the min over some pair of members, in every row at once.
+    bool some_pair = false;
+    for (int64_t i = 0; i < all.size(0); ++i)
+      for (int64_t j = i + 1; j < all.size(0); ++j)
+        some_pair = some_pair || torch::allclose(q, torch::min(all[i], all[j]), 1e-6, 1e-7);
+    EXPECT_TRUE(some_pair);
+  }
+  EXPECT_THROW(EnsembleCritic(nets.critic, parse_critic_reduction("min2")), std::invalid_argument);
+  for (const char* text : {"mean", "min", "max", "min2", "lcb(1.5)", "lcb(0)"})
+    EXPECT_EQ(to_string(parse_critic_reduction(text)), text);
+  for (const char* bad : {"lcb()", "lcb(-1)", "lcb(x)", "lcb(nan)", "mean2"})
+    EXPECT_THROW(parse_critic_reduction(bad), std::invalid_argument) << bad;
 }
 
 TEST(SearchAdapters, SearchWithRealModulesIsSeededAndPicksACandidate) {

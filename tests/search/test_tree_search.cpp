@@ -401,3 +401,88 @@ TEST(TreeSearch, WorkedExampleOfTheDocs) {
 
 }  // namespace
 }  // namespace qwm::search
+
+namespace qwm::search {
+namespace {
+
+// The goal critic with a fixed ensemble spread, and optionally a NaN Q for the action (0, 0).
+struct SpreadCritic : toy::GoalCritic {
+  double spread = 0.5;
+  bool nan_at_origin = false;
+  torch::Tensor q(const State& states, const torch::Tensor& a) override {
+    auto q = toy::GoalCritic::q(states, a);
+    if (nan_at_origin) q = torch::where(a.abs().sum(1) == 0, torch::full_like(q, std::nan("")), q);
+    return q;
+  }
+  Estimate q_with_spread(const State& states, const torch::Tensor& a) override {
+    const auto value = q(states, a);
+    return {value, torch::full_like(value, spread)};
+  }
+};
+
+// The safe search by hand: s0 = 0, goal (0.7, -0.4), anchor (0, 0) with Q = -(0.49 + 0.16) =
+// -0.65, sampled candidates {(0.7, -0.4) with Q = 0, (-1, -1) with Q = -5.85}. The best beats the
+// anchor by 0.65; with spread 0.5 everywhere the gate's threshold is margin * 0.5 * sqrt(2).
+TEST(TreeSearch, AnchorIsCandidateZeroAndTheMarginGatesOverrides) {
+  Toys toys;
+  SpreadCritic critic;
+  toys.sampler.table = {{0.7, -0.4}, {-1.0, -1.0}};
+  SearchParams p;
+  p.n = 3, p.depth = 0, p.anchor = true;
+  const SearchModels models{&toys.sampler, &toys.world, &critic, nullptr};
+  const State root(torch::zeros({1, 2}, toy::options()));
+  const auto anchor = torch::zeros({1, 2}, toy::options());
+  auto g = make_generator(0);
+  auto r = TreeSearch(p, models).search(root, g, anchor);
+  EXPECT_TRUE(torch::equal(r.candidates[0][0], anchor[0]));
+  EXPECT_NEAR(r.q[0][0].item<double>(), -0.65, 1e-12);
+  EXPECT_NEAR(r.q[0][1].item<double>(), 0.0, 1e-12);
+  EXPECT_NEAR(r.spread[0][2].item<double>(), 0.5, 1e-12);
+  EXPECT_EQ(r.index.item<int64_t>(), 1);  // margin 0: plain argmax
+  p.margin = 0.9;                         // threshold 0.636 < 0.65: still overrides
+  EXPECT_EQ(TreeSearch(p, models).search(root, g, anchor).index.item<int64_t>(), 1);
+  p.margin = 1.0;                         // threshold 0.707 > 0.65: keeps the policy's action
+  r = TreeSearch(p, models).search(root, g, anchor);
+  EXPECT_EQ(r.index.item<int64_t>(), 0);
+  EXPECT_TRUE(torch::equal(r.action, anchor));
+  // The reference search gates the same way, also beyond depth 0.
+  for (int64_t depth : {0, 2}) {
+    p.depth = depth, p.k = 2, p.n_leaf = 2;
+    for (double margin : {0.0, 0.3, 1.0, 3.0}) {
+      p.margin = margin;
+      auto g1 = make_generator(5), g2 = make_generator(5);
+      const auto batched = TreeSearch(p, models).search(State(toy::root_states(3)), g1, torch::zeros({3, 2}, toy::options()));
+      const auto reference =
+          ReferenceSearch(p, models).search(State(toy::root_states(3)), g2, torch::zeros({3, 2}, toy::options()));
+      expect_same(batched, reference, "anchor D=" + std::to_string(depth) + " margin=" + std::to_string(margin));
+    }
+  }
+  // A NaN anchor never blocks a valid pick, whatever the margin.
+  critic.nan_at_origin = true;
+  p.depth = 0, p.margin = 100.0;
+  EXPECT_EQ(TreeSearch(p, models).search(root, g, anchor).index.item<int64_t>(), 1);
+}
+
+TEST(TreeSearch, AnchorMisuseIsAClearError) {
+  Toys toys;
+  SearchParams p;
+  p.margin = 0.5;  // a margin is measured against the anchor
+  EXPECT_THROW(TreeSearch(p, toys.models(false, false)), std::invalid_argument);
+  p.margin = -1.0, p.anchor = true;
+  EXPECT_THROW(TreeSearch(p, toys.models(false, false)), std::invalid_argument);
+  p.margin = 0.0, p.depth = 0;
+  const State root(toy::root_states(2));
+  auto g = make_generator(0);
+  EXPECT_THROW(TreeSearch(p, toys.models(false, false)).search(root, g), std::invalid_argument);
+  EXPECT_THROW(TreeSearch(p, toys.models(false, false)).search(root, g, torch::zeros({3, 2}, toy::options())),
+               std::invalid_argument);
+  p.margin = 0.5;  // the goal critic reports no spread
+  EXPECT_THROW(TreeSearch(p, toys.models(false, false)).search(root, g, torch::zeros({2, 2}, toy::options())),
+               std::invalid_argument);
+  p.anchor = false, p.margin = 0.0;
+  EXPECT_THROW(TreeSearch(p, toys.models(false, false)).search(root, g, torch::zeros({2, 2}, toy::options())),
+               std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace qwm::search
