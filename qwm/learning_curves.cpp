@@ -164,17 +164,20 @@ void write_curves_png(const std::vector<GroupCurve>& groups, const PlotOptions& 
   if (groups.empty()) throw std::invalid_argument("nothing to plot: no runs given");
   if (options.width < 320 || options.height < 240) throw std::invalid_argument("plot size must be at least 320 x 240");
   const int left = 80, right = options.width - 250, top = 50, bottom = options.height - 60;
-  double x_max = 0, y_min = options.unit_range ? 0.0 : 1e300, y_max = options.unit_range ? 1.0 : -1e300;
+  double x_min = options.x_from_zero ? 0.0 : 1e300, x_max = options.x_from_zero ? 0.0 : -1e300, y_min = options.unit_range ? 0.0 : 1e300, y_max = options.unit_range ? 1.0 : -1e300;
   for (const auto& g : groups) {
     x_max = std::max(x_max, g.steps.back());
+    if (!options.x_from_zero) x_min = std::min(x_min, g.steps.front());
     if (!options.unit_range) {
       y_min = std::min(y_min, *std::min_element(g.low.begin(), g.low.end()));
       y_max = std::max(y_max, *std::max_element(g.high.begin(), g.high.end()));
     }
   }
-  if (x_max <= 0) x_max = 1;
+  if (!(x_max > x_min)) x_max = x_min + (x_min == 0 ? 1.0 : std::abs(x_min));
   if (!(y_max > y_min)) { y_min -= 0.5; y_max += 0.5; }
-  auto px = [&](double x) { return left + static_cast<int>(std::lround((x / x_max) * (right - left))); };
+  auto px = [&](double x) {
+    return left + static_cast<int>(std::lround(((x - x_min) / (x_max - x_min)) * (right - left)));
+  };
   auto py = [&](double y) {
     y = std::clamp(y, y_min, y_max);
     return bottom - static_cast<int>(std::lround((y - y_min) / (y_max - y_min) * (bottom - top)));
@@ -183,10 +186,10 @@ void write_curves_png(const std::vector<GroupCurve>& groups, const PlotOptions& 
   cv::Mat image(options.height, options.width, CV_8UC3, cv::Scalar(255, 255, 255));
   const auto font = cv::FONT_HERSHEY_SIMPLEX;
   const cv::Scalar black(0, 0, 0), grid(225, 225, 225);
-  const double x_tick = nice_step(x_max, 6), y_tick = nice_step(y_max - y_min, 5);
-  for (double x = 0; x <= x_max * (1 + 1e-9); x += x_tick) {
+  const double x_tick = nice_step(x_max - x_min, 6), y_tick = nice_step(y_max - y_min, 5);
+  for (double x = std::ceil(x_min / x_tick) * x_tick; x <= x_max + 1e-9 * (x_max - x_min); x += x_tick) {
     cv::line(image, {px(x), top}, {px(x), bottom}, grid, 1);
-    const std::string label = step_text(x);
+    const std::string label = step_text(std::abs(x) < 1e-12 * x_tick ? 0.0 : x);
     const auto size = cv::getTextSize(label, font, 0.45, 1, nullptr);
     cv::putText(image, label, {px(x) - size.width / 2, bottom + 20}, font, 0.45, black, 1, cv::LINE_AA);
   }
@@ -213,10 +216,11 @@ void write_curves_png(const std::vector<GroupCurve>& groups, const PlotOptions& 
     const int legend_y = top + 10 + 44 * static_cast<int>(g);
     cv::line(image, {right + 15, legend_y}, {right + 40, legend_y}, colour, 3, cv::LINE_AA);
     cv::putText(image, group.label, {right + 48, legend_y + 5}, font, 0.45, black, 1, cv::LINE_AA);
-    cv::putText(image, fmt::format("n={}  final {:.2f}  AUC {:.2f}", group.run_dirs.size(), group.final_mean, group.auc),
-                {right + 48, legend_y + 23}, font, 0.4, cv::Scalar(80, 80, 80), 1, cv::LINE_AA);
+    if (options.legend_stats)
+      cv::putText(image, fmt::format("n={}  final {:.2f}  AUC {:.2f}", group.run_dirs.size(), group.final_mean, group.auc),
+                  {right + 48, legend_y + 23}, font, 0.4, cv::Scalar(80, 80, 80), 1, cv::LINE_AA);
   }
-  const std::string x_label = "env steps";
+  const std::string& x_label = options.x_label;
   const auto x_size = cv::getTextSize(x_label, font, 0.5, 1, nullptr);
   cv::putText(image, x_label, {(left + right - x_size.width) / 2, options.height - 18}, font, 0.5, black, 1, cv::LINE_AA);
   // The y label is drawn horizontally on its own strip and rotated into place.

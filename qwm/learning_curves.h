@@ -48,9 +48,11 @@ std::vector<GroupCurve> aggregate_curves(const std::vector<RunCurve>& runs);
 double normalized_auc(const std::vector<double>& steps, const std::vector<double>& values);
 
 struct PlotOptions {
-  std::string title, y_label = "success rate";
+  std::string title, y_label = "success rate", x_label = "env steps";
   int width = 960, height = 600;
-  bool unit_range = true;  // y axis 0..1 (success rates); false: fit the data
+  bool unit_range = true;   // y axis 0..1 (success rates); false: fit the data
+  bool x_from_zero = true;  // x axis from 0 (env steps); false: from the smallest x
+  bool legend_stats = true; // the legend shows runs, final value and AUC of each curve
 };
 // Draws the group curves (mean line, shaded +-1 std band) with axes and a legend, and writes the
 // PNG atomically (temp file, then rename). Throws if the file cannot be written.

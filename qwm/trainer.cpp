@@ -68,67 +68,6 @@ torch::Tensor text_tensor(const std::string& text) {
 
 }  // namespace
 
-EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
-                    const EvalOptions& options) {
-  if (options.episodes < 1) throw std::invalid_argument("evaluation needs at least 1 episode");
-  auto& generator = policy.agent().generator();
-  const auto saved_state = generator.get_state();
-  generator.set_current_seed(options.seed);
-  const int parallel = std::max(1, std::min(options.parallel, options.episodes));
-  std::vector<std::unique_ptr<envs::Env>> envs;
-  for (int i = 0; i < parallel; ++i) envs.push_back(make_env());
-  if (!options.video_dir.empty()) fs::create_directories(options.video_dir);
-  EvalResult result;
-  int64_t total_length = 0;
-  for (int wave = 0; wave < options.episodes; wave += parallel) {
-    const int count = std::min(parallel, options.episodes - wave);
-    std::vector<envs::Observation> obs(count);
-    std::vector<bool> live(count, true);
-    std::vector<std::unique_ptr<envs::VideoWriter>> videos(count);
-    for (int j = 0; j < count; ++j) {
-      obs[j] = envs[j]->reset(options.seed + static_cast<uint64_t>(wave + j));
-      if (!options.video_dir.empty()) {
-        videos[j] = std::make_unique<envs::VideoWriter>(
-            fmt::format("{}/episode_{:03}.mp4", options.video_dir, wave + j), options.video_size, options.video_size);
-        videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
-      }
-    }
-    for (;;) {
-      std::vector<int> active;
-      std::vector<torch::Tensor> rows;
-      for (int j = 0; j < count; ++j)
-        if (live[j]) {
-          active.push_back(j);
-          rows.push_back(row_tensor(observation_vector(obs[j], obs_keys)));
-        }
-      if (active.empty()) break;
-      const auto actions = policy.act(torch::cat(rows, 0), ActMode::Eval).to(torch::kCPU, torch::kFloat64).contiguous();
-      for (size_t i = 0; i < active.size(); ++i) {
-        const int j = active[i];
-        const auto row = actions[static_cast<int64_t>(i)];
-        std::vector<double> action(row.data_ptr<double>(), row.data_ptr<double>() + row.numel());
-        auto step = envs[j]->step(action);
-        obs[j] = step.obs;
-        if (videos[j]) videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
-        if (step.terminated || step.truncated || step.unstable) {
-          live[j] = false;
-          result.successes += step.success ? 1 : 0;
-          total_length += envs[j]->steps_taken();
-          if (videos[j]) videos[j]->close();
-        }
-      }
-    }
-  }
-  generator.set_state(saved_state);
-  result.episodes = options.episodes;
-  result.success_rate = static_cast<double>(result.successes) / result.episodes;
-  if (result.episodes > 0)
-    std::tie(result.wilson_low, result.wilson_high) =
-        envs::wilson_interval(result.successes, result.episodes);
-  result.mean_length = static_cast<double>(total_length) / result.episodes;
-  return result;
-}
-
 RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides) {
   const fs::path dir(run_dir);
   const auto config_path = dir / "config.yaml";
@@ -342,21 +281,6 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   summary.updates = updates;
   summary.episodes = episodes;
   return summary;
-}
-
-EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options) {
-  auto run = load_run_agent(run_dir, options.overrides);
-  RunConfig& config = run.config;
-  if (options.search == "on") {
-    config.search.at = SearchAt::Eval;
-  } else if (options.search == "off") {
-    config.search.at = SearchAt::None;
-  } else if (!options.search.empty()) {
-    throw std::invalid_argument(fmt::format("--search {}: use on or off", options.search));
-  }
-  EnvFactory make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
-  auto policy = make_policy(config, *run.agent, run.state_dim, run.action_dim);
-  return evaluate(*policy, make_env, config.replay.obs_keys, options.eval);
 }
 
 LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides) {

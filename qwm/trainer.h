@@ -1,5 +1,5 @@
 #pragma once
-// The online training loop (`qwm train`) and evaluation (`qwm eval`).
+// The online training loop (`qwm train`) and the run folder it writes (evaluation: qwm/evaluator.h).
 //
 // A run lives in <runs_dir>/<name>/: config.yaml (the resolved config), metrics.csv (long format:
 // env_steps,metric,value), checkpoints/latest.pt (atomic: temp file then rename). Checkpoints are
@@ -18,39 +18,18 @@
 
 #include "envs/env.h"
 #include "qwm/agent.h"
+#include "qwm/evaluator.h"  // EnvFactory, EvalResult, evaluate
 #include "qwm/learning_curves.h"  // MetricRow, read_metrics
 #include "qwm/replay.h"
 #include "qwm/run_config.h"
 
 namespace qwm {
 
-class QwmPolicy;
-
-using EnvFactory = std::function<std::unique_ptr<envs::Env>()>;
-
 // "reach1d" -> ReachEnv, else envs::make_env(task). horizon 0 = the task default.
 std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon);
 // The state vector of an observation: obs_keys concatenated ([S] float). reach1d ignores the keys
 // and uses its only entry "state".
 std::vector<float> observation_vector(const envs::Observation& obs, const std::vector<std::string>& keys);
-
-struct EvalResult {
-  int episodes = 0, successes = 0;
-  double success_rate = 0, wilson_low = 0, wilson_high = 0, mean_length = 0;
-};
-
-struct EvalOptions {
-  int episodes = 50;
-  int parallel = 10;             // envs stepped in lockstep, one batched act per step
-  uint64_t seed = 1'000'000'007;  // episode i resets with seed + i (the same episodes every time)
-  std::string video_dir;          // non-empty: one MP4 per episode (agentview camera)
-  int video_size = 256;
-};
-
-// Runs `episodes` evaluation episodes with the Eval mode of `policy`. The agent's generator is
-// re-seeded for the evaluation and restored afterwards.
-EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
-                    const EvalOptions& options);
 
 // One real transition as the trainer stores it (for tests / inspection).
 struct Transition {
@@ -78,15 +57,6 @@ TrainSummary train(const RunConfig& config, const TrainOptions& options = {});
 // The config of an existing run folder (its config.yaml) with `overrides` applied on top; the run
 // name and runs_dir are taken from the folder. Throws a clear error for a missing/broken folder.
 RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides);
-
-// Evaluates the checkpoint of a run folder. search: "on" (search at evaluation, needs the run's
-// world_model.path), "off", or "" (the run's own search.at).
-struct EvalRunOptions {
-  EvalOptions eval;
-  std::string search;
-  std::vector<std::string> overrides;  // applied to the run's config.yaml
-};
-EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options);
 
 // The agent of a run folder, loaded from its latest checkpoint (config.yaml plus `overrides`).
 // Throws a one-line error for a missing, corrupt or mismatched checkpoint.

@@ -53,6 +53,13 @@ expect_success plot "$scratch/run-s0" --out "$scratch/curves.png"
 expect_success plot "$scratch" --out "$scratch/curves.png"
 expect_error export --run "$scratch/run-s0" --out "$scratch/policy.pt"
 expect_error export --run "$scratch/nothing" --out "$scratch/policy.pt"
+# eval --compare-search and diagnose: a folder that is no run, and options that do not combine.
+expect_error eval --run "$scratch/nothing" --compare-search
+expect_error eval --run "$scratch/run-s0" --compare-search --search on
+expect_error eval --run "$scratch/run-s0" --variant "search.depth=0"
+expect_error eval --run "$scratch/run-s0" --compare-search --video "$scratch/videos"
+expect_error diagnose --run "$scratch/nothing" --out "$scratch/diagnosis"
+expect_error diagnose --run "$scratch/run-s0" --out "$scratch/diagnosis" --search maybe
 rm -rf "$scratch"
 
 echo "$failures failed"

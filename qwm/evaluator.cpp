@@ -1,0 +1,173 @@
+#include "qwm/evaluator.h"
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "envs/experts/expert.h"  // wilson_interval
+#include "envs/render/video_writer.h"
+#include "qwm/qwm_policy.h"
+#include "qwm/trainer.h"
+
+namespace fs = std::filesystem;
+
+namespace qwm {
+
+EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                        const EvalOptions& options, const BatchActor& act,
+                        const std::function<void(const EpisodeStep&)>& observe) {
+  if (options.episodes < 1) throw std::invalid_argument("evaluation needs at least 1 episode");
+  const int parallel = std::max(1, std::min(options.parallel, options.episodes));
+  std::vector<std::unique_ptr<envs::Env>> envs;
+  for (int i = 0; i < parallel; ++i) envs.push_back(make_env());
+  if (!options.video_dir.empty()) fs::create_directories(options.video_dir);
+  EvalResult result;
+  result.episode_success.assign(options.episodes, 0);
+  int64_t total_length = 0;
+  for (int wave = 0; wave < options.episodes; wave += parallel) {
+    const int count = std::min(parallel, options.episodes - wave);
+    std::vector<envs::Observation> obs(count);
+    std::vector<bool> live(count, true);
+    std::vector<std::unique_ptr<envs::VideoWriter>> videos(count);
+    for (int j = 0; j < count; ++j) {
+      obs[j] = envs[j]->reset(options.seed + static_cast<uint64_t>(wave + j));
+      if (!options.video_dir.empty()) {
+        videos[j] = std::make_unique<envs::VideoWriter>(
+            fmt::format("{}/episode_{:03}.mp4", options.video_dir, wave + j), options.video_size, options.video_size);
+        videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
+      }
+    }
+    for (;;) {
+      std::vector<int> active, episode_ids;
+      std::vector<std::vector<float>> states;
+      for (int j = 0; j < count; ++j)
+        if (live[j]) {
+          active.push_back(j);
+          episode_ids.push_back(wave + j);
+          states.push_back(observation_vector(obs[j], obs_keys));
+        }
+      if (active.empty()) break;
+      const int64_t dim = static_cast<int64_t>(states[0].size());
+      auto batch = torch::empty({static_cast<int64_t>(active.size()), dim}, torch::kFloat32);
+      for (size_t i = 0; i < states.size(); ++i)
+        std::copy(states[i].begin(), states[i].end(), batch.data_ptr<float>() + i * dim);
+      const auto actions = act(batch, episode_ids).to(torch::kCPU, torch::kFloat64).contiguous();
+      for (size_t i = 0; i < active.size(); ++i) {
+        const int j = active[i];
+        const auto row = actions[static_cast<int64_t>(i)];
+        std::vector<double> action(row.data_ptr<double>(), row.data_ptr<double>() + row.numel());
+        const int step_index = envs[j]->steps_taken();
+        auto step = envs[j]->step(action);
+        const bool done = step.terminated || step.truncated || step.unstable;
+        if (observe) observe({wave + j, step_index, std::move(states[i]), action, step, done});
+        obs[j] = step.obs;
+        if (videos[j]) videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
+        if (done) {
+          live[j] = false;
+          result.successes += step.success ? 1 : 0;
+          result.episode_success[wave + j] = step.success ? 1 : 0;
+          total_length += envs[j]->steps_taken();
+          if (videos[j]) videos[j]->close();
+        }
+      }
+    }
+  }
+  result.episodes = options.episodes;
+  result.success_rate = static_cast<double>(result.successes) / result.episodes;
+  std::tie(result.wilson_low, result.wilson_high) = envs::wilson_interval(result.successes, result.episodes);
+  result.mean_length = static_cast<double>(total_length) / result.episodes;
+  return result;
+}
+
+EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                    const EvalOptions& options) {
+  auto& generator = policy.agent().generator();
+  const auto saved_state = generator.get_state();
+  generator.set_current_seed(options.seed);
+  EvalResult result;
+  try {
+    result = run_episodes(make_env, obs_keys, options,
+                          [&](const torch::Tensor& states, const std::vector<int>&) {
+                            return policy.act(states, ActMode::Eval);
+                          });
+  } catch (...) {
+    generator.set_state(saved_state);
+    throw;
+  }
+  generator.set_state(saved_state);
+  return result;
+}
+
+namespace {
+
+// The run's config with search at evaluation switched "on" or "off" ("" keeps the run's own).
+void apply_search_switch(RunConfig& config, const std::string& search) {
+  if (search == "on") {
+    config.search.at = SearchAt::Eval;
+  } else if (search == "off") {
+    config.search.at = SearchAt::None;
+  } else if (!search.empty()) {
+    throw std::invalid_argument(fmt::format("--search {}: use on or off", search));
+  }
+}
+
+}  // namespace
+
+EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options) {
+  auto run = load_run_agent(run_dir, options.overrides);
+  RunConfig& config = run.config;
+  apply_search_switch(config, options.search);
+  EnvFactory make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
+  auto policy = make_policy(config, *run.agent, run.state_dim, run.action_dim);
+  return evaluate(*policy, make_env, config.replay.obs_keys, options.eval);
+}
+
+PairedDifference paired_difference(const std::vector<int>& first, const std::vector<int>& second, double z) {
+  if (first.size() != second.size() || first.empty())
+    throw std::invalid_argument(fmt::format("paired_difference needs two non-empty outcome lists of one size (got {} and {})",
+                                            first.size(), second.size()));
+  PairedDifference out;
+  for (size_t i = 0; i < first.size(); ++i) {
+    const bool x = first[i] != 0, y = second[i] != 0;
+    (x && y ? out.both : x ? out.first_only : y ? out.second_only : out.neither) += 1;
+  }
+  const int n = static_cast<int>(first.size());
+  const double a = out.both, b = out.first_only, c = out.second_only, d = out.neither;
+  out.difference = (b - c) / n;
+  const double p1 = (a + b) / n, p2 = (a + c) / n;
+  const auto [l1, u1] = envs::wilson_interval(out.both + out.first_only, n, z);
+  const auto [l2, u2] = envs::wilson_interval(out.both + out.second_only, n, z);
+  // Newcombe (1998), method 10: the two Wilson intervals combined with the correlation phi of the
+  // paired outcomes (phi = 0 when a margin of the table is empty).
+  const double denominator = (a + b) * (c + d) * (a + c) * (b + d);
+  const double phi = denominator > 0 ? (a * d - b * c) / std::sqrt(denominator) : 0.0;
+  const double delta = std::sqrt(std::max(0.0, (p1 - l1) * (p1 - l1) - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) * (u2 - p2)));
+  const double epsilon = std::sqrt(std::max(0.0, (u1 - p1) * (u1 - p1) - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) * (p2 - l2)));
+  out.low = std::max(-1.0, out.difference - delta);
+  out.high = std::min(1.0, out.difference + epsilon);
+  return out;
+}
+
+SearchComparison compare_search(const std::string& run_dir, const EvalRunOptions& options,
+                                const std::vector<std::vector<std::string>>& variants) {
+  if (variants.empty()) throw std::invalid_argument("compare_search: no search variant given");
+  SearchComparison comparison;
+  EvalRunOptions arm = options;
+  arm.search = "off";
+  comparison.off = evaluate_run(run_dir, arm);
+  arm.search = "on";
+  for (const auto& overrides : variants) {
+    SearchComparison::Variant variant;
+    variant.overrides = overrides;
+    arm.overrides = options.overrides;
+    arm.overrides.insert(arm.overrides.end(), overrides.begin(), overrides.end());
+    variant.on = evaluate_run(run_dir, arm);
+    variant.difference = paired_difference(variant.on.episode_success, comparison.off.episode_success);
+    comparison.variants.push_back(std::move(variant));
+  }
+  return comparison;
+}
+
+}  // namespace qwm

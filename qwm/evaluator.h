@@ -1,0 +1,97 @@
+#pragma once
+// Evaluation of a policy over fixed seeded episodes (`qwm eval`, the trainer's periodic evaluation)
+// and the paired search-on / search-off comparison (`qwm eval --compare-search`).
+//
+// Episode i of an evaluation resets with seed + i, so two evaluations with the same options play
+// the same initial states: their per-episode outcomes can be compared pair by pair.
+#include <torch/types.h>
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "envs/env.h"
+
+namespace qwm {
+
+class QwmPolicy;
+
+using EnvFactory = std::function<std::unique_ptr<envs::Env>()>;
+
+struct EvalResult {
+  int episodes = 0, successes = 0;
+  double success_rate = 0, wilson_low = 0, wilson_high = 0, mean_length = 0;
+  std::vector<int> episode_success;  // 0 / 1 per episode, in seed order
+};
+
+struct EvalOptions {
+  int episodes = 50;
+  int parallel = 10;             // envs stepped in lockstep, one batched act per step
+  uint64_t seed = 1'000'000'007;  // episode i resets with seed + i (the same episodes every time)
+  std::string video_dir;          // non-empty: one MP4 per episode (agentview camera)
+  int video_size = 256;
+};
+
+// What an episode loop shows its observer after every env step of one episode.
+struct EpisodeStep {
+  int episode = 0;                 // index in seed order
+  int step = 0;                    // 0-based step within the episode
+  std::vector<float> state;        // the state vector the action was chosen at
+  std::vector<double> action;
+  envs::StepResult result;
+  bool done = false;               // terminated, truncated or unstable: the episode ends here
+};
+
+// The loop under every evaluation: `options.episodes` seeded episodes in waves of
+// `options.parallel` envs stepped in lockstep. `act` maps the states of the live envs [M, S] to
+// actions [M, A] (`episodes` lists whose rows they are); `observe` (may be empty) sees every step.
+using BatchActor = std::function<torch::Tensor(const torch::Tensor& states, const std::vector<int>& episodes)>;
+EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                        const EvalOptions& options, const BatchActor& act,
+                        const std::function<void(const EpisodeStep&)>& observe = {});
+
+// Runs the evaluation episodes with the Eval mode of `policy`. The agent's generator is re-seeded
+// with options.seed for the evaluation and restored afterwards.
+EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                    const EvalOptions& options);
+
+// Evaluates the checkpoint of a run folder. search: "on" (search at evaluation, needs the run's
+// world_model.path), "off", or "" (the run's own search.at).
+struct EvalRunOptions {
+  EvalOptions eval;
+  std::string search;
+  std::vector<std::string> overrides;  // applied to the run's config.yaml
+};
+EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options);
+
+// A difference of two success rates measured on the same episodes, with the counts of the 2 x 2
+// table (a: both succeed, b: only the first, c: only the second, d: neither).
+struct PairedDifference {
+  int both = 0, first_only = 0, second_only = 0, neither = 0;
+  double difference = 0;     // rate(first) - rate(second) = (b - c) / n
+  double low = 0, high = 0;  // 95 % interval (Newcombe's hybrid score method for paired data)
+};
+// first / second: 0-1 outcomes of the same episodes. Throws std::invalid_argument when the sizes
+// differ or are zero.
+PairedDifference paired_difference(const std::vector<int>& first, const std::vector<int>& second,
+                                   double z = 1.96);
+
+// The policy alone against one or more search settings, over the same episode seeds.
+struct SearchComparison {
+  EvalResult off;
+  struct Variant {
+    std::vector<std::string> overrides;  // on top of EvalRunOptions::overrides
+    EvalResult on;
+    PairedDifference difference;         // on - off
+  };
+  std::vector<Variant> variants;
+};
+// Evaluates the run with the search off once, then with the search on under each variant's
+// overrides (options.search is ignored). The agent is reloaded per variant, since a variant may
+// change what the agent builds (expo.proposal, search.critic).
+SearchComparison compare_search(const std::string& run_dir, const EvalRunOptions& options,
+                                const std::vector<std::vector<std::string>>& variants = {{}});
+
+}  // namespace qwm

@@ -1,0 +1,63 @@
+#!/usr/bin/env python3
+"""Markdown tables of the search study (tools/search_study table).
+
+Reads every <study>/cells/<task>-<agent>-s<seed>-e<evalseed>.json written by
+`qwm eval --compare-search --json` and prints, per task, agent and evaluation seed set, one row per
+search setting: on - off of every checkpoint (with its 95 % paired interval) and the mean over
+checkpoints. Usage: search_study_table.py STUDY_DIR VARIANTS_FILE
+"""
+import collections
+import glob
+import json
+import os
+import re
+import sys
+
+
+def main():
+    study, variants_file = sys.argv[1], sys.argv[2]
+    names = {}
+    with open(variants_file) as f:
+        for line in f:
+            line = line.rstrip("\n")
+            if "|" in line:
+                name, overrides = line.split("|", 1)
+                names[tuple(overrides.split())] = name
+    groups = collections.defaultdict(dict)  # (task, agent, evalseed) -> seed -> json
+    for path in sorted(glob.glob(os.path.join(study, "cells", "*.json"))):
+        m = re.match(r"(\w+)-([\w-]+)-s(\d+)-e(\d+)\.json$", os.path.basename(path))
+        if not m:
+            continue
+        task, agent, seed, evalseed = m.groups()
+        with open(path) as f:
+            groups[(task, agent, evalseed)][int(seed)] = json.load(f)
+    for (task, agent, evalseed), by_seed in sorted(groups.items()):
+        seeds = sorted(by_seed)
+        episodes = by_seed[seeds[0]]["off"]["episodes"]
+        print(f"\n#### {task}, {agent}, evaluation seeds from {evalseed}, {episodes} episodes per cell\n")
+        print("| search setting | " + " | ".join(f"s{s}: on - off [95 %]" for s in seeds) + " | mean on - off |")
+        print("|---|" + "---|" * (len(seeds) + 1))
+        print("| search off (success) | " + " | ".join(f"{by_seed[s]['off']['success_rate']:.2f}" for s in seeds)
+              + f" | {sum(by_seed[s]['off']['success_rate'] for s in seeds) / len(seeds):.2f} |")
+        rows = collections.OrderedDict()
+        for s in seeds:
+            for v in by_seed[s]["variants"]:
+                key = tuple(v["overrides"])
+                rows.setdefault(key, {})[s] = v
+        for key, cells in rows.items():
+            label = names.get(key, " ".join(key) or "cpu-default")
+            parts, diffs = [], []
+            for s in seeds:
+                v = cells.get(s)
+                if v is None:
+                    parts.append("-")
+                    continue
+                diffs.append(v["difference"])
+                parts.append(f"{v['on']['success_rate']:.2f}: {v['difference']:+.2f} "
+                             f"[{v['interval'][0]:+.2f}, {v['interval'][1]:+.2f}]")
+            mean = f"{sum(diffs) / len(diffs):+.3f}" if diffs else "-"
+            print(f"| {label} | " + " | ".join(parts) + f" | {mean} |")
+
+
+if __name__ == "__main__":
+    main()
