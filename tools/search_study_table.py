@@ -4,7 +4,7 @@
 Reads every <study>/cells/<task>-<agent>-s<seed>-e<evalseed>.json written by
 `qwm eval --compare-search --json` and prints, per task, agent and evaluation seed set, one row per
 search setting: on - off of every checkpoint (with its 95 % paired interval) and the mean over
-checkpoints. Usage: search_study_table.py STUDY_DIR VARIANTS_FILE
+checkpoints. Usage: search_study_table.py STUDY_DIR VARIANTS_FILE [CELLS_FOLDER (default cells)]
 """
 import collections
 import glob
@@ -16,6 +16,7 @@ import sys
 
 def main():
     study, variants_file = sys.argv[1], sys.argv[2]
+    cells = sys.argv[3] if len(sys.argv) > 3 else "cells"
     names = {}
     with open(variants_file) as f:
         for line in f:
@@ -24,13 +25,16 @@ def main():
                 name, overrides = line.split("|", 1)
                 names[tuple(overrides.split())] = name
     groups = collections.defaultdict(dict)  # (task, agent, evalseed) -> seed -> json
-    for path in sorted(glob.glob(os.path.join(study, "cells", "*.json"))):
+    for path in sorted(glob.glob(os.path.join(study, cells, "*.json"))):
         m = re.match(r"(\w+)-([\w-]+)-s(\d+)-e(\d+)\.json$", os.path.basename(path))
         if not m:
             continue
         task, agent, seed, evalseed = m.groups()
-        with open(path) as f:
-            groups[(task, agent, evalseed)][int(seed)] = json.load(f)
+        try:
+            with open(path) as f:
+                groups[(task, agent, evalseed)][int(seed)] = json.load(f)
+        except json.JSONDecodeError:
+            print(f"(skipping {path}: not a finished result)", file=sys.stderr)
     for (task, agent, evalseed), by_seed in sorted(groups.items()):
         seeds = sorted(by_seed)
         episodes = by_seed[seeds[0]]["off"]["episodes"]
