@@ -12,7 +12,6 @@
 #include <sstream>
 
 #include "envs/experts/expert.h"
-#include "envs/render/video_writer.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/reach_env.h"
 

@@ -22,10 +22,12 @@ edit:
   hidden_sizes: [128, 128]
 expo:
   otf_samples: 4          # 8 + 8 -> 4 + 4 candidates (2x on the TD target)
+  proposal: base_and_edited  # search candidates: base samples and their edits, the kind of set EXPO's OTF policy ranks; the only one that never lost to search off (docs/search.md, "When the search hurts")
 world_model:
   model:
     hidden_sizes: [256, 256, 256]  # unchanged: trained once, offline
 search:
   n: 4                    # 8 -> 4 candidates per node
+  k: 1                    # 8 -> 1: the world model is deterministic, its K copies only draw K x more actions (K x the cost; success within noise of K 8: docs/search.md)
   depth: 2                # 4 -> 2 world-model steps
   n_leaf: 4
