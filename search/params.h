@@ -38,7 +38,7 @@ struct Selection {
   static Selection softmax(double temperature) { return {Kind::Softmax, temperature}; }
 };
 
-// expo.proposal: what EXPO's sampler proposes at every node (design/SEARCH.md).
+// expo.proposal: what EXPO's sampler proposes at every node (docs/search.md).
 enum class ExpoProposal {
   Edited,         // n base-policy samples, each edited (default)
   BaseAndEdited,  // ceil(n/2) base samples followed by the edits of the first floor(n/2)
