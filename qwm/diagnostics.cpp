@@ -32,13 +32,6 @@ struct Trace {
   std::vector<size_t> decisions;  // indices into report.decisions, one per step
 };
 
-torch::Tensor stack_rows(const std::vector<std::vector<float>>& rows) {
-  const int64_t dim = static_cast<int64_t>(rows.at(0).size());
-  auto out = torch::empty({static_cast<int64_t>(rows.size()), dim}, torch::kFloat32);
-  for (size_t i = 0; i < rows.size(); ++i) std::copy(rows[i].begin(), rows[i].end(), out.data_ptr<float>() + i * dim);
-  return out;
-}
-
 // Adds the d-step open-loop errors (d = 1..depth) of `world_model` along one executed trajectory.
 void add_world_model_error(DiagnoseReport& report, search::WorldModel& world_model, const Trace& trace,
                            const std::vector<float>& final_state, int depth, at::Generator& generator) {
@@ -251,21 +244,15 @@ DiagnoseReport diagnose_run(const std::string& run_dir, const std::string& searc
                             const std::vector<std::string>& overrides, DiagnoseOptions& options) {
   auto run = load_run_agent(run_dir, overrides);
   RunConfig& config = run.config;
-  if (search == "on") {
-    config.search.at = SearchAt::Eval;
-  } else if (search == "off") {
-    config.search.at = SearchAt::None;
-  } else {
-    throw std::invalid_argument(fmt::format("--search {}: use on or off", search));
-  }
+  if (search.empty()) throw std::invalid_argument("diagnose: say --search on or off");
+  apply_search_switch(config, search);
   options.gamma = config.train.gamma;
-  EnvFactory make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
   auto policy = make_policy(config, *run.agent, run.state_dim, run.action_dim);
   std::unique_ptr<search::DynamicsWorldModel> world_model;
   if (!config.world_model.path.empty())
     world_model = std::make_unique<search::DynamicsWorldModel>(
         load_frozen_world_model(config.world_model.path, run.state_dim, run.action_dim, run.agent->device()));
-  return diagnose(*policy, make_env, config.replay.obs_keys, world_model.get(), options);
+  return diagnose(*policy, task_env_factory(config), config.replay.obs_keys, world_model.get(), options);
 }
 
 void write_diagnosis(const DiagnoseReport& report, const DiagnoseOptions& options, const std::string& dir) {

@@ -49,11 +49,7 @@ EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::strin
           states.push_back(observation_vector(obs[j], obs_keys));
         }
       if (active.empty()) break;
-      const int64_t dim = static_cast<int64_t>(states[0].size());
-      auto batch = torch::empty({static_cast<int64_t>(active.size()), dim}, torch::kFloat32);
-      for (size_t i = 0; i < states.size(); ++i)
-        std::copy(states[i].begin(), states[i].end(), batch.data_ptr<float>() + i * dim);
-      const auto actions = act(batch, episode_ids).to(torch::kCPU, torch::kFloat64).contiguous();
+      const auto actions = act(stack_rows(states), episode_ids).to(torch::kCPU, torch::kFloat64).contiguous();
       for (size_t i = 0; i < active.size(); ++i) {
         const int j = active[i];
         const auto row = actions[static_cast<int64_t>(i)];
@@ -100,9 +96,13 @@ EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::ve
   return result;
 }
 
-namespace {
+torch::Tensor stack_rows(const std::vector<std::vector<float>>& rows) {
+  const int64_t dim = static_cast<int64_t>(rows.at(0).size());
+  auto out = torch::empty({static_cast<int64_t>(rows.size()), dim}, torch::kFloat32);
+  for (size_t i = 0; i < rows.size(); ++i) std::copy(rows[i].begin(), rows[i].end(), out.data_ptr<float>() + i * dim);
+  return out;
+}
 
-// The run's config with search at evaluation switched "on" or "off" ("" keeps the run's own).
 void apply_search_switch(RunConfig& config, const std::string& search) {
   if (search == "on") {
     config.search.at = SearchAt::Eval;
@@ -113,15 +113,16 @@ void apply_search_switch(RunConfig& config, const std::string& search) {
   }
 }
 
-}  // namespace
+EnvFactory task_env_factory(const RunConfig& config) {
+  return [task = config.task, horizon = static_cast<int>(config.train.horizon)] { return make_task_env(task, horizon); };
+}
 
 EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options) {
   auto run = load_run_agent(run_dir, options.overrides);
   RunConfig& config = run.config;
   apply_search_switch(config, options.search);
-  EnvFactory make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
   auto policy = make_policy(config, *run.agent, run.state_dim, run.action_dim);
-  return evaluate(*policy, make_env, config.replay.obs_keys, options.eval);
+  return evaluate(*policy, task_env_factory(config), config.replay.obs_keys, options.eval);
 }
 
 PairedDifference paired_difference(const std::vector<int>& first, const std::vector<int>& second, double z) {

@@ -17,6 +17,7 @@
 namespace qwm {
 
 class QwmPolicy;
+struct RunConfig;
 
 using EnvFactory = std::function<std::unique_ptr<envs::Env>()>;
 
@@ -56,6 +57,15 @@ EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::strin
 // with options.seed for the evaluation and restored afterwards.
 EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
                     const EvalOptions& options);
+
+// Rows of equal length as one float tensor [rows, length].
+torch::Tensor stack_rows(const std::vector<std::vector<float>>& rows);
+
+// search: "on" (search.at = eval), "off" (none) or "" (keep the config's); else
+// std::invalid_argument.
+void apply_search_switch(RunConfig& config, const std::string& search);
+// The env of a run's task (its train.horizon), one per call.
+EnvFactory task_env_factory(const RunConfig& config);
 
 // Evaluates the checkpoint of a run folder. search: "on" (search at evaluation, needs the run's
 // world_model.path), "off", or "" (the run's own search.at).

@@ -89,7 +89,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   const fs::path checkpoint_path = run_dir / "checkpoints" / "latest.pt";
   const fs::path metrics_path = run_dir / "metrics.csv";
   EnvFactory make_env = options.make_env;
-  if (!make_env) make_env = [&config] { return make_task_env(config.task, static_cast<int>(config.train.horizon)); };
+  if (!make_env) make_env = task_env_factory(config);
   auto env = make_env();
 
   // Dimensions from the env itself.
