@@ -144,17 +144,11 @@ CriticReduction parse_critic_reduction(const std::string& text) {
   if (t == "min") return {CriticReduction::Kind::Min, 1.0};
   if (t == "max") return {CriticReduction::Kind::Max, 1.0};
   if (t == "min2") return {CriticReduction::Kind::MinPair, 1.0};
-  if (t.size() > 5 && t.compare(0, 4, "lcb(") == 0 && t.back() == ')') {
-    const std::string number = t.substr(4, t.size() - 5);
-    size_t used = 0;
-    double k = 0;
-    try {
-      k = std::stod(number, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    if (used == number.size() && std::isfinite(k) && k >= 0) return CriticReduction::lcb(k);
-  }
+  std::string name;
+  double k = 0.0;
+  bool number_ok = false;
+  if (split_call(t, name, k, number_ok) && number_ok && name == "lcb" && k >= 0.0)
+    return CriticReduction::lcb(k);
   throw std::invalid_argument(fmt::format(
       "unknown critic reduction '{}': valid forms are mean, min, max, min2, lcb(k) with k >= 0",
       text));
