@@ -10,7 +10,8 @@
 //   mask/<filter_key>         1-D array of demo names (fixed-length byte strings as Robomimic
 //                             writes them; variable-length strings are read too)
 //
-// The reader opens files written by this writer and files written by Robomimic / h5py itself.
+// The reader opens files written by this writer and files written by Robomimic / h5py itself;
+// it opens LIBERO-layout files too (envs/dataset/libero_dataset.h reads them properly).
 // Errors are std::runtime_error (file problems) or std::invalid_argument (a missing key,
 // demo or filter key: the message names it and lists the ones that exist).
 #include <cstddef>
@@ -122,12 +123,20 @@ class DatasetReader {
   // data.attrs["total"], or the sum of num_samples when the attribute is absent.
   std::size_t total() const;
   std::string env_args_json() const;  // "" when absent
+  // A string attribute of the `data` group ("" when absent; runtime_error when not a string),
+  // e.g. LIBERO's problem_info or tag.
+  std::string data_string_attr(const std::string& name) const;
+  bool has_data_attr(const std::string& name) const;
   std::vector<std::string> filter_keys() const;
   std::vector<std::string> filter(const std::string& key) const;
   DemoInfo demo_info(const std::string& name) const;
   Demo read_demo(const std::string& name, const ReadOptions& options = {}) const;
   // One dataset of a demo by its path inside the demo group ("actions", "obs/object").
   Array read_array(const std::string& demo, const std::string& dataset) const;
+  // Rows [t0, t1) of one dataset (a hyperslab: only those chunks are read and decompressed, so
+  // one image frame costs one frame). std::out_of_range when the rows are outside the dataset.
+  Array read_rows(const std::string& demo, const std::string& dataset, std::size_t t0,
+                  std::size_t t1) const;
 
  private:
   struct Impl;
