@@ -33,6 +33,10 @@ set_tests_properties(install.find_package PROPERTIES PASS_REGULAR_EXPRESSION "do
 
 # The qwm program's error contract: one line on stderr, non-zero exit.
 add_test(NAME tools.cli_errors COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_errors.sh $<TARGET_FILE:qwm>)
+# qwm info on a LIBERO-layout file that h5py wrote the way LIBERO does (text and --json).
+set(QWM_TEST_PYTHON /usr/bin/python3 CACHE FILEPATH "python3 with h5py and numpy for the interop tests")
+add_test(NAME envs.libero_info
+         COMMAND ${QWM_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/envs/test_libero_info.py $<TARGET_FILE:qwm>)
 # qwm collect -> qwm info round trip through the program, and its input errors.
 add_test(NAME tools.collect_info
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/collect_info.sh $<TARGET_FILE:qwm>)
