@@ -1,6 +1,6 @@
 #pragma once
 // Internal to envs/dataset: the HDF5 helpers shared by the Robomimic layout (hdf5_dataset.cpp)
-// and the LIBERO layout (libero_dataset.cpp). Not installed for users: include the layout headers.
+// and the LIBERO layout (libero_dataset.cpp). Not part of the API: include the layout headers.
 #include <H5Cpp.h>
 
 #include <cstddef>
