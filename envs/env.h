@@ -25,8 +25,13 @@ struct Image {
 struct Observation {
   // Spec order: robot0_eef_pos, robot0_eef_quat, robot0_gripper_qpos, object.
   std::vector<std::pair<std::string, std::vector<double>>> low_dim;
-  // One entry per requested camera, keyed "<camera>_image" (e.g. "agentview_image").
+  // One entry per requested camera, keyed "<camera>_image" (e.g. "agentview_image"); the pixel
+  // tasks use LIBERO's keys ("agentview_rgb", "eye_in_hand_rgb").
   std::vector<std::pair<std::string, Image>> images;
+  // The language instruction of a pixel task (empty for the state tasks) and its token ids over
+  // the fixed vocabulary of the pixel tasks' instructions (envs/tasks/libero_language.h).
+  std::string instruction;
+  std::vector<int64_t> instruction_tokens;
 
   // Throws std::invalid_argument naming the key and the valid keys.
   const std::vector<double>& at(const std::string& key) const;
@@ -74,6 +79,11 @@ class Env {
   virtual int steps_taken() const = 0;
   virtual bool success() const = 0;
   virtual Observation observe() = 0;  // the current observation, without stepping
+  // The cameras a pixel task is observed through (LIBERO: agentview, robot0_eye_in_hand); empty
+  // for the state tasks. Request them in EnvOptions::cameras to get them in every observation.
+  virtual std::vector<std::string> pixel_cameras() const { return {}; }
+  // The language instruction of the task ("" for the state tasks).
+  virtual std::string instruction() const { return {}; }
 
   // Renders a camera of the scene ("agentview", "robot0_eye_in_hand").
   // Throws std::runtime_error if no offscreen renderer is available.
@@ -103,6 +113,7 @@ class Env {
 
 // Unknown name -> std::invalid_argument listing the valid names.
 std::unique_ptr<Env> make_env(const std::string& name, const EnvOptions& options = {});
-std::vector<std::string> env_names();  // {"lift", "can", "square", "tool_hang"}
+// {"lift", "can", "square", "tool_hang", "libero_2", "libero_28", "libero_29", "libero_60", "libero_79"}
+std::vector<std::string> env_names();
 
 }  // namespace qwm::envs

@@ -18,6 +18,11 @@ const std::vector<std::pair<std::string, Factory>>& factories() {
       {"can", tasks::make_can},
       {"square", tasks::make_square},
       {"tool_hang", tasks::make_tool_hang},
+      {"libero_2", tasks::make_libero_2},
+      {"libero_28", tasks::make_libero_28},
+      {"libero_29", tasks::make_libero_29},
+      {"libero_60", tasks::make_libero_60},
+      {"libero_79", tasks::make_libero_79},
   };
   return table;
 }

@@ -68,6 +68,9 @@ constexpr const char* kArmXml = R"(
     </body>
 )";
 
+constexpr const char* kAgentviewCamera =
+    R"(<camera name="agentview" pos="0.5 0 1.35" quat="0.653 0.271 0.271 0.653" fovy="45"/>)";
+
 constexpr const char* kSceneXml = R"(<mujoco model="{name}">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" impratio="20" cone="elliptic" integrator="Euler"/>
@@ -105,7 +108,7 @@ constexpr const char* kSceneXml = R"(<mujoco model="{name}">
     <light pos="1 1 3" dir="-0.3 -0.3 -1" directional="true" diffuse="0.7 0.7 0.7" castshadow="false"/>
     <light pos="-1 -1 3" dir="0.3 0.3 -1" directional="true" diffuse="0.4 0.4 0.4" castshadow="false"/>
     <geom name="floor" type="plane" size="3 3 0.1" material="floor_mat"/>
-    <camera name="agentview" pos="0.5 0 1.35" quat="0.653 0.271 0.271 0.653" fovy="45"/>
+    {agentview}
     <camera name="frontview" pos="1.6 0 1.45" quat="0.56 0.43 0.43 0.56" fovy="45"/>
 {robot}
 {task_worldbody}
@@ -121,19 +124,22 @@ constexpr const char* kSceneXml = R"(<mujoco model="{name}">
     <position name="gripper0_finger1" joint="gripper0_finger_joint1" kp="1000" ctrlrange="0 0.04" forcerange="-20 20"/>
     <position name="gripper0_finger2" joint="gripper0_finger_joint2" kp="1000" ctrlrange="-0.04 0" forcerange="-20 20"/>
   </actuator>
-</mujoco>
+{task_sections}</mujoco>
 )";
 
 }  // namespace
 
 std::string scene_xml(const std::string& model_name, const std::array<double, 3>& base_pos,
-                      const std::string& task_assets, const std::string& task_worldbody) {
+                      const std::string& task_assets, const std::string& task_worldbody,
+                      const std::string& task_sections, const std::string& agentview_camera) {
   // The pedestal reaches from the floor up to the base.
   std::string robot = fmt::format(kArmXml, fmt::arg("bx", base_pos[0]), fmt::arg("by", base_pos[1]),
                                   fmt::arg("bz", base_pos[2]),
                                   fmt::arg("half_pedestal", base_pos[2] / 2));
   return fmt::format(kSceneXml, fmt::arg("name", model_name), fmt::arg("task_assets", task_assets),
-                     fmt::arg("robot", robot), fmt::arg("task_worldbody", task_worldbody));
+                     fmt::arg("robot", robot), fmt::arg("task_worldbody", task_worldbody),
+                     fmt::arg("task_sections", task_sections),
+                     fmt::arg("agentview", agentview_camera.empty() ? kAgentviewCamera : agentview_camera));
 }
 
 }  // namespace qwm::envs

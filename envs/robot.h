@@ -32,8 +32,11 @@ inline constexpr const char* kGripSite = "gripper0_grip_site";
 inline constexpr const char* kFingerBodies[2] = {"gripper0_leftfinger", "gripper0_rightfinger"};
 
 // The whole scene: common options, floor, lights, the agentview camera, the robot with its
-// base at `base_pos`, then the task's own <asset> and <worldbody> content.
+// base at `base_pos`, then the task's own <asset> and <worldbody> content, and top-level sections
+// of its own (e.g. <contact>) after the actuators. `agentview_camera` replaces the default
+// agentview <camera> element (robosuite's) when not empty.
 std::string scene_xml(const std::string& model_name, const std::array<double, 3>& base_pos,
-                      const std::string& task_assets, const std::string& task_worldbody);
+                      const std::string& task_assets, const std::string& task_worldbody,
+                      const std::string& task_sections = "", const std::string& agentview_camera = "");
 
 }  // namespace qwm::envs

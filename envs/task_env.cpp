@@ -165,12 +165,21 @@ StepResult TaskEnv::step(const std::vector<double>& action) {
   return result;
 }
 
+std::vector<std::pair<std::string, int>> TaskEnv::low_dim_layout() const {
+  return {{"robot0_eef_pos", 3}, {"robot0_eef_quat", 4}, {"robot0_gripper_qpos", 2}, {"object", object_dim()}};
+}
+
+int TaskEnv::low_dim_size() const {
+  int size = 0;
+  for (const auto& entry : low_dim_layout()) size += entry.second;
+  return size;
+}
+
 void TaskEnv::flat_observation(double* out) const {
-  const mjData* d = data_.get();
   std::copy(grip_pos(), grip_pos() + 3, out);
-  write_quat_xyzw(d->xquat + 4 * hand_body_, out + 3);
-  out[7] = d->qpos[finger_qpos_[0]];
-  out[8] = d->qpos[finger_qpos_[1]];
+  write_quat_xyzw(hand_quat(), out + 3);
+  out[7] = finger_qpos(0);
+  out[8] = finger_qpos(1);
   object_observation(out + 9);
 }
 
@@ -178,24 +187,25 @@ Observation TaskEnv::observe() {
   std::vector<double> flat(low_dim_size());
   flat_observation(flat.data());
   Observation obs;
-  obs.low_dim.reserve(4);
-  obs.low_dim.emplace_back("robot0_eef_pos", std::vector<double>(flat.begin(), flat.begin() + 3));
-  obs.low_dim.emplace_back("robot0_eef_quat", std::vector<double>(flat.begin() + 3, flat.begin() + 7));
-  obs.low_dim.emplace_back("robot0_gripper_qpos", std::vector<double>(flat.begin() + 7, flat.begin() + 9));
-  obs.low_dim.emplace_back("object", std::vector<double>(flat.begin() + 9, flat.end()));
-  for (const auto& camera : options_.cameras) {
-    obs.images.emplace_back(camera + "_image", render(camera, options_.image_width, options_.image_height));
+  const auto layout = low_dim_layout();
+  obs.low_dim.reserve(layout.size());
+  auto begin = flat.begin();
+  for (const auto& [key, size] : layout) {
+    obs.low_dim.emplace_back(key, std::vector<double>(begin, begin + size));
+    begin += size;
   }
+  for (const auto& camera : options_.cameras) {
+    obs.images.emplace_back(image_key(camera), render(camera, options_.image_width, options_.image_height));
+  }
+  obs.instruction = instruction();
   return obs;
 }
 
 std::vector<ArraySpec> TaskEnv::observation_spec() const {
-  std::vector<ArraySpec> spec = {{"robot0_eef_pos", {3}, false},
-                                 {"robot0_eef_quat", {4}, false},
-                                 {"robot0_gripper_qpos", {2}, false},
-                                 {"object", {object_dim()}, false}};
+  std::vector<ArraySpec> spec;
+  for (const auto& [key, size] : low_dim_layout()) spec.push_back({key, {size}, false});
   for (const auto& camera : options_.cameras) {
-    spec.push_back({camera + "_image", {options_.image_height, options_.image_width, 3}, true});
+    spec.push_back({image_key(camera), {options_.image_height, options_.image_width, 3}, true});
   }
   return spec;
 }

@@ -41,10 +41,12 @@ class TaskEnv : public Env {
   mjData* data() override { return data_.get(); }
   const mjData* data() const override { return data_.get(); }
 
+  // The low-dim observation keys and sizes, in order (Robomimic's for the state tasks).
+  virtual std::vector<std::pair<std::string, int>> low_dim_layout() const;
   // Size of the policy input (sum of the low-dim observation sizes).
-  int low_dim_size() const { return 3 + 4 + 2 + object_dim(); }
+  int low_dim_size() const;
   // Writes the flat low-dim observation (the policy input) without building an Observation.
-  void flat_observation(double* out) const;
+  virtual void flat_observation(double* out) const;
   bool episode_over() const { return episode_over_; }
   double gripper_state() const { return gripper_.state(); }
   const OscController& controller() const { return controller_; }
@@ -58,6 +60,8 @@ class TaskEnv : public Env {
   virtual bool check_success() const = 0;
   virtual int object_dim() const = 0;
   virtual void object_observation(double* out) const = 0;  // object_dim() values
+  // The observation key of a camera's image ("<camera>_image" as Robomimic names it).
+  virtual std::string image_key(const std::string& camera) const { return camera + "_image"; }
 
   struct FreeBody {
     int body = -1, qpos_adr = -1, dof_adr = -1;
@@ -71,6 +75,9 @@ class TaskEnv : public Env {
   // end-effector frame 3, quat in the end-effector frame 4 (x y z w) = 14 values.
   void pose_features(int body, double* out) const;
   const double* grip_pos() const { return data_->site_xpos + 3 * grip_site_; }
+  const double* hand_quat() const { return data_->xquat + 4 * hand_body_; }  // w x y z
+  double arm_qpos(int joint) const { return data_->qpos[arm_qpos_[joint]]; }
+  double finger_qpos(int finger) const { return data_->qpos[finger_qpos_[finger]]; }
   // Gives this env its own copy of the model (for tasks that resize objects per episode);
   // the caller must call mj_setConst after editing it.
   mjModel* make_model_private();

@@ -1,6 +1,9 @@
-// `qwm render --task T --out F.png`: a picture of a task's scene right after reset.
+// `qwm render --task T --out F.png`: a picture of a task's scene right after reset, from one or
+// more cameras side by side (a pixel task shows both of its observation cameras by default).
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
+#include <algorithm>
 #include <iostream>
 #include <memory>
 
@@ -12,7 +15,8 @@
 namespace {
 
 struct RenderCommandOptions {
-  std::string task, camera = "agentview", out;
+  std::string task, out;
+  std::vector<std::string> cameras;
   int width = 512, height = 0;
   uint64_t seed = 0;
   bool fast = false;
@@ -28,20 +32,34 @@ void run_render(const RenderCommandOptions& o) {
   render_options.shadows = !o.fast;
   render_options.multisample = !o.fast;
   qwm::envs::OffscreenRenderer renderer(env->model(), o.width, height, render_options);
-  const auto image = renderer.render(env->data(), o.camera);
-  qwm::envs::write_png(o.out, image);
-  std::cout << fmt::format("wrote {} ({}x{}, task {}, camera {}, seed {})\n", o.out, o.width,
-                           height, o.task, o.camera, o.seed);
+  std::vector<std::string> cameras = o.cameras;
+  if (cameras.empty()) cameras = env->pixel_cameras();
+  if (cameras.empty()) cameras = {"agentview"};
+  qwm::envs::Image tiled;  // the cameras left to right
+  tiled.height = height;
+  tiled.width = o.width * static_cast<int>(cameras.size());
+  tiled.pixels.resize(static_cast<size_t>(tiled.width) * height * 3);
+  for (size_t c = 0; c < cameras.size(); ++c) {
+    const auto image = renderer.render(env->data(), cameras[c]);
+    for (int row = 0; row < height; ++row) {
+      std::copy_n(image.pixels.begin() + static_cast<size_t>(row) * o.width * 3, o.width * 3,
+                  tiled.pixels.begin() + (static_cast<size_t>(row) * tiled.width + c * o.width) * 3);
+    }
+  }
+  qwm::envs::write_png(o.out, tiled);
+  std::cout << fmt::format("wrote {} ({}x{}, task {}, cameras {}, seed {})\n", o.out, tiled.width,
+                           height, o.task, fmt::join(cameras, ","), o.seed);
 }
 
 qwm::cli::Command render_command(
     "render", "render a picture (PNG) of a task's scene at reset, headless (OSMesa)",
     [](CLI::App& cmd) {
       auto options = std::make_shared<RenderCommandOptions>();
-      cmd.add_option("--task", options->task, "lift | can | square | tool_hang")->required();
-      cmd.add_option("--camera", options->camera,
-                     "camera of the scene (agentview, robot0_eye_in_hand, frontview, ...) or 'free'")
-          ->capture_default_str();
+      cmd.add_option("--task", options->task, "lift | can | square | tool_hang | libero_2 | libero_28 | libero_29 | libero_60 | libero_79")
+          ->required();
+      cmd.add_option("--camera", options->cameras,
+                     "camera of the scene (agentview, robot0_eye_in_hand, frontview, ...) or 'free'; "
+                     "repeat for several side by side (default: a pixel task's two cameras, else agentview)");
       cmd.add_option("--size", options->width, "image width in pixels")
           ->capture_default_str()
           ->check(CLI::Range(1, 8192));

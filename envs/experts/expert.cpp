@@ -25,7 +25,9 @@ std::mt19937_64 expert_rng(uint64_t seed) {
 
 }  // namespace
 
-std::vector<std::string> expert_tasks() { return {"lift", "can", "square", "tool_hang"}; }
+std::vector<std::string> expert_tasks() {
+  return {"lift", "can", "square", "tool_hang", "libero_2", "libero_28", "libero_29", "libero_60", "libero_79"};
+}
 std::vector<std::string> expert_qualities() { return {"ph", "mh"}; }
 
 std::string mh_skill_tag(uint64_t seed) {
@@ -46,6 +48,7 @@ std::unique_ptr<Expert> make_expert(const std::string& task, const std::string& 
   if (task == "lift") return experts::make_lift_expert(skill, stream);
   if (task == "can") return experts::make_can_expert(skill, stream);
   if (task == "square") return experts::make_square_expert(skill, stream);
+  if (task.rfind("libero_", 0) == 0) return experts::make_libero_expert(task, skill, stream);
   return experts::make_tool_hang_expert(skill, stream);
 }
 

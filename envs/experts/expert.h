@@ -37,7 +37,7 @@ class Expert {
 
 // Unknown task or quality -> std::invalid_argument listing the valid ones.
 std::unique_ptr<Expert> make_expert(const std::string& task, const std::string& quality, uint64_t seed);
-std::vector<std::string> expert_tasks();      // {"lift", "can", "square", "tool_hang"}
+std::vector<std::string> expert_tasks();      // the state tasks and the five libero_<i> pixel tasks
 std::vector<std::string> expert_qualities();  // {"ph", "mh"}
 // The mh skill level a seed draws, without building an expert ("worse" | "okay" | "better").
 std::string mh_skill_tag(uint64_t seed);

@@ -104,13 +104,15 @@ void WaypointExpert::locate_gripper(Env& env) {
 Gripper WaypointExpert::read_gripper(const Observation& obs, Env& env) {
   const mjData* d = env.data();
   Gripper g;
-  const auto& eef = obs.at("robot0_eef_pos");
-  if (eef.size() != 3) throw std::invalid_argument("scripted expert: robot0_eef_pos must have 3 values");
+  // Robomimic's keys for the state tasks, LIBERO's for the pixel tasks.
+  const bool libero = !obs.has("robot0_eef_pos") && obs.has("ee_pos");
+  const auto& eef = obs.at(libero ? "ee_pos" : "robot0_eef_pos");
+  if (eef.size() != 3) throw std::invalid_argument("scripted expert: the end-effector position must have 3 values");
   g.site.pos = {eef[0], eef[1], eef[2]};
   std::copy(d->site_xmat + 9 * grip_site_, d->site_xmat + 9 * grip_site_ + 9, g.site.rot.begin());
   g.approach_axis = rotate(g.site.rot, approach_local_);
   g.finger_axis = rotate(g.site.rot, finger_local_);
-  const auto& fingers = obs.at("robot0_gripper_qpos");
+  const auto& fingers = obs.at(libero ? "gripper_states" : "robot0_gripper_qpos");
   g.opening = 0;
   for (double q : fingers) g.opening += std::abs(q);
   for (double value : eef)

@@ -10,5 +10,11 @@ std::unique_ptr<Env> make_lift(const EnvOptions& options);
 std::unique_ptr<Env> make_can(const EnvOptions& options);
 std::unique_ptr<Env> make_square(const EnvOptions& options);
 std::unique_ptr<Env> make_tool_hang(const EnvOptions& options);
+// The pixel tasks (LIBERO-90 task indices), envs/tasks/libero_scenes.cpp.
+std::unique_ptr<Env> make_libero_2(const EnvOptions& options);
+std::unique_ptr<Env> make_libero_28(const EnvOptions& options);
+std::unique_ptr<Env> make_libero_29(const EnvOptions& options);
+std::unique_ptr<Env> make_libero_60(const EnvOptions& options);
+std::unique_ptr<Env> make_libero_79(const EnvOptions& options);
 
 }  // namespace qwm::envs::tasks

@@ -1,0 +1,25 @@
+#pragma once
+// The five pixel tasks (LIBERO-90) by name, with the facts a LIBERO file records about them
+// (docs/envs.md "Pixel tasks", docs/datasets.md "LIBERO layout").
+#include <string>
+#include <vector>
+
+namespace qwm::envs {
+
+struct PixelTaskInfo {
+  std::string task;            // "libero_28"
+  int libero_index = 0;        // position in LIBERO-90 (libero_suite_task_map.py)
+  std::string scene;           // "KITCHEN_SCENE5"
+  std::string problem_name;    // "libero_kitchen_tabletop_manipulation"
+  std::string instruction;     // "close the top drawer of the cabinet"
+  // LIBERO's bddl file name and env name: scene + "_" + the instruction's words joined by "_".
+  std::string env_name() const;
+  std::string bddl_file_name() const { return env_name() + ".bddl"; }
+};
+
+const std::vector<PixelTaskInfo>& pixel_tasks();
+bool is_pixel_task(const std::string& task);
+// Throws std::invalid_argument listing the pixel tasks.
+const PixelTaskInfo& pixel_task_info(const std::string& task);
+
+}  // namespace qwm::envs
