@@ -12,9 +12,12 @@ struct PixelTaskInfo {
   std::string scene;           // "KITCHEN_SCENE5"
   std::string problem_name;    // "libero_kitchen_tabletop_manipulation"
   std::string instruction;     // "close the top drawer of the cabinet"
+  std::string goal;            // LIBERO's goal predicate, "(Close white_cabinet_1_top_region)"
   // LIBERO's bddl file name and env name: scene + "_" + the instruction's words joined by "_".
   std::string env_name() const;
   std::string bddl_file_name() const { return env_name() + ".bddl"; }
+  // A BDDL problem of the task's language and goal (the objects are ours, not LIBERO's meshes).
+  std::string bddl_content() const;
 };
 
 const std::vector<PixelTaskInfo>& pixel_tasks();

@@ -1,5 +1,6 @@
 // `qwm collect`: runs a scripted expert for N seeded episodes and writes the demonstrations as a
-// Robomimic-layout HDF5 file (docs/datasets.md), optionally with camera images and MP4 videos.
+// Robomimic-layout HDF5 file (docs/datasets.md), optionally with camera images and MP4 videos. A
+// pixel task (libero_<i>) writes LIBERO's layout with both of its cameras.
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
@@ -14,7 +15,9 @@
 #include <set>
 
 #include "envs/dataset/hdf5_dataset.h"
+#include "envs/dataset/libero_dataset.h"
 #include "envs/env.h"
+#include "envs/pixel_tasks.h"
 #include "envs/experts/expert.h"
 #include "envs/render/video_writer.h"
 #include "tools/command_registry.h"
@@ -24,6 +27,8 @@ namespace {
 using qwm::envs::dataset::Array;
 using qwm::envs::dataset::DatasetWriter;
 using qwm::envs::dataset::Demo;
+using qwm::envs::dataset::LiberoDemo;
+using qwm::envs::dataset::LiberoWriter;
 
 struct CollectOptions {
   std::string task, quality = "ph", out, video_dir;
@@ -133,6 +138,29 @@ struct EpisodeRecorder {
   }
 };
 
+// LIBERO keeps no next_obs (the next observation is the next row) and marks only the last step done.
+LiberoDemo to_libero_demo(Demo demo) {
+  LiberoDemo out;
+  out.model_file = std::move(demo.model_file);
+  out.states = std::move(demo.states);
+  out.actions = std::move(demo.actions);
+  out.rewards = std::move(demo.rewards);
+  out.dones.assign(demo.dones.size(), 0);
+  if (!out.dones.empty()) out.dones.back() = 1;
+  out.obs = std::move(demo.obs);
+  return out;
+}
+
+qwm::envs::dataset::LiberoMeta libero_meta(const std::string& task) {
+  const auto& info = qwm::envs::pixel_task_info(task);
+  qwm::envs::dataset::LiberoMeta meta;
+  meta.env_name = info.env_name();
+  meta.problem_info = {info.problem_name, "robosuite", info.instruction};
+  meta.bddl_file_name = info.bddl_file_name();
+  meta.bddl_file_content = info.bddl_content();
+  return meta;
+}
+
 void print_progress(int done, int total, int kept, double seconds) {
   const int width = 30;
   const int filled = total > 0 ? width * done / total : width;
@@ -150,15 +178,27 @@ void run_collect(const CollectOptions& o) {
   }
   if (!o.video_dir.empty()) std::filesystem::create_directories(o.video_dir);
 
+  const bool libero = qwm::envs::is_pixel_task(o.task);
+  if (libero && !o.cameras.empty()) {
+    throw std::invalid_argument("--images: a pixel task always records its two cameras (agentview_rgb, eye_in_hand_rgb)");
+  }
+  if (libero && o.gzip == 0) throw std::invalid_argument("--gzip 0: LIBERO files compress their images (use 1..9)");
   qwm::envs::EnvOptions env_options;
   env_options.horizon = o.horizon;
-  env_options.cameras = o.cameras;
+  env_options.cameras = libero ? qwm::envs::make_env(o.task)->pixel_cameras() : o.cameras;
   env_options.image_width = o.size;
   env_options.image_height = o.size;
   auto env = qwm::envs::make_env(o.task, env_options);
   qwm::envs::dataset::WriteOptions write_options;
   write_options.image_gzip_level = o.gzip;
-  DatasetWriter writer(o.out, make_env_args(o, env->horizon()).dump(4), write_options);
+  std::unique_ptr<DatasetWriter> robomimic_writer;
+  std::unique_ptr<LiberoWriter> libero_writer;
+  if (libero) {
+    libero_writer = std::make_unique<LiberoWriter>(o.out, libero_meta(o.task), write_options);
+  } else {
+    robomimic_writer = std::make_unique<DatasetWriter>(o.out, make_env_args(o, env->horizon()).dump(4), write_options);
+  }
+  auto demos_written = [&] { return libero ? libero_writer->demos_written() : robomimic_writer->demos_written(); };
 
   std::map<std::string, std::vector<std::string>> tag_demos;
   std::vector<std::string> successful, failed;
@@ -195,15 +235,26 @@ void run_collect(const CollectOptions& o) {
     if ((success || o.all) && !is_unstable && recorder.steps > 0) {
       Demo demo = recorder.to_demo(env->model_xml());
       if (o.all) demo.int_attrs["success"] = success ? 1 : 0;
-      const std::string name = writer.write_demo(demo);
+      const std::string name = libero ? libero_writer->write_demo(to_libero_demo(std::move(demo)))
+                                      : robomimic_writer->write_demo(demo);
       (success ? successful : failed).push_back(name);
       tag_demos[expert->tag()].push_back(name);
     }
     print_progress(episode + 1, o.episodes,
-                   static_cast<int>(writer.demos_written()),
+                   static_cast<int>(demos_written()),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   }
   std::cerr << "\n";
+  if (libero) {
+    const size_t written = libero_writer->demos_written(), samples = libero_writer->total_samples();
+    libero_writer->commit();
+    std::cout << fmt::format("wrote {} (LIBERO layout): {} demos ({} successful of {} episodes, {} unstable), "
+                             "{} samples, {}x{} images{}\n",
+                             o.out, written, successful.size(), o.episodes, unstable, samples, o.size, o.size,
+                             written == qwm::envs::dataset::kLiberoDemosPerTask ? "" : "; LIBERO expects 50 demos");
+    return;
+  }
+  DatasetWriter& writer = *robomimic_writer;
 
   // Filter keys: train/valid and 20_percent for every file; 10_demos (the paper's Lift setting);
   // worse/okay/better (+ _train/_valid) for mh; successful/failed with --all.
@@ -251,10 +302,13 @@ void run_collect(const CollectOptions& o) {
 }
 
 qwm::cli::Command collect_command(
-    "collect", "record scripted-expert demonstrations into a Robomimic-layout HDF5 file",
+    "collect", "record scripted-expert demonstrations into a Robomimic- or LIBERO-layout HDF5 file",
     [](CLI::App& cmd) {
       auto o = std::make_shared<CollectOptions>();
-      cmd.add_option("--task", o->task, "lift | can | square | tool_hang")->required();
+      cmd.add_option("--task", o->task,
+                     "lift | can | square | tool_hang | libero_2 | libero_28 | libero_29 | libero_60 | libero_79 "
+                     "(a pixel task writes LIBERO's layout)")
+          ->required();
       cmd.add_option("--quality", o->quality, "ph (proficient) | mh (mixed skill, tagged worse/okay/better)")
           ->capture_default_str();
       cmd.add_option("--episodes", o->episodes, "episodes to run (seeds seed .. seed+N-1)")

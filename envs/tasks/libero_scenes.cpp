@@ -154,7 +154,7 @@ SceneSpec kitchen_scene10(const std::string& task) {
 }
 
 SceneSpec kitchen_scene5(const std::string& task) {
-  SceneSpec spec{task, "0.7 0.7 0.68 1", {}, {}, {}};
+  SceneSpec spec{task, "0.62 0.5 0.38 1", {}, {}, {}};
   spec.props = {bowl("akita_black_bowl_1", {0.005, -0.075, 0.055, -0.025}),
                 {"plate_1", plate_xml("plate_1"), {-0.13, -0.25, -0.09, -0.21}},
                 {"ketchup_1", box_prop_xml("ketchup_1", {0.02, 0.03, 0.06}, {0.8, 0.1, 0.08, 1}),
@@ -214,15 +214,19 @@ namespace qwm::envs {
 const std::vector<PixelTaskInfo>& pixel_tasks() {
   static const std::vector<PixelTaskInfo> table = {
       {"libero_2", 2, "KITCHEN_SCENE10", "libero_kitchen_tabletop_manipulation",
-       "put the black bowl in the top drawer of the cabinet"},
+       "put the black bowl in the top drawer of the cabinet",
+       "(In akita_black_bowl_1 wooden_cabinet_1_top_region)"},
       {"libero_28", 28, "KITCHEN_SCENE5", "libero_kitchen_tabletop_manipulation",
-       "close the top drawer of the cabinet"},
+       "close the top drawer of the cabinet", "(Close white_cabinet_1_top_region)"},
       {"libero_29", 29, "KITCHEN_SCENE5", "libero_kitchen_tabletop_manipulation",
-       "put the black bowl in the top drawer of the cabinet"},
+       "put the black bowl in the top drawer of the cabinet",
+       "(In akita_black_bowl_1 white_cabinet_1_top_region)"},
       {"libero_60", 60, "LIVING_ROOM_SCENE4", "libero_living_room_tabletop_manipulation",
-       "pick up the black bowl on the left and put it in the tray"},
+       "pick up the black bowl on the left and put it in the tray",
+       "(In akita_black_bowl_1 wooden_tray_1_contain_region)"},
       {"libero_79", 79, "STUDY_SCENE2", "libero_study_tabletop_manipulation",
-       "pick up the book and place it in the left compartment of the caddy"},
+       "pick up the book and place it in the left compartment of the caddy",
+       "(In black_book_1 desk_caddy_1_left_contain_region)"},
   };
   return table;
 }
@@ -231,6 +235,11 @@ std::string PixelTaskInfo::env_name() const {
   std::string name = scene + "_" + instruction;
   for (char& c : name) if (c == ' ') c = '_';
   return name;
+}
+
+std::string PixelTaskInfo::bddl_content() const {
+  return fmt::format("(define (problem {})\n  (:domain robosuite)\n  (:language {})\n  (:goal\n    (And {})\n  )\n)\n",
+                     problem_name, instruction, goal);
 }
 
 bool is_pixel_task(const std::string& task) {

@@ -23,10 +23,31 @@ grep -q "obs/object *\[N, 10\]" "$work/info.out" || fail "info does not show obs
 [ "$(head -c 4 "$work/lift.png" | tail -c 3)" = "PNG" ] || fail "render did not write a PNG"
 [ "$(od -An -tu1 -j16 -N8 "$work/lift.png" | tr -s ' ')" = " 0 0 0 96 0 0 0 64" ] || fail "render PNG is not 96 x 64"
 
+# A pixel task writes LIBERO's layout with both cameras at the requested size, readable by h5py.
+"$qwm" collect --task libero_28 --episodes 1 --size 64 --out "$work/l28.hdf5" 2>"$work/collect.err" >/dev/null \
+  || fail "collect libero_28 exited non-zero: $(tail -1 "$work/collect.err")"
+"$qwm" info "$work/l28.hdf5" >"$work/info.out" 2>&1 || fail "info on the LIBERO file exited non-zero"
+grep -q "layout libero" "$work/info.out" || fail "info does not say layout libero: $(head -1 "$work/info.out")"
+grep -q 'instruction: "close the top drawer of the cabinet"' "$work/info.out" || fail "info lacks the instruction"
+/usr/bin/python3 - "$work/l28.hdf5" <<'PY' || fail "h5py check of the collected LIBERO file"
+import json, sys, h5py
+f = h5py.File(sys.argv[1], "r")
+d = f["data"]
+assert json.loads(d.attrs["problem_info"])["language_instruction"] == "close the top drawer of the cabinet"
+assert d.attrs["macros_image_convention"] == "opencv"
+demo = d["demo_0"]
+assert "next_obs" not in demo
+assert demo["obs/agentview_rgb"].shape[1:] == (64, 64, 3) and demo["obs/eye_in_hand_rgb"].dtype == "uint8"
+assert demo["obs/joint_states"].shape[1] == 7 and demo["actions"].shape[1] == 7
+assert demo["dones"][-1] == 1 and demo["dones"][:-1].sum() == 0 and demo["rewards"][-1] == 1
+PY
+
 echo "not an hdf5 file" >"$work/junk.hdf5"
 for args in "info $work/junk.hdf5" "info $work/missing.hdf5" \
             "collect --task lfit --quality ph --episodes 1 --out $work/x.hdf5" \
             "collect --task lift --quality best --episodes 1 --out $work/x.hdf5" \
+            "collect --task libero_28 --images agentview --episodes 1 --out $work/x.hdf5" \
+            "collect --task libero_3 --episodes 1 --out $work/x.hdf5" \
             "render --task lfit --out $work/x.png" "render --task lift --camera nope --out $work/x.png" \
             "render --task lift --out $work/no-such-folder/x.png"; do
   # shellcheck disable=SC2086
