@@ -1,0 +1,379 @@
+#include "qwm/pixel_replay.h"
+
+#include <fmt/format.h>
+#include <fmt/ranges.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+#include <stdexcept>
+
+namespace qwm {
+
+namespace {
+
+std::string shape_of(const torch::Tensor& t) {
+  if (!t.defined()) return "<undefined>";
+  std::string text = "[";
+  for (int64_t d = 0; d < t.dim(); ++d) text += (d ? ", " : "") + std::to_string(t.size(d));
+  return text + "]";
+}
+
+void require(bool condition, const std::string& message) {
+  if (!condition) throw std::invalid_argument(message);
+}
+
+// Applies f to every tensor of the batch (undefined tensors stay undefined).
+template <class F>
+PixelBatch map_batch(const PixelBatch& b, F f) {
+  auto g = [&](const torch::Tensor& t) { return t.defined() ? f(t) : torch::Tensor(); };
+  auto obs = [&](const models::PixelObservation& o) {
+    models::PixelObservation out;
+    for (const auto& image : o.images) out.images.push_back(g(image));
+    out.proprio = g(o.proprio);
+    out.tokens = g(o.tokens);
+    return out;
+  };
+  return {obs(b.obs), obs(b.next_obs), g(b.actions), g(b.rewards), g(b.terminals)};
+}
+
+// Combines two batches tensor by tensor with f(a, b).
+template <class F>
+PixelBatch zip_batch(const PixelBatch& a, const PixelBatch& b, F f) {
+  auto g = [&](const torch::Tensor& x, const torch::Tensor& y) {
+    return x.defined() && y.defined() ? f(x, y) : torch::Tensor();
+  };
+  auto obs = [&](const models::PixelObservation& x, const models::PixelObservation& y) {
+    models::PixelObservation out;
+    for (size_t k = 0; k < x.images.size(); ++k) out.images.push_back(g(x.images[k], y.images[k]));
+    out.proprio = g(x.proprio, y.proprio);
+    out.tokens = g(x.tokens, y.tokens);
+    return out;
+  };
+  return {obs(a.obs, b.obs), obs(a.next_obs, b.next_obs), g(a.actions, b.actions),
+          g(a.rewards, b.rewards), g(a.terminals, b.terminals)};
+}
+
+const auto kLongCpu = torch::TensorOptions().dtype(torch::kLong);
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Spec, sizes, batches
+
+void PixelReplaySpec::validate() const {
+  if (cameras.empty()) throw std::invalid_argument("PixelReplaySpec.cameras is empty: name at least one camera");
+  std::set<std::string> seen;
+  for (const auto& name : cameras) {
+    if (name.empty()) throw std::invalid_argument("PixelReplaySpec.cameras holds an empty name");
+    if (!seen.insert(name).second) throw std::invalid_argument(fmt::format("PixelReplaySpec.cameras lists '{}' twice", name));
+  }
+  if (image_size < 1) throw std::invalid_argument(fmt::format("PixelReplaySpec.image_size must be > 0, got {}", image_size));
+  if (image_channels < 1)
+    throw std::invalid_argument(fmt::format("PixelReplaySpec.image_channels must be > 0, got {}", image_channels));
+  if (proprio_dim < 0) throw std::invalid_argument(fmt::format("PixelReplaySpec.proprio_dim must be >= 0, got {}", proprio_dim));
+  if (action_dim < 1) throw std::invalid_argument(fmt::format("PixelReplaySpec.action_dim must be > 0, got {}", action_dim));
+  if (max_tokens < 0) throw std::invalid_argument(fmt::format("PixelReplaySpec.max_tokens must be >= 0, got {}", max_tokens));
+}
+
+int64_t bytes_per_transition(int64_t image_size, int64_t cameras, int64_t proprio_dim, int64_t action_dim,
+                             int64_t max_tokens) {
+  const int64_t images = cameras * image_size * image_size * 3;
+  const int64_t floats = 4 * (proprio_dim + action_dim + 2);  // proprio, action, reward, terminal
+  const int64_t bookkeeping = 8 + 8 + 1;                      // next row, stamp, valid
+  return images + floats + bookkeeping + 8 * max_tokens;
+}
+
+int64_t bytes_per_transition(const PixelReplaySpec& spec) {
+  const int64_t per_channel_images = static_cast<int64_t>(spec.cameras.size()) * spec.image_size * spec.image_size;
+  return bytes_per_transition(spec.image_size, static_cast<int64_t>(spec.cameras.size()), spec.proprio_dim,
+                              spec.action_dim, spec.max_tokens) +
+         per_channel_images * (spec.image_channels - 3);
+}
+
+PixelBatch PixelBatch::slice(int64_t start, int64_t length) const {
+  return map_batch(*this, [&](const torch::Tensor& t) { return t.narrow(0, start, length); });
+}
+
+PixelBatch PixelBatch::to(const torch::Device& device) const {
+  return map_batch(*this, [&](const torch::Tensor& t) { return t.to(device); });
+}
+
+torch::Tensor resize_images(const torch::Tensor& images, int64_t size) {
+  require(images.defined() && images.dim() == 4,
+          "resize_images: expected images [N, H, W, C], got " + shape_of(images));
+  require(size > 0, fmt::format("resize_images: size must be > 0, got {}", size));
+  if (images.size(1) == size && images.size(2) == size) return images;
+  torch::NoGradGuard no_grad;
+  const auto pooled = torch::adaptive_avg_pool2d(images.permute({0, 3, 1, 2}).to(torch::kFloat32), {size, size});
+  return pooled.round().clamp(0, 255).to(torch::kUInt8).permute({0, 2, 3, 1}).contiguous();
+}
+
+// ---------------------------------------------------------------------------------------------
+// PixelTransitionStore
+
+PixelTransitionStore::PixelTransitionStore(PixelReplaySpec spec, int64_t capacity_frames)
+    : spec_(std::move(spec)), capacity_(capacity_frames) {
+  spec_.validate();
+  if (capacity_frames < 2)
+    throw std::invalid_argument(fmt::format("pixel replay: capacity {} frames must be >= 2", capacity_frames));
+  const int64_t s = spec_.image_size, f = capacity_;
+  for (size_t k = 0; k < spec_.cameras.size(); ++k)
+    images_.push_back(torch::empty({f, s, s, spec_.image_channels}, torch::kUInt8));
+  const auto floats = torch::TensorOptions().dtype(torch::kFloat32);
+  proprio_ = torch::zeros({f, spec_.proprio_dim}, floats);
+  tokens_ = torch::zeros({f, spec_.max_tokens}, kLongCpu);
+  actions_ = torch::zeros({f, spec_.action_dim}, floats);
+  rewards_ = torch::zeros({f}, floats);
+  terminals_ = torch::zeros({f}, floats);
+  next_row_ = torch::zeros({f}, kLongCpu);
+  stamp_ = torch::full({f}, -1, kLongCpu);
+  valid_ = torch::zeros({f}, torch::kBool);
+}
+
+int64_t PixelTransitionStore::bytes() const {
+  int64_t total = 0;
+  for (const auto& image : images_) total += image.nbytes();
+  for (const auto* t : {&proprio_, &tokens_, &actions_, &rewards_, &terminals_, &next_row_, &stamp_, &valid_})
+    if (t->defined()) total += t->nbytes();
+  return total;
+}
+
+torch::Tensor PixelTransitionStore::token_row(const torch::Tensor& tokens, const std::string& where) const {
+  const int64_t length = spec_.max_tokens;
+  if (!tokens.defined() || tokens.numel() == 0) return torch::zeros({length}, kLongCpu);
+  require(tokens.dim() == 1 || (tokens.dim() == 2 && tokens.size(0) == 1),
+          fmt::format("{}: expected instruction tokens [L] or [1, L], got {}", where, shape_of(tokens)));
+  const auto flat = tokens.reshape({-1}).to(torch::kLong).cpu();
+  require(flat.numel() <= length,
+          fmt::format("{}: {} instruction tokens but the replay holds max_tokens = {} (raise replay max_tokens)",
+                      where, flat.numel(), length));
+  require(flat.min().item<int64_t>() >= 0, fmt::format("{}: instruction token ids must be >= 0", where));
+  auto row = torch::zeros({length}, kLongCpu);
+  row.narrow(0, 0, flat.numel()).copy_(flat);
+  return row;
+}
+
+void PixelTransitionStore::check_frame(const models::PixelObservation& frame, const std::string& where) const {
+  require(frame.images.size() == spec_.cameras.size(),
+          fmt::format("{}: {} camera images, the replay stores {} ({})", where, frame.images.size(),
+                      spec_.cameras.size(), fmt::join(spec_.cameras, ", ")));
+  const int64_t s = spec_.image_size, c = spec_.image_channels;
+  for (size_t k = 0; k < frame.images.size(); ++k) {
+    const auto& image = frame.images[k];
+    require(image.defined() && image.scalar_type() == torch::kUInt8 &&
+                ((image.dim() == 3 && image.size(0) == s && image.size(1) == s && image.size(2) == c) ||
+                 (image.dim() == 4 && image.size(0) == 1 && image.size(1) == s && image.size(2) == s &&
+                  image.size(3) == c)),
+            fmt::format("{}: camera '{}' image must be uint8 [{}, {}, {}] (HWC), got {} {}", where, spec_.cameras[k],
+                        s, s, c, image.defined() ? std::string(c10::toString(image.scalar_type())) : "",
+                        shape_of(image)));
+  }
+  if (spec_.proprio_dim > 0)
+    require(frame.proprio.defined() && frame.proprio.numel() == spec_.proprio_dim,
+            fmt::format("{}: proprio must hold {} values, got {}", where, spec_.proprio_dim, shape_of(frame.proprio)));
+}
+
+int64_t PixelTransitionStore::write_frame(const models::PixelObservation& frame, const torch::Tensor& tokens,
+                                          const std::string& where) {
+  check_frame(frame, where);
+  torch::NoGradGuard no_grad;
+  const int64_t row = next_;
+  for (size_t k = 0; k < images_.size(); ++k) images_[k][row].copy_(frame.images[k].reshape(images_[k][row].sizes()));
+  if (spec_.proprio_dim > 0) proprio_[row].copy_(frame.proprio.reshape({spec_.proprio_dim}));
+  if (spec_.max_tokens > 0) tokens_[row].copy_(tokens);
+  valid_.data_ptr<bool>()[row] = false;
+  stamp_.data_ptr<int64_t>()[row] = frames_written_;
+  next_ = (next_ + 1) % capacity_;
+  frames_ = std::min(frames_ + 1, capacity_);
+  ++frames_written_;
+  rows_dirty_ = true;
+  return row;
+}
+
+void PixelTransitionStore::begin_episode(int64_t stream, const models::PixelObservation& first) {
+  if (capacity_ == 0) throw std::logic_error("PixelTransitionStore::begin_episode on an empty store");
+  require(stream >= 0 && stream < (1 << 20), fmt::format("pixel replay: stream {} must be in [0, 2^20)", stream));
+  if (static_cast<size_t>(stream) >= streams_.size()) streams_.resize(stream + 1);
+  const std::string where = fmt::format("pixel replay begin_episode (stream {})", stream);
+  Stream& s = streams_[stream];
+  s.tokens = token_row(first.tokens, where);
+  s.row = write_frame(first, s.tokens, where);
+  s.stamp = frames_written_ - 1;
+}
+
+void PixelTransitionStore::add_step(int64_t stream, const torch::Tensor& action, double reward, bool terminal,
+                                    const models::PixelObservation& next) {
+  if (stream < 0 || static_cast<size_t>(stream) >= streams_.size() || streams_[stream].row < 0)
+    throw std::logic_error(fmt::format("pixel replay add_step: stream {} has no episode; call begin_episode first", stream));
+  const std::string where = fmt::format("pixel replay add_step (stream {})", stream);
+  require(action.defined() && action.numel() == spec_.action_dim,
+          fmt::format("{}: action must hold {} values, got {}", where, spec_.action_dim, shape_of(action)));
+  Stream& s = streams_[stream];
+  const int64_t previous = s.row, previous_stamp = s.stamp;
+  const int64_t row = write_frame(next, s.tokens, where);
+  // The previous frame may have been overwritten meanwhile (ring smaller than the interleaving).
+  if (stamp_.data_ptr<int64_t>()[previous] == previous_stamp) {
+    torch::NoGradGuard no_grad;
+    actions_[previous].copy_(action.reshape({spec_.action_dim}));
+    rewards_.data_ptr<float>()[previous] = static_cast<float>(reward);
+    terminals_.data_ptr<float>()[previous] = terminal ? 1.f : 0.f;
+    next_row_.data_ptr<int64_t>()[previous] = row;
+    valid_.data_ptr<bool>()[previous] = true;
+  } else {
+    ++lost_;
+  }
+  s.row = row;
+  s.stamp = frames_written_ - 1;
+}
+
+void PixelTransitionStore::add_episode(const PixelDemo& demo) {
+  if (capacity_ == 0) throw std::logic_error("PixelTransitionStore::add_episode on an empty store");
+  const std::string where = fmt::format("pixel demo '{}'", demo.name.empty() ? "?" : demo.name);
+  require(demo.actions.defined() && demo.actions.dim() == 2 && demo.actions.size(1) == spec_.action_dim &&
+              demo.actions.size(0) >= 1,
+          fmt::format("{}: actions must be [T >= 1, {}], got {}", where, spec_.action_dim, shape_of(demo.actions)));
+  const int64_t steps = demo.actions.size(0);
+  require(demo.rewards.defined() && demo.rewards.numel() == steps,
+          fmt::format("{}: rewards must hold T = {} values, got {}", where, steps, shape_of(demo.rewards)));
+  require(demo.dones.defined() && demo.dones.numel() == steps,
+          fmt::format("{}: dones must hold T = {} values, got {}", where, steps, shape_of(demo.dones)));
+  require(demo.images.size() == spec_.cameras.size(),
+          fmt::format("{}: {} camera arrays, the replay stores {} ({})", where, demo.images.size(),
+                      spec_.cameras.size(), fmt::join(spec_.cameras, ", ")));
+  const int64_t s = spec_.image_size, c = spec_.image_channels;
+  const int64_t given = demo.images.front().defined() && demo.images.front().dim() >= 1 ? demo.images.front().size(0) : -1;
+  require(given == steps + 1 || given == steps,
+          fmt::format("{}: camera '{}' has {} frames for T = {} actions: expected T + 1 (with the final next "
+                      "observation) or T (it is then repeated)",
+                      where, spec_.cameras[0], given, steps));
+  for (size_t k = 0; k < demo.images.size(); ++k) {
+    const auto& image = demo.images[k];
+    require(image.defined() && image.scalar_type() == torch::kUInt8 && image.dim() == 4 && image.size(0) == given &&
+                image.size(1) == s && image.size(2) == s && image.size(3) == c,
+            fmt::format("{}: camera '{}' images must be uint8 [{}, {}, {}, {}] (HWC; resize_images changes the "
+                        "size), got {} {}",
+                        where, spec_.cameras[k], given, s, s, c,
+                        image.defined() ? std::string(c10::toString(image.scalar_type())) : "", shape_of(image)));
+  }
+  if (spec_.proprio_dim > 0)
+    require(demo.proprio.defined() && demo.proprio.dim() == 2 && demo.proprio.size(0) == given &&
+                demo.proprio.size(1) == spec_.proprio_dim,
+            fmt::format("{}: proprio must be [{}, {}], got {}", where, given, spec_.proprio_dim, shape_of(demo.proprio)));
+  const int64_t rows_needed = steps + 1;
+  require(rows_needed <= capacity_,
+          fmt::format("{}: {} frames exceed the replay capacity {}", where, rows_needed, capacity_));
+  const torch::Tensor tokens = token_row(demo.tokens, where);
+
+  torch::NoGradGuard no_grad;
+  auto with_final = [&](const torch::Tensor& t) {  // [given, ...] -> [T + 1, ...]
+    return given == rows_needed ? t : torch::cat({t, t.narrow(0, given - 1, 1)});
+  };
+  const auto rows = (torch::arange(rows_needed, kLongCpu) + next_).remainder(capacity_);
+  const auto starts = rows.narrow(0, 0, steps), successors = rows.narrow(0, 1, steps);
+  for (size_t k = 0; k < images_.size(); ++k) images_[k].index_copy_(0, rows, with_final(demo.images[k].cpu()));
+  if (spec_.proprio_dim > 0) proprio_.index_copy_(0, rows, with_final(demo.proprio.to(torch::kFloat32).cpu()));
+  if (spec_.max_tokens > 0) tokens_.index_copy_(0, rows, tokens.unsqueeze(0).expand({rows_needed, spec_.max_tokens}));
+  actions_.index_copy_(0, starts, demo.actions.to(torch::kFloat32).cpu());
+  rewards_.index_copy_(0, starts, demo.rewards.to(torch::kFloat32).cpu().reshape({steps}));
+  terminals_.index_copy_(0, starts, (demo.dones.to(torch::kFloat32).cpu().reshape({steps}) > 0.5).to(torch::kFloat32));
+  next_row_.index_copy_(0, starts, successors);
+  valid_.index_fill_(0, starts, true);
+  valid_.index_fill_(0, rows.narrow(0, steps, 1), false);
+  stamp_.index_copy_(0, rows, torch::arange(rows_needed, kLongCpu) + frames_written_);
+  next_ = (next_ + rows_needed) % capacity_;
+  frames_ = std::min(frames_ + rows_needed, capacity_);
+  frames_written_ += rows_needed;
+  rows_dirty_ = true;
+}
+
+const torch::Tensor& PixelTransitionStore::transition_rows() const {
+  if (rows_dirty_) {
+    transition_rows_ = valid_.defined() ? valid_.nonzero().reshape({-1}) : torch::empty({0}, kLongCpu);
+    rows_dirty_ = false;
+  }
+  return transition_rows_;
+}
+
+torch::Tensor PixelTransitionStore::next_rows(const torch::Tensor& rows) const {
+  return next_row_.index_select(0, rows.reshape({-1})).reshape(rows.sizes());
+}
+
+torch::Tensor PixelTransitionStore::frame_stamps(const torch::Tensor& rows) const {
+  return stamp_.index_select(0, rows.reshape({-1})).reshape(rows.sizes());
+}
+
+PixelBatch PixelTransitionStore::gather(const torch::Tensor& rows) const {
+  const auto flat = rows.reshape({-1}).to(torch::kLong).cpu();
+  if (flat.numel() > 0 && !valid_.index_select(0, flat).all().item<bool>())
+    throw std::logic_error("PixelTransitionStore::gather: a requested row starts no stored transition");
+  const auto next = next_row_.index_select(0, flat);
+  PixelBatch batch;
+  for (const auto& images : images_) {
+    batch.obs.images.push_back(images.index_select(0, flat));
+    batch.next_obs.images.push_back(images.index_select(0, next));
+  }
+  batch.obs.proprio = proprio_.index_select(0, flat);
+  batch.next_obs.proprio = proprio_.index_select(0, next);
+  if (spec_.max_tokens > 0) {
+    batch.obs.tokens = tokens_.index_select(0, flat);
+    batch.next_obs.tokens = batch.obs.tokens;
+  }
+  batch.actions = actions_.index_select(0, flat);
+  batch.rewards = rewards_.index_select(0, flat);
+  batch.terminals = terminals_.index_select(0, flat);
+  return batch;
+}
+
+PixelTransitionStore make_pixel_demo_store(const PixelReplaySpec& spec, const std::vector<PixelDemo>& demos) {
+  int64_t frames = 0;
+  for (const auto& demo : demos) frames += (demo.actions.defined() ? demo.actions.size(0) : 0) + 1;
+  PixelTransitionStore store(spec, std::max<int64_t>(frames, 2));
+  for (const auto& demo : demos) store.add_episode(demo);
+  return store;
+}
+
+// ---------------------------------------------------------------------------------------------
+// PixelReplayBuffer
+
+PixelReplayBuffer::PixelReplayBuffer(PixelReplaySpec spec, int64_t capacity_frames, double offline_ratio)
+    : spec_(std::move(spec)), online_(spec_, capacity_frames), offline_ratio_(offline_ratio) {
+  if (!(offline_ratio >= 0 && offline_ratio <= 1))
+    throw std::invalid_argument(fmt::format("replay.offline_ratio = {} must be in [0, 1]", offline_ratio));
+}
+
+void PixelReplayBuffer::set_offline(const std::vector<PixelDemo>& demos) { offline_ = make_pixel_demo_store(spec_, demos); }
+
+int64_t PixelReplayBuffer::offline_rows(int64_t batch_size) const {
+  if (offline_.transitions() == 0) return 0;
+  if (online_.transitions() == 0) return batch_size;
+  return static_cast<int64_t>(std::llround(static_cast<double>(batch_size) * offline_ratio_));
+}
+
+PixelBatch PixelReplayBuffer::sample(int64_t batch_size, int64_t count, at::Generator& generator) const {
+  if (batch_size < 1 || count < 1)
+    throw std::invalid_argument(fmt::format("pixel replay: batch_size {} and count {} must be >= 1", batch_size, count));
+  if (offline_.transitions() == 0 && online_.transitions() == 0)
+    throw std::runtime_error("pixel replay: cannot sample, both the demos and the online buffer are empty");
+  const int64_t n_off = offline_rows(batch_size);
+  const int64_t n_on = batch_size - n_off;
+  auto draw = [&](const PixelTransitionStore& store, int64_t n) {
+    const auto& rows = store.transition_rows();
+    return store.gather(rows.index_select(0, torch::randint(rows.size(0), {count * n}, generator, kLongCpu)));
+  };
+  if (n_on == 0) return draw(offline_, n_off);
+  if (n_off == 0) return draw(online_, n_on);
+  const PixelBatch off = draw(offline_, n_off), on = draw(online_, n_on);
+  // Per minibatch: [count, n_off, ...] ++ [count, n_on, ...] along dim 1, then flattened.
+  return zip_batch(off, on, [&](const torch::Tensor& a, const torch::Tensor& b) {
+    auto shape_a = a.sizes().vec(), shape_b = b.sizes().vec();
+    shape_a[0] = n_off;
+    shape_a.insert(shape_a.begin(), count);
+    shape_b[0] = n_on;
+    shape_b.insert(shape_b.begin(), count);
+    return torch::cat({a.reshape(shape_a), b.reshape(shape_b)}, 1).flatten(0, 1);
+  });
+}
+
+}  // namespace qwm
