@@ -114,7 +114,9 @@ RunConfig::RunConfig() = default;
 
 void RunConfig::describe(config::FieldVisitor& v) {
   v.field("name", name, "run name: files go to <runs_dir>/<name>/ (empty: <agent>-<task>-s<seed>)");
-  v.field("task", task, "environment: lift | can | square | tool_hang | reach1d (toy)");
+  v.field("task", task,
+          "environment: lift | can | square | tool_hang | reach1d (toy) | libero_2 | libero_28 | libero_29 | "
+          "libero_60 | libero_79 (pixels)");
   v.field("agent", agent, "base algorithm", std::vector<std::string>{"rlpd", "expo"});
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
   v.field("device", device, "torch device", std::vector<std::string>{"cpu", "cuda"});
@@ -130,7 +132,23 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.section("edit", "EXPO edit policy", [this](config::FieldVisitor& s) { qwm::describe(s, edit); });
   v.section("expo", expo, "EXPO on-the-fly policy");
   v.section("world_model", world_model, "frozen world model used by the search");
-  v.section("search", search, "world-model tree search (design/SEARCH.md)");
+  v.section("search", search, "world-model tree search (docs/search.md)");
+  v.section("pixel", pixel, "pixel tasks: cameras, proprioception and the image encoder");
+}
+
+void PixelConfig::describe(config::FieldVisitor& v) {
+  v.field("image_size", image_size, "camera image height = width (LIBERO 128; the pixel cpu profile 64)",
+          between(16, 1024));
+  v.field("cameras", cameras, "image keys the agent sees, in order (agentview_rgb, eye_in_hand_rgb)");
+  v.field("proprio_keys", proprio_keys, "low-dim keys concatenated into the proprioception, in order");
+  v.field("instruction", instruction, "feed the instruction's token embedding to the agent");
+  v.field("instruction_dim", instruction_dim, "size of the instruction embedding", at_least(1));
+  v.field("frame_stack", frame_stack, "frames stacked on the channel axis", between(1, 8));
+  v.field("conv_channels", conv_channels, "channels of every conv layer (DrQ-v2: 32)", at_least(1));
+  v.field("conv_layers", conv_layers, "3x3 conv layers, the first with stride 2 (DrQ-v2: 4)", between(1, 8));
+  v.field("feature_dim", feature_dim, "encoder output per camera (Linear, LayerNorm, tanh; DrQ-v2: 50)",
+          at_least(1));
+  v.field("shift_pad", shift_pad, "random-shift augmentation pad in updates (0: off)", between(0, 16));
 }
 
 std::string RunConfig::run_name() const {

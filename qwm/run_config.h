@@ -83,6 +83,22 @@ struct SearchConfig {
   void describe(config::FieldVisitor& v);
 };
 
+// Pixel tasks (libero_<i>): what the agent sees and the encoder in front of it (docs/training.md
+// "From pixels"). The encoder's architecture is models::PixelEncoderOptions.
+struct PixelConfig {
+  int64_t image_size = 128;         // camera H = W rendered by the env and stored in replay
+  std::vector<std::string> cameras{"agentview_rgb", "eye_in_hand_rgb"};
+  std::vector<std::string> proprio_keys{"ee_pos", "ee_ori", "gripper_states", "joint_states"};
+  bool instruction = true;          // feed the instruction's token embedding to the agent
+  int64_t instruction_dim = 16;
+  int64_t frame_stack = 1;
+  int64_t conv_channels = 32;
+  int64_t conv_layers = 4;
+  int64_t feature_dim = 50;         // per camera
+  int64_t shift_pad = 4;            // random-shift augmentation in updates (0: off)
+  void describe(config::FieldVisitor& v);
+};
+
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
@@ -100,6 +116,7 @@ struct RunConfig {
   ExpoConfig expo;
   WorldModelConfig world_model;
   SearchConfig search;
+  PixelConfig pixel;
 
   RunConfig();
   void describe(config::FieldVisitor& v);

@@ -67,6 +67,61 @@ torch::Tensor text_tensor(const std::string& text) {
 
 }  // namespace
 
+void start_run_folder(const std::string& run_dir, RunConfig config) {
+  const fs::path dir(run_dir);
+  if (fs::exists(dir / "checkpoints" / "latest.pt"))
+    throw std::runtime_error(fmt::format("run folder '{}' already holds a run: pass --resume {} to continue it, "
+                                         "or choose another name=",
+                                         run_dir, run_dir));
+  fs::create_directories(dir);
+  std::ofstream(dir / "config.yaml") << dump_run_config(config, true);
+  std::ofstream(dir / "metrics.csv", std::ios::trunc) << "env_steps,metric,value\n";
+}
+
+void truncate_metrics_after(const std::string& run_dir, int64_t env_steps) {
+  std::vector<MetricRow> kept;
+  for (const auto& row : read_metrics(run_dir))
+    if (row.env_steps <= env_steps) kept.push_back(row);
+  std::ofstream out(fs::path(run_dir) / "metrics.csv", std::ios::trunc);
+  out << "env_steps,metric,value\n";
+  for (const auto& row : kept) out << fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
+}
+
+ProgressLine::ProgressLine(bool enabled, int64_t total_steps, int64_t steps_at_start, int64_t updates_at_start)
+    : enabled_(enabled),
+      total_(total_steps),
+      steps_at_start_(steps_at_start),
+      updates_at_start_(updates_at_start),
+      started_(std::chrono::steady_clock::now()),
+      last_print_(started_ - std::chrono::seconds(10)) {}
+
+double ProgressLine::seconds() const {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+}
+
+double ProgressLine::steps_per_second(int64_t env_steps) const {
+  return (env_steps - steps_at_start_) / std::max(seconds(), 1e-9);
+}
+
+double ProgressLine::updates_per_second(int64_t updates) const {
+  return (updates - updates_at_start_) / std::max(seconds(), 1e-9);
+}
+
+void ProgressLine::update(int64_t env_steps, int64_t updates, double last_eval_success, int64_t episodes) {
+  if (!enabled_ || std::chrono::steady_clock::now() - last_print_ < std::chrono::milliseconds(500)) return;
+  last_print_ = std::chrono::steady_clock::now();
+  const double fraction = std::min(1.0, static_cast<double>(env_steps) / total_);
+  const int filled = static_cast<int>(fraction * 24);
+  const std::string last = last_eval_success >= 0 ? fmt::format("{:.2f}", last_eval_success) : "-";
+  fmt::print(stderr, "\r[{}{}] {}/{} steps | {:.1f} upd/s | ETA {} | last eval success {} | episodes {}   ",
+             std::string(filled, '#'), std::string(24 - filled, '.'), env_steps, total_, updates_per_second(updates),
+             format_duration((total_ - env_steps) / std::max(steps_per_second(env_steps), 1e-9)), last, episodes);
+}
+
+void ProgressLine::finish() {
+  if (enabled_) fmt::print(stderr, "\n");
+}
+
 RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides) {
   const fs::path dir(run_dir);
   const auto config_path = dir / "config.yaml";
@@ -164,20 +219,9 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     for (int64_t i = 0; i < recent.numel(); ++i) recent_success.push_back(recent[i].item<double>());
     // Rows written after the checkpoint (a run that went on past it) are dropped: they will be
     // written again by the resumed run.
-    std::vector<MetricRow> kept;
-    for (const auto& row : read_metrics(run_dir.string()))
-      if (row.env_steps <= env_steps) kept.push_back(row);
-    std::ofstream out(metrics_path, std::ios::trunc);
-    out << "env_steps,metric,value\n";
-    for (const auto& row : kept) out << fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
+    truncate_metrics_after(run_dir.string(), env_steps);
   } else {
-    if (fs::exists(checkpoint_path))
-      throw std::runtime_error(fmt::format("run folder '{}' already holds a run: pass --resume {} to continue it, "
-                                           "or choose another name=",
-                                           run_dir.string(), run_dir.string()));
-    fs::create_directories(run_dir);
-    std::ofstream(run_dir / "config.yaml") << dump_run_config(config, true);
-    std::ofstream(metrics_path, std::ios::trunc) << "env_steps,metric,value\n";
+    start_run_folder(run_dir.string(), config);
   }
   std::ofstream metrics(metrics_path, std::ios::app);
   auto write_metric = [&](const std::string& name, double value) {
@@ -199,17 +243,11 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     summary.last_eval = result;
   };
 
-  const auto started = std::chrono::steady_clock::now();
-  auto last_print = started - std::chrono::seconds(10);
-  const int64_t steps_at_start = env_steps, updates_at_start = updates;
+  ProgressLine progress(tc.progress, tc.env_steps, env_steps, updates);
   Metrics last_update;
   bool running = false;
   envs::Observation obs;
   double episode_return = 0;
-  const bool progress = tc.progress;
-  auto elapsed = [&] {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-  };
 
   for (;;) {
     if (!running) {
@@ -250,8 +288,8 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
       for (double s : recent_success) recent += s;
       write_metric("train_success_recent", recent_success.empty() ? 0.0 : recent / recent_success.size());
       for (const auto& [name, value] : last_update) write_metric(name, value);
-      write_metric("wall_seconds", elapsed());
-      write_metric("updates_per_second", (updates - updates_at_start) / std::max(elapsed(), 1e-9));
+      write_metric("wall_seconds", progress.seconds());
+      write_metric("updates_per_second", progress.updates_per_second(updates));
       metrics.flush();
     }
     if (tc.eval_every > 0 && env_steps % tc.eval_every == 0) run_eval();
@@ -259,20 +297,9 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
       save_checkpoint();
       next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
     }
-    if (progress && std::chrono::steady_clock::now() - last_print > std::chrono::milliseconds(500)) {
-      last_print = std::chrono::steady_clock::now();
-      const double seconds = elapsed();
-      const double steps_per_second = (env_steps - steps_at_start) / std::max(seconds, 1e-9);
-      const double fraction = std::min(1.0, static_cast<double>(env_steps) / tc.env_steps);
-      const int filled = static_cast<int>(fraction * 24);
-      std::string last = summary.last_eval ? fmt::format("{:.2f}", summary.last_eval->success_rate) : "-";
-      fmt::print(stderr, "\r[{}{}] {}/{} steps | {:.1f} upd/s | ETA {} | last eval success {} | episodes {}   ",
-                 std::string(filled, '#'), std::string(24 - filled, '.'), env_steps, tc.env_steps,
-                 (updates - updates_at_start) / std::max(seconds, 1e-9),
-                 format_duration((tc.env_steps - env_steps) / std::max(steps_per_second, 1e-9)), last, episodes);
-    }
+    progress.update(env_steps, updates, summary.last_eval ? summary.last_eval->success_rate : -1, episodes);
   }
-  if (progress) fmt::print(stderr, "\n");
+  progress.finish();
   if (tc.eval_every == 0) run_eval();
   save_checkpoint();
   if (options.on_finish) options.on_finish(replay);

@@ -9,6 +9,7 @@
 // temperature, RNG, counters, episode seeds), giving the same metrics as an uninterrupted run.
 // Evaluation happens at every multiple of train.eval_every over fixed seeded episodes; it runs on
 // its own seeded generator, so evaluating never changes the training stream.
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -53,6 +54,28 @@ struct TrainSummary {
 };
 
 TrainSummary train(const RunConfig& config, const TrainOptions& options = {});
+
+// Pieces both trainers (this one and qwm/pixel_trainer.h) share.
+// Creates the run folder with its resolved config.yaml and a fresh metrics.csv; throws when the
+// folder already holds a run (resume it instead).
+void start_run_folder(const std::string& run_dir, RunConfig config);
+// Drops metrics.csv rows written after `env_steps` (a resumed run writes them again).
+void truncate_metrics_after(const std::string& run_dir, int64_t env_steps);
+// The progress bar on stderr: steps, update rate, ETA, last evaluation, episodes.
+class ProgressLine {
+ public:
+  ProgressLine(bool enabled, int64_t total_steps, int64_t steps_at_start, int64_t updates_at_start);
+  void update(int64_t env_steps, int64_t updates, double last_eval_success, int64_t episodes);  // < 0: none yet
+  void finish();
+  double seconds() const;
+  double steps_per_second(int64_t env_steps) const;
+  double updates_per_second(int64_t updates) const;
+
+ private:
+  bool enabled_;
+  int64_t total_, steps_at_start_, updates_at_start_;
+  std::chrono::steady_clock::time_point started_, last_print_;
+};
 
 // The config of an existing run folder (its config.yaml) with `overrides` applied on top; the run
 // name and runs_dir are taken from the folder. Throws a clear error for a missing/broken folder.

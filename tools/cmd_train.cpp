@@ -5,6 +5,8 @@
 #include <string>
 #include <vector>
 
+#include "envs/pixel_tasks.h"
+#include "qwm/pixel_trainer.h"
 #include "qwm/run_config.h"
 #include "qwm/runtime.h"
 #include "qwm/trainer.h"
@@ -37,7 +39,8 @@ qwm::cli::Command train_command("train", "train an agent online: qwm train --con
         if (config.threads > 0) qwm::set_thread_count(static_cast<int>(config.threads));
         fmt::print("run {} | task {} | agent {} | search.at {} | seed {} | threads {}\n", config.run_name(),
                    config.task, config.agent, qwm::to_string(config.search.at), config.seed, qwm::thread_count());
-        const auto summary = qwm::train(config, options);
+        const auto summary = qwm::envs::is_pixel_task(config.task) ? qwm::train_pixel(config, options)
+                                                                    : qwm::train(config, options);
         fmt::print("done: {} env steps, {} updates, {} episodes -> {}\n", summary.env_steps, summary.updates,
                    summary.episodes, summary.run_dir);
         if (summary.last_eval)

@@ -1,0 +1,307 @@
+#include "qwm/pixel_trainer.h"
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+
+#include "envs/dataset/libero_dataset.h"
+#include "envs/experts/expert.h"
+#include "envs/pixel_tasks.h"
+#include "envs/tasks/libero_language.h"
+#include "qwm/pixel_agent.h"
+
+namespace fs = std::filesystem;
+
+namespace qwm {
+namespace {
+
+constexpr int64_t kPixelCheckpointMagic = 0x51574D50495831;  // "QWMPIX1"
+
+torch::Tensor image_tensor(const envs::Image& image) {
+  return torch::from_blob(const_cast<uint8_t*>(image.pixels.data()), {1, image.height, image.width, image.channels},
+                          torch::kUInt8)
+      .clone();
+}
+
+std::vector<double> action_values(const torch::Tensor& row) {
+  const auto c = row.detach().to(torch::kCPU, torch::kFloat64).contiguous();
+  return std::vector<double>(c.data_ptr<double>(), c.data_ptr<double>() + c.numel());
+}
+
+// Seeded evaluation episodes in lockstep waves, as evaluate() does for state tasks.
+EvalResult evaluate_pixel(PixelAgent& agent, const RunConfig& config, const EvalOptions& options) {
+  auto& generator = agent.generator();
+  const auto saved = generator.get_state();
+  generator.set_current_seed(options.seed);
+  const int parallel = std::max(1, std::min(options.parallel, options.episodes));
+  std::vector<std::unique_ptr<envs::Env>> envs;
+  for (int i = 0; i < parallel; ++i) envs.push_back(make_pixel_env(config));
+  EvalResult result;
+  result.episode_success.assign(options.episodes, 0);
+  int64_t total_length = 0;
+  for (int wave = 0; wave < options.episodes; wave += parallel) {
+    const int count = std::min(parallel, options.episodes - wave);
+    std::vector<envs::Observation> obs(count);
+    std::vector<bool> live(count, true);
+    for (int j = 0; j < count; ++j) obs[j] = envs[j]->reset(options.seed + static_cast<uint64_t>(wave + j));
+    for (;;) {
+      std::vector<int> active;
+      std::vector<models::PixelObservation> rows;
+      for (int j = 0; j < count; ++j)
+        if (live[j]) active.push_back(j), rows.push_back(pixel_observation(obs[j], config.pixel));
+      if (active.empty()) break;
+      const auto actions = agent.act(stack_pixel_observations(rows), ActMode::Eval);
+      for (size_t i = 0; i < active.size(); ++i) {
+        const int j = active[i];
+        auto step = envs[j]->step(action_values(actions[static_cast<int64_t>(i)]));
+        obs[j] = step.obs;
+        if (step.terminated || step.truncated || step.unstable) {
+          live[j] = false;
+          result.successes += step.success ? 1 : 0;
+          result.episode_success[wave + j] = step.success ? 1 : 0;
+          total_length += envs[j]->steps_taken();
+        }
+      }
+    }
+  }
+  generator.set_state(saved);
+  result.episodes = options.episodes;
+  result.success_rate = static_cast<double>(result.successes) / result.episodes;
+  std::tie(result.wilson_low, result.wilson_high) = envs::wilson_interval(result.successes, result.episodes);
+  result.mean_length = static_cast<double>(total_length) / result.episodes;
+  return result;
+}
+
+}  // namespace
+
+models::PixelObservation pixel_observation(const envs::Observation& obs, const PixelConfig& pixel) {
+  models::PixelObservation out;
+  for (const auto& key : pixel.cameras) {
+    const auto& image = obs.image(key);
+    if (image.height != pixel.image_size || image.width != pixel.image_size || image.channels != 3) {
+      throw std::invalid_argument(fmt::format("image '{}' is {} x {} x {} but pixel.image_size is {}", key, image.height,
+                                              image.width, image.channels, pixel.image_size));
+    }
+    out.images.push_back(image_tensor(image));
+  }
+  std::vector<float> proprio;
+  for (const auto& key : pixel.proprio_keys)
+    for (double v : obs.at(key)) proprio.push_back(static_cast<float>(v));
+  out.proprio = torch::tensor(proprio, torch::kFloat32).reshape({1, static_cast<int64_t>(proprio.size())});
+  if (pixel.instruction) {
+    if (obs.instruction_tokens.empty())
+      throw std::invalid_argument("pixel.instruction = true but the observation has no instruction (a state task?)");
+    out.tokens = torch::tensor(obs.instruction_tokens, torch::kLong).unsqueeze(0);
+  }
+  return out;
+}
+
+models::PixelObservation stack_pixel_observations(const std::vector<models::PixelObservation>& rows) {
+  models::PixelObservation out;
+  for (size_t c = 0; c < rows.at(0).images.size(); ++c) {
+    std::vector<torch::Tensor> parts;
+    for (const auto& row : rows) parts.push_back(row.images[c]);
+    out.images.push_back(torch::cat(parts));
+  }
+  std::vector<torch::Tensor> proprio, tokens;
+  for (const auto& row : rows) {
+    proprio.push_back(row.proprio);
+    if (row.tokens.defined()) tokens.push_back(row.tokens);
+  }
+  out.proprio = torch::cat(proprio);
+  if (!tokens.empty()) out.tokens = torch::cat(tokens);
+  return out;
+}
+
+PixelReplaySpec pixel_replay_spec(const PixelConfig& pixel, int64_t proprio_dim, int64_t action_dim) {
+  PixelReplaySpec spec;
+  spec.cameras = pixel.cameras;
+  spec.image_size = pixel.image_size;
+  spec.proprio_dim = proprio_dim;
+  spec.action_dim = action_dim;
+  spec.max_tokens = pixel.instruction ? envs::tasks::kInstructionTokens : 0;
+  spec.validate();
+  return spec;
+}
+
+std::unique_ptr<envs::Env> make_pixel_env(const RunConfig& config) {
+  envs::EnvOptions options;
+  options.horizon = static_cast<int>(config.train.horizon);
+  options.cameras = envs::make_env(config.task)->pixel_cameras();
+  options.image_width = options.image_height = static_cast<int>(config.pixel.image_size);
+  return envs::make_env(config.task, options);
+}
+
+std::vector<PixelDemo> load_libero_pixel_demos(const std::string& path, const std::string& task,
+                                               const PixelConfig& pixel) {
+  envs::dataset::require_layout(path, envs::dataset::Layout::Libero, task);
+  envs::dataset::LiberoReader reader(path);
+  const auto& info = envs::pixel_task_info(task);
+  if (reader.instruction() != info.instruction) {
+    throw std::invalid_argument(fmt::format("'{}' holds demos of \"{}\" but task {} is \"{}\"", path,
+                                            reader.instruction(), task, info.instruction));
+  }
+  const auto tokens = torch::tensor(envs::tasks::tokenize_instruction(info.instruction), torch::kLong);
+  std::vector<PixelDemo> demos;
+  for (const auto& name : reader.demo_names()) {
+    const auto demo = reader.read_demo(name);
+    PixelDemo out;
+    out.name = name;
+    auto tensor_of = [&](const envs::dataset::Array& a, const std::string& what) {
+      if (a.is_image()) {
+        std::vector<int64_t> shape(a.shape.begin(), a.shape.end());
+        return torch::from_blob(const_cast<uint8_t*>(a.u8.data()), shape, torch::kUInt8).clone();
+      }
+      if (a.shape.size() > 2 || a.f64.empty())
+        throw std::invalid_argument(fmt::format("'{}' {}: {} is not a [T, d] array", path, name, what));
+      return torch::tensor(a.f64, torch::kFloat64).reshape({static_cast<int64_t>(a.rows()), -1}).to(torch::kFloat32);
+    };
+    auto obs_array = [&](const std::string& key) -> const envs::dataset::Array& {
+      const auto it = demo.obs.find(key);
+      if (it == demo.obs.end()) throw std::invalid_argument(fmt::format("'{}' {}: no obs/{}", path, name, key));
+      return it->second;
+    };
+    for (const auto& camera : pixel.cameras) out.images.push_back(resize_images(tensor_of(obs_array(camera), camera), pixel.image_size));
+    std::vector<torch::Tensor> proprio;
+    for (const auto& key : pixel.proprio_keys) proprio.push_back(tensor_of(obs_array(key), "obs/" + key));
+    out.proprio = torch::cat(proprio, 1);
+    out.actions = tensor_of(demo.actions, "actions");
+    out.rewards = torch::tensor(demo.rewards, torch::kFloat64).to(torch::kFloat32);
+    out.dones = torch::tensor(demo.dones, torch::kLong).to(torch::kFloat32);
+    if (pixel.instruction) out.tokens = tokens;
+    demos.push_back(std::move(out));
+  }
+  return demos;
+}
+
+TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
+  const auto& tc = config.train;
+  const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
+  const fs::path checkpoint_path = run_dir / "checkpoints" / "latest.pt";
+  const fs::path metrics_path = run_dir / "metrics.csv";
+  auto env = make_pixel_env(config);
+  const auto first = pixel_observation(env->reset(0), config.pixel);
+  const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
+
+  PixelAgent agent(config, proprio_dim, action_dim);
+  const auto spec = pixel_replay_spec(config.pixel, proprio_dim, action_dim);
+  PixelReplayBuffer replay(spec, config.replay.capacity, config.replay.offline_ratio);
+  if (!config.replay.offline_data.empty())
+    replay.set_offline(load_libero_pixel_demos(config.replay.offline_data, config.task, config.pixel));
+
+  int64_t env_steps = 0, updates = 0, episodes = 0;
+  int64_t next_checkpoint = tc.checkpoint_every > 0 ? tc.checkpoint_every : -1;
+  std::deque<double> recent_success;
+  auto save_checkpoint = [&] {
+    torch::serialize::OutputArchive archive;
+    archive.write("meta/magic", torch::tensor(kPixelCheckpointMagic));
+    archive.write("meta/counters", torch::tensor({env_steps, updates, episodes}, torch::kLong));
+    agent.save(archive);
+    fs::create_directories(checkpoint_path.parent_path());
+    const auto temp = checkpoint_path.string() + ".tmp";
+    archive.save_to(temp);
+    fs::rename(temp, checkpoint_path);
+  };
+  if (options.resume) {
+    torch::serialize::InputArchive archive;
+    torch::Tensor magic, counters;
+    try {
+      archive.load_from(checkpoint_path.string());
+      archive.read("meta/magic", magic);
+      archive.read("meta/counters", counters);
+    } catch (const c10::Error&) {
+      throw std::runtime_error(fmt::format("'{}' is corrupt or not a qwm pixel-run checkpoint", checkpoint_path.string()));
+    }
+    if (magic.item<int64_t>() != kPixelCheckpointMagic)
+      throw std::runtime_error(fmt::format("'{}' is not a qwm pixel-run checkpoint", checkpoint_path.string()));
+    agent.load(archive);
+    env_steps = counters[0].item<int64_t>();
+    updates = counters[1].item<int64_t>();
+    episodes = counters[2].item<int64_t>();
+    next_checkpoint = tc.checkpoint_every > 0 ? (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every : -1;
+    truncate_metrics_after(run_dir.string(), env_steps);
+  } else {
+    start_run_folder(run_dir.string(), config);
+  }
+  std::ofstream metrics(metrics_path, std::ios::app);
+  auto write_metric = [&](const std::string& name, double value) {
+    metrics << fmt::format("{},{},{}\n", env_steps, name, value);
+  };
+  TrainSummary summary;
+  summary.run_dir = run_dir.string();
+  EvalOptions eval_options;
+  eval_options.episodes = static_cast<int>(tc.eval_episodes);
+  eval_options.parallel = static_cast<int>(tc.eval_parallel);
+  auto run_eval = [&] {
+    const auto result = evaluate_pixel(agent, config, eval_options);
+    write_metric("eval_success_rate", result.success_rate);
+    write_metric("eval_wilson_low", result.wilson_low);
+    write_metric("eval_wilson_high", result.wilson_high);
+    write_metric("eval_mean_length", result.mean_length);
+    metrics.flush();
+    summary.last_eval = result;
+  };
+
+  ProgressLine progress(tc.progress, tc.env_steps, env_steps, updates);
+  Metrics last_update;
+  bool running = false;
+  models::PixelObservation obs;
+  for (;;) {
+    if (!running) {
+      if (env_steps >= tc.env_steps) break;
+      obs = pixel_observation(env->reset(static_cast<uint64_t>(config.seed) * 1'000'003ULL + static_cast<uint64_t>(episodes)),
+                              config.pixel);
+      replay.begin_episode(0, obs);
+      running = true;
+    }
+    const auto action = agent.act(obs, ActMode::Sample).to(torch::kCPU);
+    auto step = env->step(action_values(action[0]));
+    ++env_steps;
+    if (!step.unstable) {
+      const auto next = pixel_observation(step.obs, config.pixel);
+      replay.add_step(0, action[0].to(torch::kFloat32), step.reward, step.terminated, next);
+      obs = next;
+    }
+    if (env_steps >= tc.start_steps) {
+      last_update = agent.update(replay.sample(tc.batch, tc.utd, agent.generator()), tc.utd);
+      updates += tc.utd;
+    }
+    const bool episode_over = step.terminated || step.truncated || step.unstable;
+    if (episode_over) {
+      running = false;
+      ++episodes;
+      recent_success.push_back(step.success ? 1.0 : 0.0);
+      if (recent_success.size() > 20) recent_success.pop_front();
+    }
+    if (env_steps % tc.log_every == 0) {
+      write_metric("episodes", static_cast<double>(episodes));
+      write_metric("updates", static_cast<double>(updates));
+      double recent = 0;
+      for (double s : recent_success) recent += s;
+      write_metric("train_success_recent", recent_success.empty() ? 0.0 : recent / recent_success.size());
+      for (const auto& [name, value] : last_update) write_metric(name, value);
+      write_metric("wall_seconds", progress.seconds());
+      write_metric("env_steps_per_second", progress.steps_per_second(env_steps));
+      metrics.flush();
+    }
+    if (tc.eval_every > 0 && env_steps % tc.eval_every == 0) run_eval();
+    if (episode_over && next_checkpoint > 0 && env_steps >= next_checkpoint) {
+      save_checkpoint();
+      next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
+    }
+    progress.update(env_steps, updates, summary.last_eval ? summary.last_eval->success_rate : -1, episodes);
+  }
+  progress.finish();
+  if (tc.eval_every == 0) run_eval();
+  save_checkpoint();
+  summary.env_steps = env_steps;
+  summary.updates = updates;
+  summary.episodes = episodes;
+  return summary;
+}
+
+}  // namespace qwm
