@@ -1,5 +1,7 @@
 #include "qwm/pixel_replay.h"
 
+#include <torch/serialize.h>
+
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 #include <torch/torch.h>
@@ -36,23 +38,6 @@ PixelBatch map_batch(const PixelBatch& b, F f) {
     return out;
   };
   return {obs(b.obs), obs(b.next_obs), g(b.actions), g(b.rewards), g(b.terminals)};
-}
-
-// Combines two batches tensor by tensor with f(a, b).
-template <class F>
-PixelBatch zip_batch(const PixelBatch& a, const PixelBatch& b, F f) {
-  auto g = [&](const torch::Tensor& x, const torch::Tensor& y) {
-    return x.defined() && y.defined() ? f(x, y) : torch::Tensor();
-  };
-  auto obs = [&](const models::PixelObservation& x, const models::PixelObservation& y) {
-    models::PixelObservation out;
-    for (size_t k = 0; k < x.images.size(); ++k) out.images.push_back(g(x.images[k], y.images[k]));
-    out.proprio = g(x.proprio, y.proprio);
-    out.tokens = g(x.tokens, y.tokens);
-    return out;
-  };
-  return {obs(a.obs, b.obs), obs(a.next_obs, b.next_obs), g(a.actions, b.actions),
-          g(a.rewards, b.rewards), g(a.terminals, b.terminals)};
 }
 
 const auto kLongCpu = torch::TensorOptions().dtype(torch::kLong);
@@ -130,6 +115,74 @@ PixelTransitionStore::PixelTransitionStore(PixelReplaySpec spec, int64_t capacit
   next_row_ = torch::zeros({f}, kLongCpu);
   stamp_ = torch::full({f}, -1, kLongCpu);
   valid_ = torch::zeros({f}, torch::kBool);
+}
+
+void PixelTransitionStore::save(torch::serialize::OutputArchive& archive, const std::string& prefix) const {
+  const int64_t n = frames_;  // rows [0, frames_) hold frames: the ring fills from row 0
+  archive.write(prefix + "meta", torch::tensor({capacity_, next_, frames_, frames_written_, lost_, spec_.image_size,
+                                                spec_.proprio_dim, spec_.action_dim, spec_.max_tokens,
+                                                static_cast<int64_t>(images_.size())},
+                                               torch::kLong));
+  for (size_t k = 0; k < images_.size(); ++k) archive.write(prefix + "images" + std::to_string(k), images_[k].narrow(0, 0, n));
+  archive.write(prefix + "proprio", proprio_.narrow(0, 0, n));
+  archive.write(prefix + "tokens", tokens_.narrow(0, 0, n));
+  archive.write(prefix + "actions", actions_.narrow(0, 0, n));
+  archive.write(prefix + "rewards", rewards_.narrow(0, 0, n));
+  archive.write(prefix + "terminals", terminals_.narrow(0, 0, n));
+  archive.write(prefix + "next_row", next_row_.narrow(0, 0, n));
+  archive.write(prefix + "stamp", stamp_.narrow(0, 0, n));
+  archive.write(prefix + "valid", valid_.narrow(0, 0, n));
+  std::vector<int64_t> streams;
+  for (const auto& stream : streams_) streams.insert(streams.end(), {stream.row, stream.stamp});
+  archive.write(prefix + "streams", torch::tensor(streams, torch::kLong));
+  for (size_t i = 0; i < streams_.size(); ++i)
+    archive.write(prefix + "stream_tokens" + std::to_string(i),
+                  streams_[i].tokens.defined() ? streams_[i].tokens : torch::zeros({0}, kLongCpu));
+}
+
+void PixelTransitionStore::load(torch::serialize::InputArchive& archive, const std::string& prefix) {
+  torch::Tensor meta;
+  archive.read(prefix + "meta", meta);
+  if (meta.numel() != 10) throw std::runtime_error("pixel replay checkpoint: bad metadata");
+  const auto m = meta.accessor<int64_t, 1>();
+  if (m[0] != capacity_ || m[5] != spec_.image_size || m[6] != spec_.proprio_dim || m[7] != spec_.action_dim ||
+      m[8] != spec_.max_tokens || m[9] != static_cast<int64_t>(images_.size())) {
+    throw std::runtime_error(fmt::format(
+        "pixel replay checkpoint holds capacity {}, {} px, proprio {}, action {}, {} tokens, {} cameras; this run has "
+        "{}, {}, {}, {}, {}, {}: resume with the run's own config",
+        m[0], m[5], m[6], m[7], m[8], m[9], capacity_, spec_.image_size, spec_.proprio_dim, spec_.action_dim,
+        spec_.max_tokens, images_.size()));
+  }
+  const int64_t n = m[2];
+  auto read_into = [&](const std::string& key, torch::Tensor& store) {
+    torch::Tensor rows;
+    archive.read(prefix + key, rows);
+    store.narrow(0, 0, n).copy_(rows);
+  };
+  for (size_t k = 0; k < images_.size(); ++k) read_into("images" + std::to_string(k), images_[k]);
+  read_into("proprio", proprio_);
+  read_into("tokens", tokens_);
+  read_into("actions", actions_);
+  read_into("rewards", rewards_);
+  read_into("terminals", terminals_);
+  read_into("next_row", next_row_);
+  read_into("stamp", stamp_);
+  read_into("valid", valid_);
+  next_ = m[1];
+  frames_ = n;
+  frames_written_ = m[3];
+  lost_ = m[4];
+  torch::Tensor streams;
+  archive.read(prefix + "streams", streams);
+  streams_.assign(static_cast<size_t>(streams.numel() / 2), Stream{});
+  for (size_t i = 0; i < streams_.size(); ++i) {
+    streams_[i].row = streams[2 * i].item<int64_t>();
+    streams_[i].stamp = streams[2 * i + 1].item<int64_t>();
+    torch::Tensor tokens;
+    archive.read(prefix + "stream_tokens" + std::to_string(i), tokens);
+    if (tokens.numel() > 0) streams_[i].tokens = tokens;
+  }
+  rows_dirty_ = true;
 }
 
 int64_t PixelTransitionStore::bytes() const {
@@ -304,25 +357,82 @@ torch::Tensor PixelTransitionStore::frame_stamps(const torch::Tensor& rows) cons
   return stamp_.index_select(0, rows.reshape({-1})).reshape(rows.sizes());
 }
 
-PixelBatch PixelTransitionStore::gather(const torch::Tensor& rows) const {
-  const auto flat = rows.reshape({-1}).to(torch::kLong).cpu();
-  if (flat.numel() > 0 && !valid_.index_select(0, flat).all().item<bool>())
-    throw std::logic_error("PixelTransitionStore::gather: a requested row starts no stored transition");
-  const auto next = next_row_.index_select(0, flat);
+PixelBatch allocate_pixel_batch(const PixelReplaySpec& spec, int64_t n) {
   PixelBatch batch;
-  for (const auto& images : images_) {
-    batch.obs.images.push_back(images.index_select(0, flat));
-    batch.next_obs.images.push_back(images.index_select(0, next));
+  const int64_t s = spec.image_size;
+  for (size_t k = 0; k < spec.cameras.size(); ++k) {
+    batch.obs.images.push_back(torch::empty({n, s, s, spec.image_channels}, torch::kUInt8));
+    batch.next_obs.images.push_back(torch::empty({n, s, s, spec.image_channels}, torch::kUInt8));
   }
-  batch.obs.proprio = proprio_.index_select(0, flat);
-  batch.next_obs.proprio = proprio_.index_select(0, next);
-  if (spec_.max_tokens > 0) {
-    batch.obs.tokens = tokens_.index_select(0, flat);
+  const auto floats = torch::TensorOptions().dtype(torch::kFloat32);
+  batch.obs.proprio = torch::empty({n, spec.proprio_dim}, floats);
+  batch.next_obs.proprio = torch::empty({n, spec.proprio_dim}, floats);
+  if (spec.max_tokens > 0) {
+    batch.obs.tokens = torch::empty({n, spec.max_tokens}, kLongCpu);
     batch.next_obs.tokens = batch.obs.tokens;
   }
-  batch.actions = actions_.index_select(0, flat);
-  batch.rewards = rewards_.index_select(0, flat);
-  batch.terminals = terminals_.index_select(0, flat);
+  batch.actions = torch::empty({n, spec.action_dim}, floats);
+  batch.rewards = torch::empty({n}, floats);
+  batch.terminals = torch::empty({n}, floats);
+  return batch;
+}
+
+namespace {
+
+// Whether `batch` has the layout allocate_pixel_batch(spec, n) gives (so that it can be reused).
+bool has_layout(const PixelBatch& batch, const PixelReplaySpec& spec, int64_t n) {
+  if (batch.size() != n || batch.obs.images.size() != spec.cameras.size() ||
+      batch.next_obs.images.size() != spec.cameras.size())
+    return false;
+  for (size_t k = 0; k < spec.cameras.size(); ++k)
+    for (const auto* images : {&batch.obs.images[k], &batch.next_obs.images[k]})
+      if (!images->defined() || !images->is_cpu() || !images->is_contiguous() || images->scalar_type() != torch::kUInt8 ||
+          !images->sizes().equals({n, spec.image_size, spec.image_size, spec.image_channels}))
+        return false;
+  for (const auto* t : {&batch.obs.proprio, &batch.next_obs.proprio, &batch.actions, &batch.rewards, &batch.terminals})
+    if (!t->defined() || !t->is_cpu() || !t->is_contiguous() || t->size(0) != n) return false;
+  return batch.obs.proprio.size(1) == spec.proprio_dim && batch.actions.size(1) == spec.action_dim &&
+         (spec.max_tokens == 0 || (batch.obs.tokens.defined() && batch.obs.tokens.is_cpu() &&
+                                   batch.obs.tokens.is_contiguous() &&
+                                   batch.obs.tokens.sizes().equals({n, spec.max_tokens})));
+}
+
+}  // namespace
+
+void PixelTransitionStore::gather_into(const torch::Tensor& rows, PixelBatch& out, int64_t offset) const {
+  const auto flat = rows.reshape({-1}).to(torch::kLong).cpu();
+  const int64_t n = flat.numel();
+  if (offset < 0 || offset + n > out.size() || !has_layout(out, spec_, out.size()))
+    throw std::invalid_argument(fmt::format(
+        "PixelTransitionStore::gather_into: rows [{}, {}) do not fit a batch of {} rows laid out by "
+        "allocate_pixel_batch for this spec", offset, offset + n, out.size()));
+  if (n == 0) return;
+  if (!valid_.index_select(0, flat).all().item<bool>())
+    throw std::logic_error("PixelTransitionStore::gather: a requested row starts no stored transition");
+  torch::NoGradGuard no_grad;
+  const auto next = next_row_.index_select(0, flat);
+  auto into = [&](torch::Tensor& destination, const torch::Tensor& source, const torch::Tensor& index) {
+    torch::Tensor view = destination.narrow(0, offset, n);
+    torch::index_select_out(view, source, 0, index);
+  };
+  for (size_t k = 0; k < images_.size(); ++k) {
+    into(out.obs.images[k], images_[k], flat);
+    into(out.next_obs.images[k], images_[k], next);
+  }
+  into(out.obs.proprio, proprio_, flat);
+  into(out.next_obs.proprio, proprio_, next);
+  if (spec_.max_tokens > 0) {
+    into(out.obs.tokens, tokens_, flat);
+    if (!out.next_obs.tokens.is_same(out.obs.tokens)) into(out.next_obs.tokens, tokens_, flat);
+  }
+  into(out.actions, actions_, flat);
+  into(out.rewards, rewards_, flat);
+  into(out.terminals, terminals_, flat);
+}
+
+PixelBatch PixelTransitionStore::gather(const torch::Tensor& rows) const {
+  PixelBatch batch = allocate_pixel_batch(spec_, rows.numel());
+  gather_into(rows, batch);
   return batch;
 }
 
@@ -352,28 +462,34 @@ int64_t PixelReplayBuffer::offline_rows(int64_t batch_size) const {
 }
 
 PixelBatch PixelReplayBuffer::sample(int64_t batch_size, int64_t count, at::Generator& generator) const {
+  PixelBatch out;
+  sample_into(batch_size, count, generator, out);
+  return out;
+}
+
+void PixelReplayBuffer::sample_into(int64_t batch_size, int64_t count, at::Generator& generator,
+                                    PixelBatch& out) const {
   if (batch_size < 1 || count < 1)
     throw std::invalid_argument(fmt::format("pixel replay: batch_size {} and count {} must be >= 1", batch_size, count));
   if (offline_.transitions() == 0 && online_.transitions() == 0)
     throw std::runtime_error("pixel replay: cannot sample, both the demos and the online buffer are empty");
   const int64_t n_off = offline_rows(batch_size);
   const int64_t n_on = batch_size - n_off;
+  if (!has_layout(out, spec_, count * batch_size)) out = allocate_pixel_batch(spec_, count * batch_size);
+  // Draws for every minibatch at once ([count, n] rows per side), then each side's rows of
+  // minibatch c are written straight into their slots: [c B, c B + n_off) offline, the rest online.
   auto draw = [&](const PixelTransitionStore& store, int64_t n) {
     const auto& rows = store.transition_rows();
-    return store.gather(rows.index_select(0, torch::randint(rows.size(0), {count * n}, generator, kLongCpu)));
+    return rows.index_select(0, torch::randint(rows.size(0), {count * n}, generator, kLongCpu)).reshape({count, n});
   };
-  if (n_on == 0) return draw(offline_, n_off);
-  if (n_off == 0) return draw(online_, n_on);
-  const PixelBatch off = draw(offline_, n_off), on = draw(online_, n_on);
-  // Per minibatch: [count, n_off, ...] ++ [count, n_on, ...] along dim 1, then flattened.
-  return zip_batch(off, on, [&](const torch::Tensor& a, const torch::Tensor& b) {
-    auto shape_a = a.sizes().vec(), shape_b = b.sizes().vec();
-    shape_a[0] = n_off;
-    shape_a.insert(shape_a.begin(), count);
-    shape_b[0] = n_on;
-    shape_b.insert(shape_b.begin(), count);
-    return torch::cat({a.reshape(shape_a), b.reshape(shape_b)}, 1).flatten(0, 1);
-  });
+  const torch::Tensor off = n_off > 0 ? draw(offline_, n_off) : torch::Tensor();
+  const torch::Tensor on = n_on > 0 ? draw(online_, n_on) : torch::Tensor();
+  if (n_on == 0) return offline_.gather_into(off.reshape({-1}), out);
+  if (n_off == 0) return online_.gather_into(on.reshape({-1}), out);
+  for (int64_t c = 0; c < count; ++c) {
+    offline_.gather_into(off[c], out, c * batch_size);
+    online_.gather_into(on[c], out, c * batch_size + n_off);
+  }
 }
 
 }  // namespace qwm

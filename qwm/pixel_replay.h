@@ -22,8 +22,8 @@
 // Two 64 x 64 cameras, P = 9, A = 7, L = 0: 24,576 + 89 = 24,665 bytes per row, so 100,000 rows
 // take 2,466,500,000 bytes (2.47 GB, 2.30 GiB), within 3 GB. With L = 32 tokens: 24,921 bytes per
 // row, 2.49 GB. An episode of T transitions uses T + 1 rows (1 % more at T = 100).
-// Storage is preallocated CPU tensors; a batch is gathered with index_select (bulk copies), then
-// moved to the learner's device with PixelBatch::to.
+// Storage is preallocated CPU tensors; a batch is gathered with index_select (bulk copies, into a
+// reusable batch with sample_into), then moved to the learner's device with PixelBatch::to.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 
@@ -32,6 +32,11 @@
 #include <vector>
 
 #include "models/pixel_encoder.h"
+
+namespace torch::serialize {
+class OutputArchive;
+class InputArchive;
+}  // namespace torch::serialize
 
 namespace qwm {
 
@@ -116,6 +121,9 @@ class PixelTransitionStore {
   // Transitions starting at frame rows `rows` (int64, any shape, flattened): obs from those rows,
   // next_obs from their next rows. Every row must be valid (see transition_rows).
   PixelBatch gather(const torch::Tensor& rows) const;
+  // The same into rows [offset, offset + rows.numel()) of `out` (index_select_out, no allocation);
+  // `out` must come from allocate_pixel_batch(spec(), n >= offset + rows.numel()).
+  void gather_into(const torch::Tensor& rows, PixelBatch& out, int64_t offset = 0) const;
   // The rows that start a stored transition, int64 [transitions()], ascending (cached until the
   // next write).
   const torch::Tensor& transition_rows() const;
@@ -132,6 +140,11 @@ class PixelTransitionStore {
   int64_t lost_transitions() const { return lost_; }          // add_step whose previous frame was gone
   int64_t bytes() const;                                       // bytes of every stored tensor
   const PixelReplaySpec& spec() const { return spec_; }
+
+  // Every stored row, the ring position and the env streams, under `prefix` (checkpoints). load
+  // throws std::runtime_error when the archive's layout or capacity differs from this store's.
+  void save(torch::serialize::OutputArchive& archive, const std::string& prefix) const;
+  void load(torch::serialize::InputArchive& archive, const std::string& prefix);
 
  private:
   struct Stream {
@@ -154,6 +167,9 @@ class PixelTransitionStore {
   mutable bool rows_dirty_ = true;
 };
 
+// An uninitialised batch of n transitions shaped by `spec` (CPU; obs and next_obs share tokens).
+PixelBatch allocate_pixel_batch(const PixelReplaySpec& spec, int64_t n);
+
 // The offline store of `demos`, sized to hold exactly their frames (T + 1 rows per demo).
 PixelTransitionStore make_pixel_demo_store(const PixelReplaySpec& spec, const std::vector<PixelDemo>& demos);
 
@@ -172,7 +188,16 @@ class PixelReplayBuffer {
   // round(batch_size * offline_ratio) offline transitions then online ones; one empty side is
   // filled by the other; throws when both are empty.
   PixelBatch sample(int64_t batch_size, int64_t count, at::Generator& generator) const;
+  // The same, written into `out`, whose storage is reused when it already has count * batch_size
+  // rows of this spec (else it is allocated once). Avoids allocating ~25 kB per row per call; the
+  // caller must not keep an earlier batch that shares `out`'s storage (e.g. a CPU batch still in
+  // use), since it is overwritten.
+  void sample_into(int64_t batch_size, int64_t count, at::Generator& generator, PixelBatch& out) const;
   int64_t offline_rows(int64_t batch_size) const;
+
+  // The online store (the demos come back from their file).
+  void save(torch::serialize::OutputArchive& archive) const { online_.save(archive, "pixel_replay/online/"); }
+  void load(torch::serialize::InputArchive& archive) { online_.load(archive, "pixel_replay/online/"); }
 
   const PixelTransitionStore& online() const { return online_; }
   const PixelTransitionStore& offline() const { return offline_; }

@@ -201,6 +201,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
     archive.write("meta/magic", torch::tensor(kPixelCheckpointMagic));
     archive.write("meta/counters", torch::tensor({env_steps, updates, episodes}, torch::kLong));
     agent.save(archive);
+    replay.save(archive);
     fs::create_directories(checkpoint_path.parent_path());
     const auto temp = checkpoint_path.string() + ".tmp";
     archive.save_to(temp);
@@ -218,7 +219,13 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
     }
     if (magic.item<int64_t>() != kPixelCheckpointMagic)
       throw std::runtime_error(fmt::format("'{}' is not a qwm pixel-run checkpoint", checkpoint_path.string()));
-    agent.load(archive);
+    try {
+      agent.load(archive);
+      replay.load(archive);
+    } catch (const c10::Error& e) {
+      throw std::runtime_error(fmt::format("checkpoint '{}' does not match this run's config: {}",
+                                           checkpoint_path.string(), e.what_without_backtrace()));
+    }
     env_steps = counters[0].item<int64_t>();
     updates = counters[1].item<int64_t>();
     episodes = counters[2].item<int64_t>();

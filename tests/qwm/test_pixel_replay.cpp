@@ -300,3 +300,78 @@ TEST(PixelReplay, ResizeImagesAveragesAreas) {
 
 }  // namespace
 }  // namespace qwm
+
+namespace qwm {
+namespace {
+
+TEST(PixelReplay, SampleIntoReusesTheBatchStorage) {
+  PixelReplayBuffer replay(small_spec(), 100, 0.5);
+  replay.set_offline({make_demo(0, 10, true, 1.f)});
+  for (int64_t e = 10; e < 12; ++e) {
+    replay.begin_episode(e - 10, frame(e, 0));
+    for (int64_t t = 0; t < 8; ++t) replay.add_step(e - 10, action_of(e, t), 0.0, false, frame(e, t + 1));
+  }
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(4);
+  PixelBatch out;
+  replay.sample_into(16, 3, generator, out);
+  ASSERT_EQ(out.size(), 48);
+  const void* storage = out.obs.images[0].data_ptr();
+  replay.sample_into(16, 3, generator, out);
+  EXPECT_EQ(out.obs.images[0].data_ptr(), storage);  // reused, not reallocated
+  EXPECT_TRUE(torch::equal(out.rewards.reshape({3, 16}).sum(1), torch::full({3}, 8.f)));
+  EXPECT_TRUE(torch::equal(out.next_obs.proprio.select(1, 1), out.obs.proprio.select(1, 1) + 1));
+  // The same draws as sample() with the same seed.
+  auto a = at::make_generator<at::CPUGeneratorImpl>(9), b = at::make_generator<at::CPUGeneratorImpl>(9);
+  replay.sample_into(16, 3, a, out);
+  const PixelBatch fresh = replay.sample(16, 3, b);
+  EXPECT_TRUE(torch::equal(out.obs.images[1], fresh.obs.images[1]));
+  EXPECT_TRUE(torch::equal(out.next_obs.images[0], fresh.next_obs.images[0]));
+  EXPECT_TRUE(torch::equal(out.obs.tokens, fresh.obs.tokens));
+  // Another batch size reallocates.
+  replay.sample_into(8, 1, generator, out);
+  EXPECT_EQ(out.size(), 8);
+  PixelBatch wrong = allocate_pixel_batch(small_spec(), 4);
+  EXPECT_THROW(replay.online().gather_into(replay.online().transition_rows().narrow(0, 0, 5), wrong), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace qwm
+// TEMPORARY timing
+#include <chrono>
+namespace qwm { namespace {
+double ms_since(std::chrono::steady_clock::time_point t0) { return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(); }
+TEST(PixelReplayTiming, DISABLED_Sample) {
+  PixelReplaySpec spec; spec.image_size = 64; spec.proprio_dim = 9; spec.action_dim = 7; spec.max_tokens = 16;
+  PixelReplayBuffer replay(spec, 20000, 0.5);
+  std::vector<PixelDemo> demos;
+  for (int d = 0; d < 50; ++d) {
+    PixelDemo demo;
+    demo.images = {torch::randint(0, 256, {101, 64, 64, 3}).to(torch::kUInt8), torch::randint(0, 256, {101, 64, 64, 3}).to(torch::kUInt8)};
+    demo.proprio = torch::randn({101, 9}); demo.actions = torch::randn({100, 7}); demo.rewards = torch::zeros({100}); demo.dones = torch::zeros({100});
+    demos.push_back(demo);
+  }
+  auto t0 = std::chrono::steady_clock::now();
+  replay.set_offline(demos);
+  std::cout << "set_offline 50 x 100 steps: " << ms_since(t0) << " ms\n";
+  models::PixelObservation f;
+  f.images = {torch::randint(0, 256, {64, 64, 3}).to(torch::kUInt8), torch::randint(0, 256, {64, 64, 3}).to(torch::kUInt8)};
+  f.proprio = torch::randn({9});
+  t0 = std::chrono::steady_clock::now();
+  for (int e = 0; e < 4; ++e) { replay.begin_episode(e % 4, f); for (int t = 0; t < 5000; ++t) replay.add_step(e % 4, torch::zeros({7}), 0.0, false, f); }
+  std::cout << "add_step: " << ms_since(t0) / 20000 * 1000 << " us\n";
+  auto g = at::make_generator<at::CPUGeneratorImpl>(1);
+  PixelBatch out;
+  for (int rep = 0; rep < 2; ++rep) {
+    for (int64_t count : {1, 10}) {
+      t0 = std::chrono::steady_clock::now();
+      for (int r = 0; r < 5; ++r) replay.sample(256, count, g);
+      const double a = ms_since(t0) / 5;
+      replay.sample_into(256, count, g, out);
+      t0 = std::chrono::steady_clock::now();
+      for (int r = 0; r < 5; ++r) replay.sample_into(256, count, g, out);
+      const double b = ms_since(t0) / 5;
+      std::cout << "count " << count << ": sample " << a << " ms, sample_into " << b << " ms\n";
+    }
+  }
+}
+}}
