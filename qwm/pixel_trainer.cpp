@@ -257,6 +257,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   Metrics last_update;
   bool running = false;
   models::PixelObservation obs;
+  PixelBatch batch = allocate_pixel_batch(spec, tc.batch * tc.utd);  // reused: no per-step allocation
   for (;;) {
     if (!running) {
       if (env_steps >= tc.env_steps) break;
@@ -274,7 +275,8 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
       obs = next;
     }
     if (env_steps >= tc.start_steps) {
-      last_update = agent.update(replay.sample(tc.batch, tc.utd, agent.generator()), tc.utd);
+      replay.sample_into(tc.batch, tc.utd, agent.generator(), batch);
+      last_update = agent.update(batch, tc.utd);
       updates += tc.utd;
     }
     const bool episode_over = step.terminated || step.truncated || step.unstable;
