@@ -20,6 +20,21 @@ expect_error() {
   rm -f "$stderr_file"
 }
 
+# As expect_error, and the message must contain PATTERN (grep -E).
+expect_error_matching() {
+  local pattern=$1 stderr_file
+  shift
+  stderr_file=$(mktemp)
+  "$qwm" "$@" >/dev/null 2>"$stderr_file"
+  if [ $? -eq 0 ] || [ "$(wc -l <"$stderr_file")" -ne 1 ] || ! grep -qE "^qwm: error: .*($pattern)" "$stderr_file"; then
+    echo "FAIL: qwm $* -> expected one error line matching '$pattern', got:"; cat "$stderr_file"
+    failures=$((failures + 1))
+  else
+    echo "ok: qwm $* -> $(cat "$stderr_file")"
+  fi
+  rm -f "$stderr_file"
+}
+
 expect_success() {
   if ! "$qwm" "$@" >/dev/null 2>&1; then
     echo "FAIL: qwm $* should succeed"; failures=$((failures + 1))
@@ -60,6 +75,21 @@ expect_error eval --run "$scratch/run-s0" --variant "search.depth=0"
 expect_error eval --run "$scratch/run-s0" --compare-search --video "$scratch/videos"
 expect_error diagnose --run "$scratch/nothing" --out "$scratch/diagnosis"
 expect_error diagnose --run "$scratch/run-s0" --out "$scratch/diagnosis" --search maybe
+# Training from pixels: a Robomimic state file, a non-HDF5 file, options the pixel agent cannot
+# honour, an unknown task; none of them may leave a run folder behind.
+root=$(cd "$(dirname "$0")/../.." && pwd)
+pixel=(train --config "$root/configs/expo-pixel/libero_28.yaml" --config "$root/configs/profiles/pixel-cpu.yaml"
+       runs_dir="$scratch/runs" train.progress=false)
+"$qwm" collect --task lift --episodes 1 --out "$scratch/lift.hdf5" >/dev/null 2>&1
+echo "not an hdf5 file" >"$scratch/junk.hdf5"
+expect_error_matching "robomimic low-dim file" "${pixel[@]}" replay.offline_data="$scratch/lift.hdf5"
+expect_error_matching "not an HDF5 file" "${pixel[@]}" replay.offline_data="$scratch/junk.hdf5"
+expect_error_matching "does not exist" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5"
+expect_error_matching "frame_stack" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5" pixel.frame_stack=2
+expect_error_matching "video world model" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5" search.at=eval
+expect_error_matching "unknown env 'libero_3'" "${pixel[@]}" task=libero_3
+expect_error_matching "image_size" "${pixel[@]}" pixel.image_size=8
+[ -e "$scratch/runs" ] && { echo "FAIL: a failed pixel run left $scratch/runs behind"; failures=$((failures + 1)); }
 rm -rf "$scratch"
 
 echo "$failures failed"
