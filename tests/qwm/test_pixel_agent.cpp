@@ -3,7 +3,11 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <fmt/format.h>
+#include <unistd.h>
+
 #include <filesystem>
+#include <map>
 
 #include "envs/env.h"
 #include "qwm/pixel_agent.h"
@@ -143,6 +147,50 @@ TEST(PixelAgent, BadInputsAreOneLineErrors) {
     EXPECT_NE(std::string(e.what()).find("robomimic"), std::string::npos) << e.what();
   }
   std::filesystem::remove(path);
+}
+
+}  // namespace
+}  // namespace qwm
+
+namespace qwm {
+namespace {
+
+// Critic losses of a run folder, by env step.
+std::map<int64_t, double> critic_losses(const std::string& run_dir) {
+  std::map<int64_t, double> out;
+  for (const auto& row : read_metrics(run_dir))
+    if (row.metric == "critic_loss") out[row.env_steps] = row.value;
+  return out;
+}
+
+TEST(PixelTrainer, AResumedRunRepeatsTheUninterruptedOne) {
+  const auto dir = std::filesystem::temp_directory_path() / fmt::format("qwm_pixel_resume_{}", ::getpid());
+  auto config = pixel_config("expo");
+  config.runs_dir = dir.string();
+  config.train.horizon = 10;
+  config.train.env_steps = 40;
+  config.train.start_steps = 5;
+  config.train.batch = 4;
+  config.train.utd = 1;
+  config.train.eval_every = 0;
+  config.train.eval_episodes = 1;
+  config.train.log_every = 5;
+  config.train.checkpoint_every = 20;
+  config.train.progress = false;
+  config.replay.capacity = 200;
+  config.name = "whole";
+  train_pixel(config);
+  config.name = "cut";
+  config.train.env_steps = 20;
+  train_pixel(config);
+  auto resumed = load_run_config_for_resume((dir / "cut").string(), {"train.env_steps=40"});
+  TrainOptions resume;
+  resume.resume = true;
+  train_pixel(resumed, resume);
+  const auto whole = critic_losses((dir / "whole").string()), cut = critic_losses((dir / "cut").string());
+  ASSERT_EQ(whole.size(), cut.size());
+  for (const auto& [step, loss] : whole) EXPECT_DOUBLE_EQ(cut.at(step), loss) << "env step " << step;
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
