@@ -4,7 +4,6 @@
 #include <torch/torch.h>
 
 #include <chrono>
-#include <deque>
 #include <filesystem>
 #include <fstream>
 
@@ -182,7 +181,6 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   const auto& tc = config.train;
   const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
   const fs::path checkpoint_path = run_dir / "checkpoints" / "latest.pt";
-  const fs::path metrics_path = run_dir / "metrics.csv";
   auto env = make_pixel_env(config);
   const auto first = pixel_observation(env->reset(0), config.pixel);
   const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
@@ -195,11 +193,13 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
 
   int64_t env_steps = 0, updates = 0, episodes = 0;
   int64_t next_checkpoint = tc.checkpoint_every > 0 ? tc.checkpoint_every : -1;
-  std::deque<double> recent_success;
+  std::vector<double> resumed_success;  // the recent-success window of a resumed run
+  std::unique_ptr<RunMetrics> metrics;   // opened once the run folder exists
   auto save_checkpoint = [&] {
     torch::serialize::OutputArchive archive;
     archive.write("meta/magic", torch::tensor(kPixelCheckpointMagic));
     archive.write("meta/counters", torch::tensor({env_steps, updates, episodes}, torch::kLong));
+    archive.write("meta/recent_success", torch::tensor(metrics->recent_success(), torch::kFloat64));
     agent.save(archive);
     replay.save(archive);
     fs::create_directories(checkpoint_path.parent_path());
@@ -209,11 +209,12 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   };
   if (options.resume) {
     torch::serialize::InputArchive archive;
-    torch::Tensor magic, counters;
+    torch::Tensor magic, counters, recent;
     try {
       archive.load_from(checkpoint_path.string());
       archive.read("meta/magic", magic);
       archive.read("meta/counters", counters);
+      archive.read("meta/recent_success", recent);
     } catch (const c10::Error&) {
       throw std::runtime_error(fmt::format("'{}' is corrupt or not a qwm pixel-run checkpoint", checkpoint_path.string()));
     }
@@ -229,15 +230,14 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
     env_steps = counters[0].item<int64_t>();
     updates = counters[1].item<int64_t>();
     episodes = counters[2].item<int64_t>();
+    for (int64_t i = 0; i < recent.numel(); ++i) resumed_success.push_back(recent[i].item<double>());
     next_checkpoint = tc.checkpoint_every > 0 ? (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every : -1;
     truncate_metrics_after(run_dir.string(), env_steps);
   } else {
     start_run_folder(run_dir.string(), config);
   }
-  std::ofstream metrics(metrics_path, std::ios::app);
-  auto write_metric = [&](const std::string& name, double value) {
-    metrics << fmt::format("{},{},{}\n", env_steps, name, value);
-  };
+  metrics = std::make_unique<RunMetrics>(run_dir.string());
+  metrics->set_recent_success(resumed_success);
   TrainSummary summary;
   summary.run_dir = run_dir.string();
   EvalOptions eval_options;
@@ -245,11 +245,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   eval_options.parallel = static_cast<int>(tc.eval_parallel);
   auto run_eval = [&] {
     const auto result = evaluate_pixel(agent, config, eval_options);
-    write_metric("eval_success_rate", result.success_rate);
-    write_metric("eval_wilson_low", result.wilson_low);
-    write_metric("eval_wilson_high", result.wilson_high);
-    write_metric("eval_mean_length", result.mean_length);
-    metrics.flush();
+    metrics->write_eval(env_steps, result);
     summary.last_eval = result;
   };
 
@@ -283,20 +279,9 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
     if (episode_over) {
       running = false;
       ++episodes;
-      recent_success.push_back(step.success ? 1.0 : 0.0);
-      if (recent_success.size() > 20) recent_success.pop_front();
+      metrics->episode_ended(step.success);
     }
-    if (env_steps % tc.log_every == 0) {
-      write_metric("episodes", static_cast<double>(episodes));
-      write_metric("updates", static_cast<double>(updates));
-      double recent = 0;
-      for (double s : recent_success) recent += s;
-      write_metric("train_success_recent", recent_success.empty() ? 0.0 : recent / recent_success.size());
-      for (const auto& [name, value] : last_update) write_metric(name, value);
-      write_metric("wall_seconds", progress.seconds());
-      write_metric("env_steps_per_second", progress.steps_per_second(env_steps));
-      metrics.flush();
-    }
+    if (env_steps % tc.log_every == 0) metrics->write_training(env_steps, episodes, updates, last_update, progress);
     if (tc.eval_every > 0 && env_steps % tc.eval_every == 0) run_eval();
     if (episode_over && next_checkpoint > 0 && env_steps >= next_checkpoint) {
       save_checkpoint();

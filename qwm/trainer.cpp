@@ -6,7 +6,6 @@
 
 #include <chrono>
 #include <cmath>
-#include <deque>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -87,6 +86,43 @@ void truncate_metrics_after(const std::string& run_dir, int64_t env_steps) {
   for (const auto& row : kept) out << fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
 }
 
+RunMetrics::RunMetrics(const std::string& run_dir) : out_(fs::path(run_dir) / "metrics.csv", std::ios::app) {
+  if (!out_) throw std::runtime_error(fmt::format("cannot append to '{}/metrics.csv'", run_dir));
+}
+
+void RunMetrics::write(int64_t env_steps, const std::string& metric, double value) {
+  out_ << fmt::format("{},{},{}\n", env_steps, metric, value);
+}
+
+void RunMetrics::episode_ended(bool success) {
+  recent_.push_back(success ? 1.0 : 0.0);
+  if (recent_.size() > 20) recent_.pop_front();
+}
+
+void RunMetrics::set_recent_success(const std::vector<double>& outcomes) { recent_.assign(outcomes.begin(), outcomes.end()); }
+
+void RunMetrics::write_training(int64_t env_steps, int64_t episodes, int64_t updates, const Metrics& last_update,
+                                const ProgressLine& progress) {
+  write(env_steps, "episodes", static_cast<double>(episodes));
+  write(env_steps, "updates", static_cast<double>(updates));
+  double recent = 0;
+  for (double s : recent_) recent += s;
+  write(env_steps, "train_success_recent", recent_.empty() ? 0.0 : recent / recent_.size());
+  for (const auto& [name, value] : last_update) write(env_steps, name, value);
+  write(env_steps, "wall_seconds", progress.seconds());
+  write(env_steps, "updates_per_second", progress.updates_per_second(updates));
+  write(env_steps, "env_steps_per_second", progress.steps_per_second(env_steps));
+  out_.flush();
+}
+
+void RunMetrics::write_eval(int64_t env_steps, const EvalResult& result) {
+  write(env_steps, "eval_success_rate", result.success_rate);
+  write(env_steps, "eval_wilson_low", result.wilson_low);
+  write(env_steps, "eval_wilson_high", result.wilson_high);
+  write(env_steps, "eval_mean_length", result.mean_length);
+  out_.flush();
+}
+
 ProgressLine::ProgressLine(bool enabled, int64_t total_steps, int64_t steps_at_start, int64_t updates_at_start)
     : enabled_(enabled),
       total_(total_steps),
@@ -142,7 +178,6 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   const auto& tc = config.train;
   const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
   const fs::path checkpoint_path = run_dir / "checkpoints" / "latest.pt";
-  const fs::path metrics_path = run_dir / "metrics.csv";
   EnvFactory make_env = options.make_env;
   if (!make_env) make_env = task_env_factory(config);
   auto env = make_env();
@@ -168,13 +203,13 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
 
   int64_t env_steps = 0, updates = 0, episodes = 0;
   int64_t next_checkpoint = tc.checkpoint_every > 0 ? tc.checkpoint_every : -1;
-  std::deque<double> recent_success;
+  std::vector<double> resumed_success;  // the recent-success window of a resumed run
+  std::unique_ptr<RunMetrics> metrics;   // opened once the run folder exists
   auto save_checkpoint = [&] {
     torch::serialize::OutputArchive archive;
     archive.write("meta/magic", torch::tensor(kCheckpointMagic));
     archive.write("meta/counters", torch::tensor({env_steps, updates, episodes, next_checkpoint}, torch::kLong));
-    archive.write("meta/recent_success",
-                  torch::tensor(std::vector<double>(recent_success.begin(), recent_success.end()), torch::kFloat64));
+    archive.write("meta/recent_success", torch::tensor(metrics->recent_success(), torch::kFloat64));
     archive.write("meta/config", text_tensor(dump_run_config(config)));
     agent->save(archive);
     replay.save(archive);
@@ -216,17 +251,15 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     updates = counters[1].item<int64_t>();
     episodes = counters[2].item<int64_t>();
     next_checkpoint = tc.checkpoint_every > 0 ? (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every : -1;
-    for (int64_t i = 0; i < recent.numel(); ++i) recent_success.push_back(recent[i].item<double>());
+    for (int64_t i = 0; i < recent.numel(); ++i) resumed_success.push_back(recent[i].item<double>());
     // Rows written after the checkpoint (a run that went on past it) are dropped: they will be
     // written again by the resumed run.
     truncate_metrics_after(run_dir.string(), env_steps);
   } else {
     start_run_folder(run_dir.string(), config);
   }
-  std::ofstream metrics(metrics_path, std::ios::app);
-  auto write_metric = [&](const std::string& name, double value) {
-    metrics << fmt::format("{},{},{}\n", env_steps, name, value);
-  };
+  metrics = std::make_unique<RunMetrics>(run_dir.string());
+  metrics->set_recent_success(resumed_success);
 
   TrainSummary summary;
   summary.run_dir = run_dir.string();
@@ -235,11 +268,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   eval_options.parallel = static_cast<int>(tc.eval_parallel);
   auto run_eval = [&] {
     const auto result = evaluate(*policy, make_env, config.replay.obs_keys, eval_options);
-    write_metric("eval_success_rate", result.success_rate);
-    write_metric("eval_wilson_low", result.wilson_low);
-    write_metric("eval_wilson_high", result.wilson_high);
-    write_metric("eval_mean_length", result.mean_length);
-    metrics.flush();
+    metrics->write_eval(env_steps, result);
     summary.last_eval = result;
   };
 
@@ -278,20 +307,9 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     if (episode_over) {
       running = false;
       ++episodes;
-      recent_success.push_back(step.success ? 1.0 : 0.0);
-      if (recent_success.size() > 20) recent_success.pop_front();
+      metrics->episode_ended(step.success);
     }
-    if (env_steps % tc.log_every == 0) {
-      write_metric("episodes", static_cast<double>(episodes));
-      write_metric("updates", static_cast<double>(updates));
-      double recent = 0;
-      for (double s : recent_success) recent += s;
-      write_metric("train_success_recent", recent_success.empty() ? 0.0 : recent / recent_success.size());
-      for (const auto& [name, value] : last_update) write_metric(name, value);
-      write_metric("wall_seconds", progress.seconds());
-      write_metric("updates_per_second", progress.updates_per_second(updates));
-      metrics.flush();
-    }
+    if (env_steps % tc.log_every == 0) metrics->write_training(env_steps, episodes, updates, last_update, progress);
     if (tc.eval_every > 0 && env_steps % tc.eval_every == 0) run_eval();
     if (episode_over && next_checkpoint > 0 && env_steps >= next_checkpoint) {
       save_checkpoint();

@@ -11,6 +11,8 @@
 // its own seeded generator, so evaluating never changes the training stream.
 #include <chrono>
 #include <cstdint>
+#include <deque>
+#include <fstream>
 #include <functional>
 #include <memory>
 #include <optional>
@@ -61,6 +63,26 @@ TrainSummary train(const RunConfig& config, const TrainOptions& options = {});
 void start_run_folder(const std::string& run_dir, RunConfig config);
 // Drops metrics.csv rows written after `env_steps` (a resumed run writes them again).
 void truncate_metrics_after(const std::string& run_dir, int64_t env_steps);
+// The rows a run appends to its metrics.csv ("env_steps,metric,value"), and the window of recent
+// episode outcomes the training rows report.
+class RunMetrics {
+ public:
+  explicit RunMetrics(const std::string& run_dir);  // appends
+  void write(int64_t env_steps, const std::string& metric, double value);
+  void episode_ended(bool success);  // the last 20 outcomes make train_success_recent
+  // episodes, updates, train_success_recent, the last update's metrics, wall_seconds,
+  // updates_per_second, env_steps_per_second.
+  void write_training(int64_t env_steps, int64_t episodes, int64_t updates, const Metrics& last_update,
+                      const class ProgressLine& progress);
+  void write_eval(int64_t env_steps, const EvalResult& result);  // eval_success_rate, its interval, length
+  std::vector<double> recent_success() const { return {recent_.begin(), recent_.end()}; }
+  void set_recent_success(const std::vector<double>& outcomes);
+
+ private:
+  std::ofstream out_;
+  std::deque<double> recent_;
+};
+
 // The progress bar on stderr: steps, update rate, ETA, last evaluation, episodes.
 class ProgressLine {
  public:

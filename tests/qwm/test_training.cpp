@@ -109,7 +109,7 @@ TEST(Training, ResumeGivesTheSameMetricsAsAnUninterruptedRun) {
   auto comparable = [](const std::string& dir) {
     std::vector<std::tuple<int64_t, std::string, double>> rows;
     for (const auto& row : read_metrics(dir))
-      if (row.metric != "wall_seconds" && row.metric != "updates_per_second")
+      if (row.metric != "wall_seconds" && row.metric != "updates_per_second" && row.metric != "env_steps_per_second")
         rows.emplace_back(row.env_steps, row.metric, row.value);
     return rows;
   };
