@@ -1,6 +1,6 @@
 #pragma once
 // Demonstration files of the pixel tasks in LIBERO's HDF5 layout (LIBERO's
-// scripts/create_dataset.py; design/ENVS.md, docs/datasets.md "LIBERO layout"):
+// scripts/create_dataset.py; docs/datasets.md "LIBERO layout"):
 //
 //   data            attrs: env_name, problem_info (JSON: problem_name, domain_name,
 //                          language_instruction), macros_image_convention ("opengl" = images

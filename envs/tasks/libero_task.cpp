@@ -9,12 +9,7 @@
 
 namespace qwm::envs::tasks {
 
-std::string libero_table_xml(const std::string& rgba) {
-  std::string table = table_xml(kLiberoTableTop, 0.4, 0.5);
-  const std::string default_colour = "0.8 0.75 0.65 1";
-  table.replace(table.find(default_colour), default_colour.size(), rgba);
-  return table;
-}
+std::string libero_table_xml(const std::string& rgba) { return table_xml(kLiberoTableTop, 0.4, 0.5, 0.025, rgba); }
 
 LiberoTask::LiberoTask(std::string name, const std::string& xml, std::string instruction,
                        const EnvOptions& options)

@@ -7,7 +7,7 @@ namespace qwm::envs::tasks {
 // The table top collides as a plane, drawn as a box: MuJoCo 2.2's box-box collider returns phantom
 // deep contacts for some yaws of a box resting face-down on a box (the cube of Lift at seed 18
 // was launched 13 cm in one step); plane-box contacts are exact. Objects cannot fall off its edge.
-std::string table_xml(double top_z, double half_x, double half_y, double half_thickness) {
+std::string table_xml(double top_z, double half_x, double half_y, double half_thickness, const std::string& rgba) {
   double leg_half = (top_z - 2 * half_thickness) / 2;
   std::string legs;
   for (int sx : {-1, 1}) {
@@ -19,12 +19,12 @@ std::string table_xml(double top_z, double half_x, double half_y, double half_th
     }
   }
   return fmt::format(R"(    <body name="table" pos="0 0 {top}">
-      <geom class="visual" type="box" pos="0 0 -{h}" size="{x} {y} {h}" rgba="0.8 0.75 0.65 1"/>
+      <geom class="visual" type="box" pos="0 0 -{h}" size="{x} {y} {h}" rgba="{rgba}"/>
       <geom name="table_collision" type="plane" size="{x} {y} 0.01" friction="1 0.005 0.0001" rgba="0 0 0 0"/>
 {legs}    </body>
 )",
                      fmt::arg("top", top_z), fmt::arg("h", half_thickness), fmt::arg("x", half_x),
-                     fmt::arg("y", half_y), fmt::arg("legs", legs));
+                     fmt::arg("y", half_y), fmt::arg("legs", legs), fmt::arg("rgba", rgba));
 }
 
 }  // namespace qwm::envs::tasks
