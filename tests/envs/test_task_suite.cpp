@@ -337,7 +337,8 @@ TEST_F(TaskSuccessTest, CameraObservationsAreRendered) {
 }
 
 TEST(TaskRegistry, UnknownNameListsValidNames) {
-  EXPECT_EQ(env_names(), (std::vector<std::string>{"lift", "can", "square", "tool_hang"}));
+  EXPECT_EQ(env_names(), (std::vector<std::string>{"lift", "can", "square", "tool_hang", "libero_2", "libero_28",
+                                                   "libero_29", "libero_60", "libero_79"}));
   try {
     make_env("lfit");
     FAIL() << "expected an error";
