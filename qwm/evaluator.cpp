@@ -15,9 +15,9 @@ namespace fs = std::filesystem;
 
 namespace qwm {
 
-EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
-                        const EvalOptions& options, const BatchActor& act,
-                        const std::function<void(const EpisodeStep&)>& observe) {
+EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& options,
+                                 const ObservationActor& act,
+                                 const std::function<void(const ObservedStep&)>& observe) {
   if (options.episodes < 1) throw std::invalid_argument("evaluation needs at least 1 episode");
   const int parallel = std::max(1, std::min(options.parallel, options.episodes));
   std::vector<std::unique_ptr<envs::Env>> envs;
@@ -41,15 +41,15 @@ EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::strin
     }
     for (;;) {
       std::vector<int> active, episode_ids;
-      std::vector<std::vector<float>> states;
+      std::vector<const envs::Observation*> live_obs;
       for (int j = 0; j < count; ++j)
         if (live[j]) {
           active.push_back(j);
           episode_ids.push_back(wave + j);
-          states.push_back(observation_vector(obs[j], obs_keys));
+          live_obs.push_back(&obs[j]);
         }
       if (active.empty()) break;
-      const auto actions = act(stack_rows(states), episode_ids).to(torch::kCPU, torch::kFloat64).contiguous();
+      const auto actions = act(live_obs, episode_ids).to(torch::kCPU, torch::kFloat64).contiguous();
       for (size_t i = 0; i < active.size(); ++i) {
         const int j = active[i];
         const auto row = actions[static_cast<int64_t>(i)];
@@ -57,7 +57,7 @@ EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::strin
         const int step_index = envs[j]->steps_taken();
         auto step = envs[j]->step(action);
         const bool done = step.terminated || step.truncated || step.unstable;
-        if (observe) observe({wave + j, step_index, std::move(states[i]), action, step, done});
+        if (observe) observe({wave + j, step_index, obs[j], action, step, done});
         obs[j] = step.obs;
         if (videos[j]) videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
         if (done) {
@@ -75,6 +75,23 @@ EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::strin
   std::tie(result.wilson_low, result.wilson_high) = envs::wilson_interval(result.successes, result.episodes);
   result.mean_length = static_cast<double>(total_length) / result.episodes;
   return result;
+}
+
+EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                        const EvalOptions& options, const BatchActor& act,
+                        const std::function<void(const EpisodeStep&)>& observe) {
+  const auto state_actor = [&](const std::vector<const envs::Observation*>& obs, const std::vector<int>& episodes) {
+    std::vector<std::vector<float>> states;
+    for (const auto* o : obs) states.push_back(observation_vector(*o, obs_keys));
+    return act(stack_rows(states), episodes);
+  };
+  std::function<void(const ObservedStep&)> state_observer;
+  if (observe) {
+    state_observer = [&](const ObservedStep& s) {
+      observe({s.episode, s.step, observation_vector(s.obs, obs_keys), s.action, s.result, s.done});
+    };
+  }
+  return run_observed_episodes(make_env, options, state_actor, state_observer);
 }
 
 EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,

@@ -45,7 +45,22 @@ struct EpisodeStep {
   bool done = false;               // terminated, truncated or unstable: the episode ends here
 };
 
-// The loop under every evaluation: `options.episodes` seeded episodes in waves of
+// The loop under every evaluation, on whole observations (the pixel tasks use it directly):
+// `options.episodes` seeded episodes in waves of `options.parallel` envs stepped in lockstep; `act`
+// maps the observations of the live envs to actions [M, A].
+struct ObservedStep {
+  int episode = 0, step = 0;
+  const envs::Observation& obs;  // the observation the action was chosen at
+  std::vector<double> action;
+  envs::StepResult result;
+  bool done = false;
+};
+using ObservationActor =
+    std::function<torch::Tensor(const std::vector<const envs::Observation*>& obs, const std::vector<int>& episodes)>;
+EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& options, const ObservationActor& act,
+                                 const std::function<void(const ObservedStep&)>& observe = {});
+
+// The same on state vectors (obs_keys concatenated): `options.episodes` seeded episodes in waves of
 // `options.parallel` envs stepped in lockstep. `act` maps the states of the live envs [M, S] to
 // actions [M, A] (`episodes` lists whose rows they are); `observe` (may be empty) sees every step.
 using BatchActor = std::function<torch::Tensor(const torch::Tensor& states, const std::vector<int>& episodes)>;

@@ -8,7 +8,6 @@
 #include <fstream>
 
 #include "envs/dataset/libero_dataset.h"
-#include "envs/experts/expert.h"
 #include "envs/pixel_tasks.h"
 #include "envs/tasks/libero_language.h"
 #include "qwm/pixel_agent.h"
@@ -31,47 +30,25 @@ std::vector<double> action_values(const torch::Tensor& row) {
   return std::vector<double>(c.data_ptr<double>(), c.data_ptr<double>() + c.numel());
 }
 
-// Seeded evaluation episodes in lockstep waves, as evaluate() does for state tasks.
+// Seeded evaluation episodes with the Eval mode, the agent's generator re-seeded as in evaluate().
 EvalResult evaluate_pixel(PixelAgent& agent, const RunConfig& config, const EvalOptions& options) {
   auto& generator = agent.generator();
   const auto saved = generator.get_state();
   generator.set_current_seed(options.seed);
-  const int parallel = std::max(1, std::min(options.parallel, options.episodes));
-  std::vector<std::unique_ptr<envs::Env>> envs;
-  for (int i = 0; i < parallel; ++i) envs.push_back(make_pixel_env(config));
   EvalResult result;
-  result.episode_success.assign(options.episodes, 0);
-  int64_t total_length = 0;
-  for (int wave = 0; wave < options.episodes; wave += parallel) {
-    const int count = std::min(parallel, options.episodes - wave);
-    std::vector<envs::Observation> obs(count);
-    std::vector<bool> live(count, true);
-    for (int j = 0; j < count; ++j) obs[j] = envs[j]->reset(options.seed + static_cast<uint64_t>(wave + j));
-    for (;;) {
-      std::vector<int> active;
-      std::vector<models::PixelObservation> rows;
-      for (int j = 0; j < count; ++j)
-        if (live[j]) active.push_back(j), rows.push_back(pixel_observation(obs[j], config.pixel));
-      if (active.empty()) break;
-      const auto actions = agent.act(stack_pixel_observations(rows), ActMode::Eval);
-      for (size_t i = 0; i < active.size(); ++i) {
-        const int j = active[i];
-        auto step = envs[j]->step(action_values(actions[static_cast<int64_t>(i)]));
-        obs[j] = step.obs;
-        if (step.terminated || step.truncated || step.unstable) {
-          live[j] = false;
-          result.successes += step.success ? 1 : 0;
-          result.episode_success[wave + j] = step.success ? 1 : 0;
-          total_length += envs[j]->steps_taken();
-        }
-      }
-    }
+  try {
+    result = run_observed_episodes(
+        [&config] { return make_pixel_env(config); }, options,
+        [&](const std::vector<const envs::Observation*>& obs, const std::vector<int>&) {
+          std::vector<models::PixelObservation> rows;
+          for (const auto* o : obs) rows.push_back(pixel_observation(*o, config.pixel));
+          return agent.act(stack_pixel_observations(rows), ActMode::Eval);
+        });
+  } catch (...) {
+    generator.set_state(saved);
+    throw;
   }
   generator.set_state(saved);
-  result.episodes = options.episodes;
-  result.success_rate = static_cast<double>(result.successes) / result.episodes;
-  std::tie(result.wilson_low, result.wilson_high) = envs::wilson_interval(result.successes, result.episodes);
-  result.mean_length = static_cast<double>(total_length) / result.episodes;
   return result;
 }
 
