@@ -4,6 +4,8 @@
 // wrote the way LIBERO's create_dataset.py does.
 #include <H5Cpp.h>
 #include <gtest/gtest.h>
+
+#include "test_dataset_files.h"
 #include <unistd.h>
 
 #include <cmath>
@@ -17,30 +19,10 @@
 namespace qwm::envs::dataset {
 namespace {
 
-// Unique per process: several build trees may run this suite at the same time.
-std::string temp_path(const std::string& name) {
-  const std::string path = testing::TempDir() + "qwm_" + std::to_string(::getpid()) + "_" + name;
-  std::remove(path.c_str());
-  std::remove((path + ".partial").c_str());
-  return path;
-}
-
-bool file_exists(const std::string& path) { return std::ifstream(path).good(); }
-
-// The Debian python3 has h5py; a pyenv python3 earlier on PATH may not.
-std::string python_with_h5py() {
-  std::vector<std::string> candidates;
-  if (const char* env = std::getenv("QWM_PYTHON")) candidates.emplace_back(env);
-  candidates.insert(candidates.end(), {"/usr/bin/python3", "python3"});
-  for (const auto& python : candidates) {
-    if (std::system((python + " -c 'import h5py' > /dev/null 2>&1").c_str()) == 0) return python;
-  }
-  return "";
-}
-
-std::string script(const std::string& name) {
-  return std::string(QWM_SOURCE_DIR) + "/tests/envs/" + name;
-}
+using testing::file_exists;
+using testing::python_with_h5py;
+using testing::script;
+using testing::temp_path;
 
 template <typename Call>
 std::string invalid_argument_of(Call&& call) {
