@@ -119,19 +119,21 @@ PixelTransitionStore::PixelTransitionStore(PixelReplaySpec spec, int64_t capacit
 
 void PixelTransitionStore::save(torch::serialize::OutputArchive& archive, const std::string& prefix) const {
   const int64_t n = frames_;  // rows [0, frames_) hold frames: the ring fills from row 0
+  // A copy of the used rows: an archive of a view would hold the whole preallocated storage.
+  const auto used = [n](const torch::Tensor& t) { return t.narrow(0, 0, n).clone(); };
   archive.write(prefix + "meta", torch::tensor({capacity_, next_, frames_, frames_written_, lost_, spec_.image_size,
                                                 spec_.proprio_dim, spec_.action_dim, spec_.max_tokens,
                                                 static_cast<int64_t>(images_.size())},
                                                torch::kLong));
-  for (size_t k = 0; k < images_.size(); ++k) archive.write(prefix + "images" + std::to_string(k), images_[k].narrow(0, 0, n));
-  archive.write(prefix + "proprio", proprio_.narrow(0, 0, n));
-  archive.write(prefix + "tokens", tokens_.narrow(0, 0, n));
-  archive.write(prefix + "actions", actions_.narrow(0, 0, n));
-  archive.write(prefix + "rewards", rewards_.narrow(0, 0, n));
-  archive.write(prefix + "terminals", terminals_.narrow(0, 0, n));
-  archive.write(prefix + "next_row", next_row_.narrow(0, 0, n));
-  archive.write(prefix + "stamp", stamp_.narrow(0, 0, n));
-  archive.write(prefix + "valid", valid_.narrow(0, 0, n));
+  for (size_t k = 0; k < images_.size(); ++k) archive.write(prefix + "images" + std::to_string(k), used(images_[k]));
+  archive.write(prefix + "proprio", used(proprio_));
+  archive.write(prefix + "tokens", used(tokens_));
+  archive.write(prefix + "actions", used(actions_));
+  archive.write(prefix + "rewards", used(rewards_));
+  archive.write(prefix + "terminals", used(terminals_));
+  archive.write(prefix + "next_row", used(next_row_));
+  archive.write(prefix + "stamp", used(stamp_));
+  archive.write(prefix + "valid", used(valid_));
   std::vector<int64_t> streams;
   for (const auto& stream : streams_) streams.insert(streams.end(), {stream.row, stream.stamp});
   archive.write(prefix + "streams", torch::tensor(streams, torch::kLong));

@@ -224,6 +224,16 @@ TEST(PixelReplay, SymmetricSamplingSplitsEveryMinibatch) {
   EXPECT_EQ(empty.sample(4, 1, generator).size(), 4);
 }
 
+TEST(PixelReplay, ACheckpointHoldsTheUsedRowsNotTheCapacity) {
+  PixelTransitionStore store(small_spec(), 20000);
+  add_online_episode(store, 0, 1, 4);
+  torch::serialize::OutputArchive out;
+  store.save(out, "r/");
+  std::stringstream bytes;
+  out.save_to(bytes);
+  EXPECT_LT(static_cast<int64_t>(bytes.str().size()), store.bytes() / 100);  // 5 of 20,000 rows
+}
+
 TEST(PixelReplay, BytesPerTransition) {
   // Two 64 x 64 RGB cameras, 9 proprio values, 7-D actions, no tokens.
   EXPECT_EQ(bytes_per_transition(64, 2, 9), 24665);
