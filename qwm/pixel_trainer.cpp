@@ -191,12 +191,16 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
       archive.load_from(checkpoint_path.string());
       archive.read("meta/magic", magic);
       archive.read("meta/counters", counters);
-      archive.read("meta/recent_success", recent);
     } catch (const c10::Error&) {
       throw std::runtime_error(fmt::format("'{}' is corrupt or not a qwm pixel-run checkpoint", checkpoint_path.string()));
     }
     if (magic.item<int64_t>() != kPixelCheckpointMagic)
       throw std::runtime_error(fmt::format("'{}' is not a qwm pixel-run checkpoint", checkpoint_path.string()));
+    try {  // absent from the first pixel checkpoints: an empty window then
+      archive.read("meta/recent_success", recent);
+    } catch (const c10::Error&) {
+      recent = torch::zeros({0}, torch::kFloat64);
+    }
     try {
       agent.load(archive);
       replay.load(archive);
