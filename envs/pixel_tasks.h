@@ -21,6 +21,8 @@ struct PixelTaskInfo {
 };
 
 const std::vector<PixelTaskInfo>& pixel_tasks();
+// The cameras every pixel task is observed through: agentview, robot0_eye_in_hand.
+const std::vector<std::string>& pixel_task_cameras();
 bool is_pixel_task(const std::string& task);
 // Throws std::invalid_argument listing the pixel tasks.
 const PixelTaskInfo& pixel_task_info(const std::string& task);

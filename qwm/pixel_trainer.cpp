@@ -107,7 +107,7 @@ PixelReplaySpec pixel_replay_spec(const PixelConfig& pixel, int64_t proprio_dim,
 std::unique_ptr<envs::Env> make_pixel_env(const RunConfig& config) {
   envs::EnvOptions options;
   options.horizon = static_cast<int>(config.train.horizon);
-  options.cameras = envs::make_env(config.task)->pixel_cameras();
+  options.cameras = envs::pixel_task_cameras();
   options.image_width = options.image_height = static_cast<int>(config.pixel.image_size);
   return envs::make_env(config.task, options);
 }

@@ -185,7 +185,7 @@ void run_collect(const CollectOptions& o) {
   if (libero && o.gzip == 0) throw std::invalid_argument("--gzip 0: LIBERO files compress their images (use 1..9)");
   qwm::envs::EnvOptions env_options;
   env_options.horizon = o.horizon;
-  env_options.cameras = libero ? qwm::envs::make_env(o.task)->pixel_cameras() : o.cameras;
+  env_options.cameras = libero ? qwm::envs::pixel_task_cameras() : o.cameras;
   env_options.image_width = o.size;
   env_options.image_height = o.size;
   auto env = qwm::envs::make_env(o.task, env_options);

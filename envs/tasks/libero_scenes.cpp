@@ -242,6 +242,11 @@ std::string PixelTaskInfo::bddl_content() const {
                      problem_name, instruction, goal);
 }
 
+const std::vector<std::string>& pixel_task_cameras() {
+  static const std::vector<std::string> cameras = {"agentview", "robot0_eye_in_hand"};
+  return cameras;
+}
+
 bool is_pixel_task(const std::string& task) {
   for (const auto& info : pixel_tasks()) if (info.task == task) return true;
   return false;

@@ -2,6 +2,7 @@
 // LiberoTask: what the five pixel tasks share (docs/envs.md "Pixel tasks"): LIBERO's observation
 // keys, the language instruction, the two cameras, a 600-step horizon, placements drawn inside
 // LIBERO's initial regions, and LIBERO's goal predicates In / Open / Close.
+#include "envs/pixel_tasks.h"
 #include "envs/task_env.h"
 
 #include <array>
@@ -33,7 +34,7 @@ class LiberoTask : public TaskEnv {
  public:
   LiberoTask(std::string name, const std::string& xml, std::string instruction, const EnvOptions& options);
 
-  std::vector<std::string> pixel_cameras() const override { return {"agentview", "robot0_eye_in_hand"}; }
+  std::vector<std::string> pixel_cameras() const override { return pixel_task_cameras(); }
   std::string instruction() const override { return instruction_; }
   Observation observe() override;
   // ee_pos 3, ee_ori 3 (axis-angle), ee_states 6 (= ee_pos, ee_ori), gripper_states 2, joint_states 7.
