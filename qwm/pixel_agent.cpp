@@ -10,10 +10,6 @@ namespace qwm {
 
 models::MultiCameraEncoderOptions pixel_encoder_options(const RunConfig& config, int64_t proprio_dim) {
   const auto& p = config.pixel;
-  if (p.frame_stack != 1) {
-    throw std::invalid_argument(fmt::format(
-        "pixel.frame_stack = {}: the pixel replay stores single frames, so only 1 is supported yet", p.frame_stack));
-  }
   models::MultiCameraEncoderOptions options;
   options.cameras = p.cameras;
   options.encoder.image_size = p.image_size;

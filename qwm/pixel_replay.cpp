@@ -60,13 +60,14 @@ void PixelReplaySpec::validate() const {
   if (proprio_dim < 0) throw std::invalid_argument(fmt::format("PixelReplaySpec.proprio_dim must be >= 0, got {}", proprio_dim));
   if (action_dim < 1) throw std::invalid_argument(fmt::format("PixelReplaySpec.action_dim must be > 0, got {}", action_dim));
   if (max_tokens < 0) throw std::invalid_argument(fmt::format("PixelReplaySpec.max_tokens must be >= 0, got {}", max_tokens));
+  if (frame_stack < 1) throw std::invalid_argument(fmt::format("PixelReplaySpec.frame_stack must be >= 1, got {}", frame_stack));
 }
 
 int64_t bytes_per_transition(int64_t image_size, int64_t cameras, int64_t proprio_dim, int64_t action_dim,
                              int64_t max_tokens) {
   const int64_t images = cameras * image_size * image_size * 3;
   const int64_t floats = 4 * (proprio_dim + action_dim + 2);  // proprio, action, reward, terminal
-  const int64_t bookkeeping = 8 + 8 + 1;                      // next row, stamp, valid
+  const int64_t bookkeeping = 8 + 8 + 16 + 1;                 // next row, stamp, previous row + stamp, valid
   return images + floats + bookkeeping + 8 * max_tokens;
 }
 
@@ -115,6 +116,8 @@ PixelTransitionStore::PixelTransitionStore(PixelReplaySpec spec, int64_t capacit
   next_row_ = torch::zeros({f}, kLongCpu);
   stamp_ = torch::full({f}, -1, kLongCpu);
   valid_ = torch::zeros({f}, torch::kBool);
+  previous_row_ = torch::arange(f, kLongCpu);
+  previous_stamp_ = torch::full({f}, -1, kLongCpu);
 }
 
 void PixelTransitionStore::save(torch::serialize::OutputArchive& archive, const std::string& prefix) const {
@@ -134,6 +137,8 @@ void PixelTransitionStore::save(torch::serialize::OutputArchive& archive, const 
   archive.write(prefix + "next_row", used(next_row_));
   archive.write(prefix + "stamp", used(stamp_));
   archive.write(prefix + "valid", used(valid_));
+  archive.write(prefix + "previous_row", used(previous_row_));
+  archive.write(prefix + "previous_stamp", used(previous_stamp_));
   std::vector<int64_t> streams;
   for (const auto& stream : streams_) streams.insert(streams.end(), {stream.row, stream.stamp});
   archive.write(prefix + "streams", torch::tensor(streams, torch::kLong));
@@ -170,6 +175,8 @@ void PixelTransitionStore::load(torch::serialize::InputArchive& archive, const s
   read_into("next_row", next_row_);
   read_into("stamp", stamp_);
   read_into("valid", valid_);
+  read_into("previous_row", previous_row_);
+  read_into("previous_stamp", previous_stamp_);
   next_ = m[1];
   frames_ = n;
   frames_written_ = m[3];
@@ -190,7 +197,8 @@ void PixelTransitionStore::load(torch::serialize::InputArchive& archive, const s
 int64_t PixelTransitionStore::bytes() const {
   int64_t total = 0;
   for (const auto& image : images_) total += image.nbytes();
-  for (const auto* t : {&proprio_, &tokens_, &actions_, &rewards_, &terminals_, &next_row_, &stamp_, &valid_})
+  for (const auto* t : {&proprio_, &tokens_, &actions_, &rewards_, &terminals_, &next_row_, &stamp_, &valid_,
+                        &previous_row_, &previous_stamp_})
     if (t->defined()) total += t->nbytes();
   return total;
 }
@@ -231,7 +239,7 @@ void PixelTransitionStore::check_frame(const models::PixelObservation& frame, co
 }
 
 int64_t PixelTransitionStore::write_frame(const models::PixelObservation& frame, const torch::Tensor& tokens,
-                                          const std::string& where) {
+                                          int64_t previous_row, int64_t previous_stamp, const std::string& where) {
   check_frame(frame, where);
   torch::NoGradGuard no_grad;
   const int64_t row = next_;
@@ -240,6 +248,8 @@ int64_t PixelTransitionStore::write_frame(const models::PixelObservation& frame,
   if (spec_.max_tokens > 0) tokens_[row].copy_(tokens);
   valid_.data_ptr<bool>()[row] = false;
   stamp_.data_ptr<int64_t>()[row] = frames_written_;
+  previous_row_.data_ptr<int64_t>()[row] = previous_stamp >= 0 ? previous_row : row;
+  previous_stamp_.data_ptr<int64_t>()[row] = previous_stamp;
   next_ = (next_ + 1) % capacity_;
   frames_ = std::min(frames_ + 1, capacity_);
   ++frames_written_;
@@ -254,7 +264,7 @@ void PixelTransitionStore::begin_episode(int64_t stream, const models::PixelObse
   const std::string where = fmt::format("pixel replay begin_episode (stream {})", stream);
   Stream& s = streams_[stream];
   s.tokens = token_row(first.tokens, where);
-  s.row = write_frame(first, s.tokens, where);
+  s.row = write_frame(first, s.tokens, /*previous_row=*/-1, /*previous_stamp=*/-1, where);
   s.stamp = frames_written_ - 1;
 }
 
@@ -267,7 +277,7 @@ void PixelTransitionStore::add_step(int64_t stream, const torch::Tensor& action,
           fmt::format("{}: action must hold {} values, got {}", where, spec_.action_dim, shape_of(action)));
   Stream& s = streams_[stream];
   const int64_t previous = s.row, previous_stamp = s.stamp;
-  const int64_t row = write_frame(next, s.tokens, where);
+  const int64_t row = write_frame(next, s.tokens, previous, previous_stamp, where);
   // The previous frame may have been overwritten meanwhile (ring smaller than the interleaving).
   if (stamp_.data_ptr<int64_t>()[previous] == previous_stamp) {
     torch::NoGradGuard no_grad;
@@ -337,6 +347,10 @@ void PixelTransitionStore::add_episode(const PixelDemo& demo) {
   valid_.index_fill_(0, starts, true);
   valid_.index_fill_(0, rows.narrow(0, steps, 1), false);
   stamp_.index_copy_(0, rows, torch::arange(rows_needed, kLongCpu) + frames_written_);
+  previous_row_.index_copy_(0, successors, starts);
+  previous_stamp_.index_copy_(0, successors, torch::arange(steps, kLongCpu) + frames_written_);
+  previous_row_.index_copy_(0, rows.narrow(0, 0, 1), rows.narrow(0, 0, 1));
+  previous_stamp_.index_fill_(0, rows.narrow(0, 0, 1), -1);
   next_ = (next_ + rows_needed) % capacity_;
   frames_ = std::min(frames_ + rows_needed, capacity_);
   frames_written_ += rows_needed;
@@ -359,12 +373,36 @@ torch::Tensor PixelTransitionStore::frame_stamps(const torch::Tensor& rows) cons
   return stamp_.index_select(0, rows.reshape({-1})).reshape(rows.sizes());
 }
 
+torch::Tensor PixelTransitionStore::previous_rows(const torch::Tensor& rows) const {
+  const auto flat = rows.reshape({-1});
+  const auto previous = previous_row_.index_select(0, flat);
+  const auto expected = previous_stamp_.index_select(0, flat);
+  // Linked and not overwritten since: the previous row still holds the frame written at that stamp.
+  const auto kept = expected.ge(0).logical_and(stamp_.index_select(0, previous).eq(expected));
+  return torch::where(kept, previous, flat).reshape(rows.sizes());
+}
+
+void PixelTransitionStore::gather_stacked_images(const torch::Tensor& rows, PixelBatch& out, bool next,
+                                                 int64_t offset) const {
+  const int64_t k = spec_.frame_stack, n = rows.numel(), s = spec_.image_size, c = spec_.image_channels;
+  std::vector<torch::Tensor> lags(static_cast<size_t>(k));  // lags[k - 1] = rows, oldest first
+  lags.back() = rows;
+  for (int64_t j = k - 1; j > 0; --j) lags[j - 1] = previous_rows(lags[j]);
+  const auto index = torch::cat(lags);
+  auto& images = next ? out.next_obs.images : out.obs.images;
+  for (size_t camera = 0; camera < images_.size(); ++camera) {
+    const auto frames = images_[camera].index_select(0, index).view({k, n, s, s, c});
+    images[camera].narrow(0, offset, n).view({n, s, s, k, c}).copy_(frames.permute({1, 2, 3, 0, 4}));
+  }
+}
+
 PixelBatch allocate_pixel_batch(const PixelReplaySpec& spec, int64_t n) {
   PixelBatch batch;
   const int64_t s = spec.image_size;
+  const int64_t channels = spec.image_channels * spec.frame_stack;
   for (size_t k = 0; k < spec.cameras.size(); ++k) {
-    batch.obs.images.push_back(torch::empty({n, s, s, spec.image_channels}, torch::kUInt8));
-    batch.next_obs.images.push_back(torch::empty({n, s, s, spec.image_channels}, torch::kUInt8));
+    batch.obs.images.push_back(torch::empty({n, s, s, channels}, torch::kUInt8));
+    batch.next_obs.images.push_back(torch::empty({n, s, s, channels}, torch::kUInt8));
   }
   const auto floats = torch::TensorOptions().dtype(torch::kFloat32);
   batch.obs.proprio = torch::empty({n, spec.proprio_dim}, floats);
@@ -389,7 +427,7 @@ bool has_layout(const PixelBatch& batch, const PixelReplaySpec& spec, int64_t n)
   for (size_t k = 0; k < spec.cameras.size(); ++k)
     for (const auto* images : {&batch.obs.images[k], &batch.next_obs.images[k]})
       if (!images->defined() || !images->is_cpu() || !images->is_contiguous() || images->scalar_type() != torch::kUInt8 ||
-          !images->sizes().equals({n, spec.image_size, spec.image_size, spec.image_channels}))
+          !images->sizes().equals({n, spec.image_size, spec.image_size, spec.image_channels * spec.frame_stack}))
         return false;
   for (const auto* t : {&batch.obs.proprio, &batch.next_obs.proprio, &batch.actions, &batch.rewards, &batch.terminals})
     if (!t->defined() || !t->is_cpu() || !t->is_contiguous() || t->size(0) != n) return false;
@@ -417,9 +455,14 @@ void PixelTransitionStore::gather_into(const torch::Tensor& rows, PixelBatch& ou
     torch::Tensor view = destination.narrow(0, offset, n);
     torch::index_select_out(view, source, 0, index);
   };
-  for (size_t k = 0; k < images_.size(); ++k) {
-    into(out.obs.images[k], images_[k], flat);
-    into(out.next_obs.images[k], images_[k], next);
+  if (spec_.frame_stack == 1) {
+    for (size_t k = 0; k < images_.size(); ++k) {
+      into(out.obs.images[k], images_[k], flat);
+      into(out.next_obs.images[k], images_[k], next);
+    }
+  } else {
+    gather_stacked_images(flat, out, /*next=*/false, offset);
+    gather_stacked_images(next, out, /*next=*/true, offset);
   }
   into(out.obs.proprio, proprio_, flat);
   into(out.next_obs.proprio, proprio_, next);
@@ -444,6 +487,37 @@ PixelTransitionStore make_pixel_demo_store(const PixelReplaySpec& spec, const st
   PixelTransitionStore store(spec, std::max<int64_t>(frames, 2));
   for (const auto& demo : demos) store.add_episode(demo);
   return store;
+}
+
+// ---------------------------------------------------------------------------------------------
+// FrameHistory
+
+FrameHistory::FrameHistory(int64_t frames) : frames_(frames) {
+  if (frames < 1) throw std::invalid_argument(fmt::format("frame history of {} frames: must be >= 1", frames));
+}
+
+models::PixelObservation FrameHistory::start(const models::PixelObservation& first) {
+  recent_.assign(first.images.size(), {});
+  for (size_t c = 0; c < first.images.size(); ++c) recent_[c].assign(static_cast<size_t>(frames_), first.images[c]);
+  return stacked(first);
+}
+
+models::PixelObservation FrameHistory::push(const models::PixelObservation& next) {
+  if (recent_.size() != next.images.size())
+    throw std::logic_error(fmt::format("FrameHistory::push: {} camera images, the episode started with {}",
+                                       next.images.size(), recent_.size()));
+  for (size_t c = 0; c < recent_.size(); ++c) {
+    recent_[c].erase(recent_[c].begin());
+    recent_[c].push_back(next.images[c]);
+  }
+  return stacked(next);
+}
+
+models::PixelObservation FrameHistory::stacked(const models::PixelObservation& latest) const {
+  if (frames_ == 1) return latest;
+  models::PixelObservation out = latest;
+  for (size_t c = 0; c < recent_.size(); ++c) out.images[c] = torch::cat(recent_[c], -1);
+  return out;
 }
 
 // ---------------------------------------------------------------------------------------------

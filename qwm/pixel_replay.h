@@ -16,11 +16,18 @@
 // transition is dropped; a stream whose last frame was overwritten before its next step arrives
 // simply loses that one transition). Only rows flagged valid are ever sampled.
 //
+// Frame stacking (spec.frame_stack = k > 1) happens when sampling, never in storage: each row also
+// links to the previous frame of its episode, and a sampled observation is the k most recent
+// frames, oldest first on the channel axis, the episode's first frame repeated before its start
+// (what FrameHistory below gives the acting side). A link whose frame has been
+// overwritten is cut there, as at an episode start.
+//
 // Memory (bytes_per_transition): per frame row
 //   cameras * S * S * 3 (uint8 images) + 4 P (proprio) + 4 A (action) + 4 (reward) + 4 (terminal)
-//   + 8 (next row) + 8 (write stamp) + 1 (valid flag) + 8 L (instruction tokens, int64).
-// Two 64 x 64 cameras, P = 9, A = 7, L = 0: 24,576 + 89 = 24,665 bytes per row, so 100,000 rows
-// take 2,466,500,000 bytes (2.47 GB, 2.30 GiB), within 3 GB. With L = 32 tokens: 24,921 bytes per
+//   + 8 (next row) + 8 (write stamp) + 16 (previous row and its stamp) + 1 (valid flag)
+//   + 8 L (instruction tokens, int64), whatever the frame stack.
+// Two 64 x 64 cameras, P = 9, A = 7, L = 0: 24,576 + 105 = 24,681 bytes per row, so 100,000 rows
+// take 2,468,100,000 bytes (2.47 GB, 2.30 GiB), within 3 GB. With L = 32 tokens: 24,937 bytes per
 // row, 2.49 GB. An episode of T transitions uses T + 1 rows (1 % more at T = 100).
 // Storage is preallocated CPU tensors; a batch is gathered with index_select (bulk copies, into a
 // reusable batch with sample_into), then moved to the learner's device with PixelBatch::to.
@@ -48,20 +55,21 @@ struct PixelReplaySpec {
   int64_t proprio_dim = 0;      // P (>= 0)
   int64_t action_dim = 0;       // A (required, > 0)
   int64_t max_tokens = 0;       // L: instruction tokens per episode, right-padded with 0; 0 = none
+  int64_t frame_stack = 1;      // k frames per sampled image: C = image_channels * k in a batch
 
   // Throws std::invalid_argument naming the bad field.
   void validate() const;
 };
 
 // Bytes of one stored frame row (= one transition, plus one row per episode), by the formula in
-// the file comment: bytes_per_transition(64, 2, 9) = 24,665.
+// the file comment: bytes_per_transition(64, 2, 9) = 24,681.
 int64_t bytes_per_transition(int64_t image_size, int64_t cameras, int64_t proprio_dim,
                              int64_t action_dim = 7, int64_t max_tokens = 0);
 int64_t bytes_per_transition(const PixelReplaySpec& spec);
 
 // A batch of pixel transitions; rows are `count` consecutive minibatches when sampled with count > 1.
 struct PixelBatch {
-  // images: per camera uint8 [B, S, S, C]; proprio float [B, P] ([B, 0] when P = 0); tokens int64
+  // images: per camera uint8 [B, S, S, C * frame_stack]; proprio float [B, P] ([B, 0] when P = 0); tokens int64
   // [B, L] (undefined when L = 0; next_obs.tokens = obs.tokens, the episode's instruction).
   models::PixelObservation obs, next_obs;
   torch::Tensor actions;    // [B, A] float
@@ -119,7 +127,8 @@ class PixelTransitionStore {
   void add_episode(const PixelDemo& demo);
 
   // Transitions starting at frame rows `rows` (int64, any shape, flattened): obs from those rows,
-  // next_obs from their next rows. Every row must be valid (see transition_rows).
+  // next_obs from their next rows (each with its frame_stack - 1 predecessors stacked in front).
+  // Every row must be valid (see transition_rows).
   PixelBatch gather(const torch::Tensor& rows) const;
   // The same into rows [offset, offset + rows.numel()) of `out` (index_select_out, no allocation);
   // `out` must come from allocate_pixel_batch(spec(), n >= offset + rows.numel()).
@@ -132,6 +141,9 @@ class PixelTransitionStore {
   // Write stamp of each of `rows`: the number of frames written before it (a global frame
   // index, increasing along an episode), for inspection and tests.
   torch::Tensor frame_stamps(const torch::Tensor& rows) const;
+  // The row of the frame before each of `rows` in its episode; the row itself at an episode's
+  // first frame or where that frame has been overwritten.
+  torch::Tensor previous_rows(const torch::Tensor& rows) const;
 
   int64_t transitions() const { return transition_rows().size(0); }
   int64_t frames() const { return frames_; }                  // rows holding a frame
@@ -152,8 +164,12 @@ class PixelTransitionStore {
     torch::Tensor tokens;  // [L] of the current episode
   };
   torch::Tensor token_row(const torch::Tensor& tokens, const std::string& where) const;
-  // Writes one frame (images [1, S, S, C] per camera, proprio [1, P], tokens [L]) at the next row.
-  int64_t write_frame(const models::PixelObservation& frame, const torch::Tensor& tokens, const std::string& where);
+  // Writes one frame (images [1, S, S, C] per camera, proprio [1, P], tokens [L]) at the next row,
+  // linked to the episode's previous frame (row, stamp), or to none with previous_stamp = -1.
+  int64_t write_frame(const models::PixelObservation& frame, const torch::Tensor& tokens, int64_t previous_row,
+                      int64_t previous_stamp, const std::string& where);
+  // Images of `rows` with their predecessors stacked in front, into destination rows [offset, +n).
+  void gather_stacked_images(const torch::Tensor& rows, PixelBatch& out, bool next, int64_t offset) const;
   void check_frame(const models::PixelObservation& frame, const std::string& where) const;
 
   PixelReplaySpec spec_;
@@ -162,16 +178,34 @@ class PixelTransitionStore {
   torch::Tensor proprio_, tokens_;                           // [F, P] float, [F, L] int64
   torch::Tensor actions_, rewards_, terminals_;              // [F, A], [F], [F] float
   torch::Tensor next_row_, stamp_, valid_;                   // [F] int64, int64, bool
+  torch::Tensor previous_row_, previous_stamp_;              // [F] int64: the episode's frame before
   std::vector<Stream> streams_;
   mutable torch::Tensor transition_rows_;
   mutable bool rows_dirty_ = true;
 };
 
-// An uninitialised batch of n transitions shaped by `spec` (CPU; obs and next_obs share tokens).
+// An uninitialised batch of n transitions shaped by `spec` (CPU; obs and next_obs share tokens;
+// images with C = image_channels * frame_stack).
 PixelBatch allocate_pixel_batch(const PixelReplaySpec& spec, int64_t n);
 
 // The offline store of `demos`, sized to hold exactly their frames (T + 1 rows per demo).
 PixelTransitionStore make_pixel_demo_store(const PixelReplaySpec& spec, const std::vector<PixelDemo>& demos);
+
+// The acting side of frame stacking: one episode's last k frames per camera, as the replay
+// stacks them (oldest first on the channel axis, the first frame repeated before the start).
+class FrameHistory {
+ public:
+  explicit FrameHistory(int64_t frames);
+  // The episode's first observation (images [1, S, S, C] per camera); returns it stacked.
+  models::PixelObservation start(const models::PixelObservation& first);
+  // The next observation of the same episode; returns it stacked (proprio, tokens as given).
+  models::PixelObservation push(const models::PixelObservation& next);
+
+ private:
+  models::PixelObservation stacked(const models::PixelObservation& latest) const;
+  int64_t frames_;
+  std::vector<std::vector<torch::Tensor>> recent_;  // per camera, the last k images, oldest first
+};
 
 class PixelReplayBuffer {
  public:

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include "envs/dataset/libero_dataset.h"
 #include "envs/pixel_tasks.h"
@@ -36,12 +37,17 @@ EvalResult evaluate_pixel(PixelAgent& agent, const RunConfig& config, const Eval
   const auto saved = generator.get_state();
   generator.set_current_seed(options.seed);
   EvalResult result;
+  std::map<int, FrameHistory> histories;  // per evaluation episode
   try {
     result = run_observed_episodes(
         [&config] { return make_pixel_env(config); }, options,
-        [&](const std::vector<const envs::Observation*>& obs, const std::vector<int>&) {
+        [&](const std::vector<const envs::Observation*>& obs, const std::vector<int>& episodes) {
           std::vector<models::PixelObservation> rows;
-          for (const auto* o : obs) rows.push_back(pixel_observation(*o, config.pixel));
+          for (size_t i = 0; i < obs.size(); ++i) {
+            const auto frame = pixel_observation(*obs[i], config.pixel);
+            auto [history, first] = histories.try_emplace(episodes[i], config.pixel.frame_stack);
+            rows.push_back(first ? history->second.start(frame) : history->second.push(frame));
+          }
           return agent.act(stack_pixel_observations(rows), ActMode::Eval);
         });
   } catch (...) {
@@ -100,6 +106,7 @@ PixelReplaySpec pixel_replay_spec(const PixelConfig& pixel, int64_t proprio_dim,
   spec.proprio_dim = proprio_dim;
   spec.action_dim = action_dim;
   spec.max_tokens = pixel.instruction ? envs::tasks::kInstructionTokens : 0;
+  spec.frame_stack = pixel.frame_stack;
   spec.validate();
   return spec;
 }
@@ -233,23 +240,25 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   ProgressLine progress(tc.progress, tc.env_steps, env_steps, updates);
   Metrics last_update;
   bool running = false;
-  models::PixelObservation obs;
+  models::PixelObservation stacked;  // the latest frame with its history: what the agent sees
+  FrameHistory history(config.pixel.frame_stack);
   PixelBatch batch = allocate_pixel_batch(spec, tc.batch * tc.utd);  // reused: no per-step allocation
   for (;;) {
     if (!running) {
       if (env_steps >= tc.env_steps) break;
-      obs = pixel_observation(env->reset(static_cast<uint64_t>(config.seed) * 1'000'003ULL + static_cast<uint64_t>(episodes)),
-                              config.pixel);
-      replay.begin_episode(0, obs);
+      const uint64_t episode_seed = static_cast<uint64_t>(config.seed) * 1'000'003ULL + static_cast<uint64_t>(episodes);
+      const auto initial = pixel_observation(env->reset(episode_seed), config.pixel);
+      replay.begin_episode(0, initial);
+      stacked = history.start(initial);
       running = true;
     }
-    const auto action = agent.act(obs, ActMode::Sample).to(torch::kCPU);
+    const auto action = agent.act(stacked, ActMode::Sample).to(torch::kCPU);
     auto step = env->step(action_values(action[0]));
     ++env_steps;
     if (!step.unstable) {
       const auto next = pixel_observation(step.obs, config.pixel);
       replay.add_step(0, action[0].to(torch::kFloat32), step.reward, step.terminated, next);
-      obs = next;
+      stacked = history.push(next);
     }
     if (env_steps >= tc.start_steps) {
       replay.sample_into(tc.batch, tc.utd, agent.generator(), batch);

@@ -5,8 +5,8 @@ train:
   utd: 1                  # 20 -> 1: an update from pixels costs ~2 conv-trunk passes per image per sample
   batch: 32               # 256 -> 32: the conv trunk is ~97 % of an update's FLOPs, linear in the batch
   start_steps: 1000       # fewer random-policy steps before updates
-  env_steps: 20000
-  eval_every: 5000
+  env_steps: 12000       # six runs (2 tasks x 3 seeds) two at a time fit one 3-hour session on 2 cores
+  eval_every: 2000
   eval_episodes: 10       # 20 -> 10: a pixel episode renders two cameras every step
   init_temperature: 0.05  # as configs/profiles/cpu.yaml: sparse rewards bound Q by 1
   backup_entropy: false

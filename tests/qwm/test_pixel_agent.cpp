@@ -178,6 +178,7 @@ TEST(PixelTrainer, AResumedRunRepeatsTheUninterruptedOne) {
   config.train.checkpoint_every = 20;
   config.train.progress = false;
   config.replay.capacity = 200;
+  config.pixel.frame_stack = 2;  // the acting history and the replay's stacking both take part
   config.name = "whole";
   train_pixel(config);
   config.name = "cut";

@@ -181,6 +181,73 @@ TEST(PixelReplay, WrapAroundNeverLinksTwoEpisodes) {
   EXPECT_GT(seen, 500);
 }
 
+// Frame stacking: block j of k on the channel axis is the frame k - 1 - j steps back.
+int64_t block_value(const torch::Tensor& images, int64_t row, int64_t block) {
+  return images[row][0][0][3 * block].item<int64_t>();
+}
+
+TEST(PixelReplay, FrameStackingRepeatsTheFirstFrameAndStaysInItsEpisode) {
+  PixelReplaySpec spec = small_spec();
+  spec.frame_stack = 3;
+  PixelTransitionStore store(spec, 100);
+  store.add_episode(make_demo(4, 5, /*final=*/true));
+  // Two envs writing episodes 7 and 8 interleaved.
+  store.begin_episode(0, frame(7, 0));
+  store.begin_episode(1, frame(8, 0));
+  for (int64_t t = 0; t < 4; ++t)
+    for (int64_t e : {7, 8}) store.add_step(e - 7, action_of(e, t), 0.0, false, frame(e, t + 1));
+  const PixelBatch b = store.gather(store.transition_rows());
+  ASSERT_EQ(b.size(), 5 + 4 + 4);
+  ASSERT_EQ(b.obs.images[1].sizes(), (std::vector<int64_t>{13, kSize, kSize, 9}));
+  for (int64_t i = 0; i < b.size(); ++i) {
+    const int64_t e = b.obs.proprio[i][0].item<int64_t>(), t = b.obs.proprio[i][1].item<int64_t>();
+    for (int64_t camera = 0; camera < 2; ++camera)
+      for (int64_t j = 0; j < 3; ++j) {
+        EXPECT_EQ(block_value(b.obs.images[camera], i, j), frame_value(e, std::max<int64_t>(0, t - 2 + j), camera))
+            << "episode " << e << " step " << t << " block " << j;
+        EXPECT_EQ(block_value(b.next_obs.images[camera], i, j), frame_value(e, std::max<int64_t>(0, t - 1 + j), camera))
+            << "next of episode " << e << " step " << t << " block " << j;
+      }
+  }
+}
+
+TEST(PixelReplay, FrameStackingCutsLinksToOverwrittenFrames) {
+  PixelReplaySpec spec = small_spec();
+  spec.frame_stack = 4;
+  PixelTransitionStore store(spec, 5);  // an episode of 9 steps overwrites its own first frames
+  add_online_episode(store, 0, 3, 9);
+  const PixelBatch b = store.gather(store.transition_rows());
+  ASSERT_EQ(b.size(), 4);  // steps 5..8 start the transitions still stored
+  for (int64_t i = 0; i < b.size(); ++i) {
+    const int64_t t = b.obs.proprio[i][1].item<int64_t>();
+    for (int64_t j = 0; j < 4; ++j) {  // frames before step 5 are gone: step 5 repeats in their place
+      EXPECT_EQ(block_value(b.obs.images[0], i, j), frame_value(3, std::max<int64_t>(5, t - 3 + j), 0))
+          << "step " << t << " block " << j;
+    }
+  }
+}
+
+TEST(PixelReplay, FrameHistoryStacksAsTheReplayDoes) {
+  PixelReplaySpec spec = small_spec();
+  spec.frame_stack = 3;
+  PixelTransitionStore store(spec, 50);
+  FrameHistory history(3);
+  std::vector<models::PixelObservation> acted;  // what the agent saw at each step
+  acted.push_back(history.start(frame(2, 0)));
+  store.begin_episode(0, frame(2, 0));
+  for (int64_t t = 0; t < 6; ++t) {
+    store.add_step(0, action_of(2, t), 0.0, false, frame(2, t + 1));
+    acted.push_back(history.push(frame(2, t + 1)));
+  }
+  const PixelBatch b = store.gather(store.transition_rows());
+  for (int64_t t = 0; t < 6; ++t)
+    for (int64_t camera = 0; camera < 2; ++camera) {
+      EXPECT_TRUE(torch::equal(acted[t].images[camera], b.obs.images[camera][t])) << "step " << t;
+      EXPECT_TRUE(torch::equal(acted[t + 1].images[camera], b.next_obs.images[camera][t])) << "step " << t + 1;
+    }
+  EXPECT_THROW(FrameHistory(0), std::invalid_argument);
+}
+
 TEST(PixelReplay, SymmetricSamplingSplitsEveryMinibatch) {
   PixelReplayBuffer replay(small_spec(), 100, 0.5);
   replay.set_offline({make_demo(0, 10, true, 1.f), make_demo(1, 12, true, 1.f), make_demo(2, 3, true, 1.f)});
@@ -236,11 +303,11 @@ TEST(PixelReplay, ACheckpointHoldsTheUsedRowsNotTheCapacity) {
 
 TEST(PixelReplay, BytesPerTransition) {
   // Two 64 x 64 RGB cameras, 9 proprio values, 7-D actions, no tokens.
-  EXPECT_EQ(bytes_per_transition(64, 2, 9), 24665);
+  EXPECT_EQ(bytes_per_transition(64, 2, 9), 24681);
   EXPECT_EQ(2 * 64 * 64 * 3, 24576);
-  EXPECT_EQ(100000 * bytes_per_transition(64, 2, 9), 2466500000LL);
+  EXPECT_EQ(100000 * bytes_per_transition(64, 2, 9), 2468100000LL);
   EXPECT_LT(100000 * bytes_per_transition(64, 2, 9), 3000000000LL);
-  EXPECT_EQ(bytes_per_transition(64, 2, 9, 7, 32), 24921);
+  EXPECT_EQ(bytes_per_transition(64, 2, 9, 7, 32), 24937);
   PixelReplaySpec spec = small_spec();
   EXPECT_EQ(bytes_per_transition(spec), bytes_per_transition(kSize, 2, 2, 1, 3));
   // The formula is what the store really allocates.
@@ -250,7 +317,7 @@ TEST(PixelReplay, BytesPerTransition) {
   spec.proprio_dim = 9;
   spec.action_dim = 7;
   spec.max_tokens = 0;
-  EXPECT_EQ(PixelTransitionStore(spec, 100).bytes(), 100 * 24665);
+  EXPECT_EQ(PixelTransitionStore(spec, 100).bytes(), 100 * 24681);
 }
 
 TEST(PixelReplay, ErrorsNameWhatIsWrong) {

@@ -85,7 +85,7 @@ echo "not an hdf5 file" >"$scratch/junk.hdf5"
 expect_error_matching "robomimic low-dim file" "${pixel[@]}" replay.offline_data="$scratch/lift.hdf5"
 expect_error_matching "not an HDF5 file" "${pixel[@]}" replay.offline_data="$scratch/junk.hdf5"
 expect_error_matching "does not exist" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5"
-expect_error_matching "frame_stack" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5" pixel.frame_stack=2
+expect_error_matching "frame_stack" "${pixel[@]}" pixel.frame_stack=9
 expect_error_matching "video world model" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5" search.at=eval
 expect_error_matching "unknown env 'libero_3'" "${pixel[@]}" task=libero_3
 expect_error_matching "image_size" "${pixel[@]}" pixel.image_size=8
