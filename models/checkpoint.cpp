@@ -278,4 +278,8 @@ DynamicsModel load_dynamics(const std::string& path) {
   return load_typed<DynamicsModel, DynamicsModelOptions>(path);
 }
 
+VideoWorldModel load_video_world_model(const std::string& path) {
+  return load_typed<VideoWorldModel, VideoWorldModelOptions>(path);
+}
+
 }  // namespace qwm::models

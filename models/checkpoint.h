@@ -26,6 +26,7 @@
 #include "models/mlp.h"
 #include "models/stacked_mlp.h"
 #include "models/value_net.h"
+#include "models/video_world_model.h"
 
 namespace qwm::models {
 
@@ -69,5 +70,6 @@ FlowPolicy load_flow_policy(const std::string& path);
 EditPolicy load_edit_policy(const std::string& path);
 ValueNet load_value_net(const std::string& path);
 DynamicsModel load_dynamics(const std::string& path);
+VideoWorldModel load_video_world_model(const std::string& path);
 
 }  // namespace qwm::models
