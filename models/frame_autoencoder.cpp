@@ -45,17 +45,24 @@ void FrameAutoencoderImpl::reset() {
   auto conv = [](int64_t in, int64_t out, int64_t kernel, int64_t stride = 1) {
     return nn::Conv2d(nn::Conv2dOptions(in, out, kernel).stride(stride).padding(kernel == 4 ? 1 : kernel / 2));
   };
-  nn::Sequential encoder(conv(3, w, 3), nn::SiLU());
+  // Full resolution costs the most (a 3 x 3 conv of width 32 at 64 x 64 is 38 M multiply-adds): the
+  // encoder starts with its first stride-2 conv and the decoder's last upsampling goes straight to RGB.
+  nn::Sequential encoder;
   for (int64_t i = 0; i < options_.downsamples; ++i) {
-    encoder->push_back(conv(w, w, 4, 2));
+    encoder->push_back(conv(i == 0 ? 3 : w, w, 4, 2));
     encoder->push_back(nn::SiLU());
     encoder->push_back(conv(w, w, 3));
+    encoder->push_back(nn::SiLU());
+  }
+  if (options_.downsamples == 0) {
+    encoder->push_back(conv(3, w, 3));
     encoder->push_back(nn::SiLU());
   }
   encoder->push_back(conv(w, options_.latent_channels, 1));
   nn::Sequential decoder(conv(options_.latent_channels, w, 3), nn::SiLU());
   for (int64_t i = 0; i < options_.downsamples; ++i) {
     decoder->push_back(nn::Upsample(nn::UpsampleOptions().scale_factor(std::vector<double>{2, 2}).mode(torch::kNearest)));
+    if (i + 1 == options_.downsamples) break;
     decoder->push_back(conv(w, w, 3));
     decoder->push_back(nn::SiLU());
     decoder->push_back(conv(w, w, 3));

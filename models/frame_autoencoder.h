@@ -3,10 +3,11 @@
 // convolutional autoencoder for one camera stream, pretrained on demonstration frames by
 // reconstruction and then frozen, as the paper freezes Wan2.2's VAE.
 //
-//   encoder: conv 3x3 (3 -> width), SiLU, then `downsamples` x [conv 4x4 stride 2, SiLU,
-//            conv 3x3, SiLU], conv 1x1 -> latent_channels
-//   decoder: conv 3x3 (latent_channels -> width), SiLU, then `downsamples` x [nearest x2,
-//            conv 3x3, SiLU, conv 3x3, SiLU], conv 3x3 -> 3, sigmoid
+//   encoder: `downsamples` x [conv 4x4 stride 2, SiLU, conv 3x3, SiLU] (the first from RGB to
+//            width), conv 1x1 -> latent_channels
+//   decoder: conv 3x3 (latent_channels -> width), SiLU, `downsamples - 1` x [nearest x2,
+//            conv 3x3, SiLU, conv 3x3, SiLU], nearest x2, conv 3x3 -> RGB, sigmoid
+//   (nothing of width `width` runs at full resolution, where a layer costs 4x the next one)
 //
 // Images are uint8 [B, H, W, 3] (HWC, as the renderer and the replay hold them; a float input is
 // read as values in [0, 255]). encode() returns latents [B, latent_channels, h, h] with

@@ -134,6 +134,26 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.section("world_model", world_model, "frozen world model used by the search");
   v.section("search", search, "world-model tree search (docs/search.md)");
   v.section("pixel", pixel, "pixel tasks: cameras, proprioception and the image encoder");
+  v.section("video_world_model", video_world_model, "the pixel tasks' video world model (train-vwm)");
+}
+
+void VideoWorldModelConfig::describe(config::FieldVisitor& v) {
+  auto& t = training;
+  v.field("path", path, "VideoWorldModel checkpoint from `qwm train-vwm` (empty: none)");
+  v.section("model", "video world model architecture", [&t](config::FieldVisitor& s) { qwm::describe(s, t.model); });
+  v.field("autoencoder_steps", t.autoencoder_steps, "autoencoder reconstruction steps (stage 1)", at_least(0));
+  v.field("steps", t.steps, "denoiser steps (stage 2)", at_least(1));
+  v.field("batch", t.batch, "frames (stage 1) or clips (stage 2) per step", at_least(1));
+  v.field("autoencoder_lr", t.autoencoder_lr, "autoencoder Adam learning rate", between(0, 1));
+  v.field("lr", t.lr, "denoiser Adam learning rate", between(0, 1));
+  v.field("clip_length", t.clip_length,
+          "transitions per training clip, unrolled on the model's own predictions (paper: 4)", between(1, 16));
+  v.field("validation_fraction", t.validation_fraction, "share of demos held out", between(0, 0.9));
+  v.field("horizons", t.horizons, "open-loop horizons scored (PSNR, SSIM, proprio)", at_least(1));
+  v.field("eval_windows", t.eval_windows, "held-out windows per evaluation", at_least(1));
+  v.field("eval_every", t.eval_every, "denoiser steps between evaluations (0: at the end)", at_least(0));
+  v.field("checkpoint_every", t.checkpoint_every, "steps between training checkpoints (0: at the end)", at_least(0));
+  v.field("picture_samples", picture_samples, "K predictions per row of predictions.png", between(1, 8));
 }
 
 void PixelConfig::describe(config::FieldVisitor& v) {
@@ -201,6 +221,22 @@ void describe(config::FieldVisitor& v, models::DynamicsModelOptions& o) {
   v.field("log_std_min", o.log_std_min, "Gaussian head: lower log-std bound", any_value());
   v.field("log_std_max", o.log_std_max, "Gaussian head: upper log-std bound", any_value());
   v.field("min_std", o.min_std, "floor of the normalisation stds", at_least(0));
+}
+
+void describe(config::FieldVisitor& v, models::VideoWorldModelOptions& o) {
+  v.section("autoencoder", "per-camera latent autoencoder", [&o](config::FieldVisitor& s) {
+    s.field("width", o.autoencoder.width, "conv channels", at_least(1));
+    s.field("downsamples", o.autoencoder.downsamples, "stride-2 stages (latent side = image_size / 2^d)", between(1, 6));
+    s.field("latent_channels", o.autoencoder.latent_channels, "latent channels per camera", at_least(1));
+  });
+  v.field("width", o.width, "U-Net channels at the latent resolution (twice that at half)", at_least(1));
+  v.field("condition_dim", o.condition_dim, "conditioning vector (noise level, action, instruction, proprio)",
+          at_least(1));
+  v.field("action_hidden", o.action_hidden, "hidden width of the 3-layer action encoder", at_least(1));
+  v.field("groups", o.groups, "GroupNorm groups (divide width)", at_least(1));
+  v.field("instruction_dim", o.instruction_dim, "instruction token embedding", at_least(1));
+  v.field("sampling_steps", o.sampling_steps, "Euler steps per prediction", between(1, 4));
+  v.field("context_noise", o.context_noise, "max std of the training noise on the current latents", between(0, 10));
 }
 
 void describe(config::FieldVisitor& v, search::SearchParams& p) {

@@ -16,6 +16,7 @@
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
 #include "qwm/config.h"
+#include "qwm/video_world_model_training.h"
 #include "search/params.h"
 
 namespace qwm {
@@ -99,6 +100,16 @@ struct PixelConfig {
   void describe(config::FieldVisitor& v);
 };
 
+// The video world model of the pixel tasks (`qwm train-vwm`; docs/models.md "Video world
+// model"). Its cameras and image size are pixel.cameras and pixel.image_size; its proprioception,
+// action and vocabulary sizes come from the data.
+struct VideoWorldModelConfig {
+  std::string path;                      // a VideoWorldModel checkpoint from `qwm train-vwm` ("" = none)
+  VideoWorldModelTrainingOptions training;
+  int64_t picture_samples = 3;           // K predictions per row of predictions.png
+  void describe(config::FieldVisitor& v);
+};
+
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
@@ -117,6 +128,7 @@ struct RunConfig {
   WorldModelConfig world_model;
   SearchConfig search;
   PixelConfig pixel;
+  VideoWorldModelConfig video_world_model;
 
   RunConfig();
   void describe(config::FieldVisitor& v);
@@ -130,6 +142,7 @@ void describe(config::FieldVisitor& v, models::GaussianActorOptions& options);
 void describe(config::FieldVisitor& v, models::FlowPolicyOptions& options);
 void describe(config::FieldVisitor& v, models::EditPolicyOptions& options);
 void describe(config::FieldVisitor& v, models::DynamicsModelOptions& options);
+void describe(config::FieldVisitor& v, models::VideoWorldModelOptions& options);
 void describe(config::FieldVisitor& v, search::SearchParams& params);
 
 // Loads layered files and overrides into a fresh RunConfig (config::ConfigError on bad input).

@@ -1,0 +1,137 @@
+// `qwm train-vwm`: train the video world model of a pixel task on its LIBERO-layout demos
+// (autoencoders, then the denoiser), score it on held-out demos against copying the frame, and
+// leave the model, report.json, predictions.png and rollout.mp4 in the output folder.
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "envs/dataset/libero_dataset.h"
+#include "envs/pixel_tasks.h"
+#include "envs/tasks/libero_language.h"
+#include "models/checkpoint.h"
+#include "qwm/pixel_trainer.h"
+#include "qwm/run_config.h"
+#include "qwm/video_world_model_report.h"
+#include "qwm/video_world_model_training.h"
+#include "tools/command_registry.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct TrainVwmArgs {
+  std::string data, out;
+  int64_t steps = -1;
+  bool resume = false;
+  std::vector<std::string> files, overrides;
+};
+
+// The pixel task whose instruction the file holds.
+std::string task_of(const std::string& path) {
+  qwm::envs::dataset::LiberoReader reader(path);
+  for (const auto& info : qwm::envs::pixel_tasks())
+    if (info.instruction == reader.instruction()) return info.task;
+  throw std::invalid_argument(fmt::format("'{}' holds demos of \"{}\", which is none of the pixel tasks", path,
+                                          reader.instruction()));
+}
+
+// One line per 50 steps on stderr (rate and ETA), one per evaluation on stdout.
+class VwmProgress {
+ public:
+  void operator()(const qwm::VideoTrainingProgress& p) {
+    const auto now = std::chrono::steady_clock::now();
+    if (p.stage != stage_) {
+      stage_ = p.stage;
+      started_ = now;
+      first_step_ = p.step;
+    }
+    const double seconds = std::chrono::duration<double>(now - started_).count();
+    const double rate = seconds > 0 ? static_cast<double>(p.step - first_step_) / seconds : 0;
+    if (p.stage != "done")
+      fmt::print(stderr, "\r{:<11} {:>6}/{:<6} loss {:.5f}  {:.1f} steps/s  ETA {:.0f} s   ", p.stage, p.step, p.total,
+                 p.loss, rate, rate > 0 ? static_cast<double>(p.total - p.step) / rate : 0.0);
+    if (p.quality != nullptr) {
+      std::string line = fmt::format("\n{} step {}:", p.stage == "done" ? "held-out" : "step", p.step);
+      for (size_t k = 0; k < p.quality->streams.size(); ++k)
+        for (const auto& [h, psnr] : p.quality->streams[k].psnr)
+          line += fmt::format(" s{} h{} {:.2f} dB (copy {:.2f})", k, h, psnr, p.quality->streams[k].copy_psnr.at(h));
+      fmt::print("{}\n", line);
+      std::fflush(stdout);
+    }
+  }
+
+ private:
+  std::string stage_;
+  std::chrono::steady_clock::time_point started_;
+  int64_t first_step_ = 0;
+};
+
+qwm::cli::Command train_vwm_command("train-vwm",
+    "train the video world model: qwm train-vwm --data F.hdf5 --out DIR [--steps N] [--resume] [--config F] [key=value]",
+    [](CLI::App& cmd) {
+      auto args = std::make_shared<TrainVwmArgs>();
+      cmd.add_option("--data", args->data, "LIBERO-layout HDF5 demonstrations of a pixel task")->required();
+      cmd.add_option("--out", args->out, "output folder (video_world_model.pt, report.json, predictions.png, rollout.mp4)")
+          ->required();
+      cmd.add_option("--steps", args->steps, "denoiser steps (default video_world_model.steps)")
+          ->check(CLI::Range(int64_t{1}, int64_t{100000000}));
+      cmd.add_flag("--resume", args->resume, "continue the training checkpointed in --out (its config.yaml)");
+      cmd.add_option("--config", args->files, "YAML config file, repeatable (pixel.*, video_world_model.*, seed)")
+          ->allow_extra_args(false);
+      cmd.add_option("overrides", args->overrides, "key=value overrides");
+      cmd.callback([args] {
+        const fs::path out(args->out);
+        const fs::path checkpoint = out / "checkpoint.pt", saved_config = out / "config.yaml";
+        if (!args->resume && fs::exists(checkpoint))
+          throw std::runtime_error(fmt::format("'{}' already holds a train-vwm run: pass --resume to continue it, or "
+                                               "choose another --out", args->out));
+        if (args->resume && !fs::exists(checkpoint))
+          throw std::runtime_error(fmt::format("--resume: '{}' holds no train-vwm checkpoint", checkpoint.string()));
+        auto files = args->files;
+        if (args->resume) files.insert(files.begin(), saved_config.string());
+        auto config = qwm::load_run_config(files, args->overrides);
+        if (args->steps > 0) config.video_world_model.training.steps = args->steps;
+        config.task = task_of(args->data);
+        const auto demos = qwm::load_libero_pixel_demos(args->data, config.task, config.pixel);
+        const auto frames = qwm::video_frames_from_demos(demos);
+        auto options = config.video_world_model.training;
+        options.model.cameras = config.pixel.cameras;
+        options.model.autoencoder.image_size = config.pixel.image_size;
+        options.model.vocab_size =
+            config.pixel.instruction ? static_cast<int64_t>(qwm::envs::tasks::instruction_vocabulary().size()) + 1 : 0;
+        options.seed = static_cast<uint64_t>(config.seed);
+        fs::create_directories(out);
+        if (!args->resume) std::ofstream(saved_config) << qwm::dump_run_config(config, true);
+        fmt::print("{}: {} demos, {} frames of {} px, {} cameras; {} autoencoder + {} denoiser steps\n", config.task,
+                   frames.demo_starts.size(), frames.frames(), config.pixel.image_size, frames.images.size(),
+                   options.autoencoder_steps, options.steps);
+        qwm::VideoTrainingReport report;
+        VwmProgress progress;
+        auto model = qwm::train_video_world_model(frames, options, checkpoint.string(), args->resume, report,
+                                                  std::ref(progress));
+        const auto model_path = (out / "video_world_model.pt").string();
+        qwm::models::save_model(model, model_path);
+        std::ofstream(out / "report.json") << qwm::video_report_json(report, options.model.cameras).dump(2) << "\n";
+        const auto latents = qwm::encode_frames(model, frames);
+        std::vector<int64_t> shown;  // six held-out frames spread over the scored windows
+        for (size_t i = 0; i < 6 && i < report.validation_starts.size(); ++i)
+          shown.push_back(report.validation_starts[i * report.validation_starts.size() / 6]);
+        qwm::write_prediction_picture(model, frames, latents, shown, config.video_world_model.picture_samples,
+                                      options.seed + 3, (out / "predictions.png").string());
+        int64_t demo = 0;  // the demo of the first scored window
+        while (demo + 1 < static_cast<int64_t>(frames.demo_starts.size()) &&
+               frames.demo_starts[demo + 1] <= report.validation_starts.front())
+          ++demo;
+        qwm::write_rollout_video(model, frames, latents, demo, 200, options.seed + 4, (out / "rollout.mp4").string());
+        fmt::print("saved {}, report.json, predictions.png, rollout.mp4 ({:.0f} s)\n", model_path, report.seconds);
+      });
+    });
+
+}  // namespace
