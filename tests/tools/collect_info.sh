@@ -24,7 +24,7 @@ grep -q "obs/object *\[N, 10\]" "$work/info.out" || fail "info does not show obs
 [ "$(od -An -tu1 -j16 -N8 "$work/lift.png" | tr -s ' ')" = " 0 0 0 96 0 0 0 64" ] || fail "render PNG is not 96 x 64"
 
 # A pixel task writes LIBERO's layout with both cameras at the requested size, readable by h5py.
-"$qwm" collect --task libero_28 --episodes 1 --size 64 --out "$work/l28.hdf5" 2>"$work/collect.err" >/dev/null \
+"$qwm" collect --task libero_28 --episodes 2 --size 64 --out "$work/l28.hdf5" 2>"$work/collect.err" >/dev/null \
   || fail "collect libero_28 exited non-zero: $(tail -1 "$work/collect.err")"
 "$qwm" info "$work/l28.hdf5" >"$work/info.out" 2>&1 || fail "info on the LIBERO file exited non-zero"
 grep -q "layout libero" "$work/info.out" || fail "info does not say layout libero: $(head -1 "$work/info.out")"
@@ -42,6 +42,28 @@ assert demo["obs/joint_states"].shape[1] == 7 and demo["actions"].shape[1] == 7
 assert demo["dones"][-1] == 1 and demo["dones"][:-1].sum() == 0 and demo["rewards"][-1] == 1
 PY
 
+# train-vwm on those two demos (one held out), a few steps at 32 px: every output, then a resume.
+vwm=(train-vwm --data "$work/l28.hdf5" --out "$work/vwm" pixel.image_size=32 video_world_model.autoencoder_steps=3
+     video_world_model.steps=2 video_world_model.model.width=8 video_world_model.model.groups=4)
+"$qwm" --threads 1 "${vwm[@]}" >"$work/vwm.out" 2>"$work/vwm.err" || fail "train-vwm exited non-zero: $(tail -1 "$work/vwm.err")"
+for f in video_world_model.pt checkpoint.pt config.yaml report.json predictions.png rollout.mp4; do
+  [ -s "$work/vwm/$f" ] || fail "train-vwm did not write $f"
+done
+"$qwm" "${vwm[@]}" >/dev/null 2>"$work/err" && fail "a second train-vwm into the same folder did not refuse"
+grep -q "pass --resume" "$work/err" || fail "train-vwm into a used folder: $(cat "$work/err")"
+"$qwm" --threads 1 train-vwm --data "$work/l28.hdf5" --out "$work/vwm" --resume --steps 4 >/dev/null 2>"$work/vwm.err" \
+  || fail "train-vwm --resume exited non-zero: $(tail -1 "$work/vwm.err")"
+/usr/bin/python3 - "$work/vwm/report.json" <<'PY' || fail "train-vwm report.json"
+import json, sys
+r = json.load(open(sys.argv[1]))
+assert r["steps"] == 4 and r["autoencoder_steps"] == 3, r
+assert sorted(r["streams"]) == ["agentview", "eye_in_hand"], r["streams"].keys()
+for s in r["streams"].values():
+    for key in ("psnr", "copy_psnr", "ssim", "copy_ssim"):
+        assert sorted(s[key]) == ["1", "2", "4"], (key, s[key])
+assert sorted(r["proprio_mse"]) == ["1", "2", "4"] and r["seconds"] > 0
+PY
+
 echo "not an hdf5 file" >"$work/junk.hdf5"
 for args in "info $work/junk.hdf5" "info $work/missing.hdf5" \
             "collect --task lfit --quality ph --episodes 1 --out $work/x.hdf5" \
@@ -49,7 +71,10 @@ for args in "info $work/junk.hdf5" "info $work/missing.hdf5" \
             "collect --task libero_28 --images agentview --episodes 1 --out $work/x.hdf5" \
             "collect --task libero_3 --episodes 1 --out $work/x.hdf5" \
             "render --task lfit --out $work/x.png" "render --task lift --camera nope --out $work/x.png" \
-            "render --task lift --out $work/no-such-folder/x.png"; do
+            "render --task lift --out $work/no-such-folder/x.png" \
+            "train-vwm --data $work/junk.hdf5 --out $work/v2" "train-vwm --data $work/missing.hdf5 --out $work/v2" \
+            "train-vwm --data $work/l28.hdf5 --out $work/v3 --resume" \
+            "train-vwm --data $work/l28.hdf5 --out $work/v4 video_world_model.model.sampling_steps=9"; do
   # shellcheck disable=SC2086
   "$qwm" $args >/dev/null 2>"$work/err"
   rc=$?
