@@ -92,6 +92,11 @@ void from_json(const nlohmann::json& json, VideoWorldModelOptions& o) {
   o.validate();
 }
 
+torch::Tensor predicted_frames(const torch::Tensor& current_frames, const torch::Tensor& decoded_current,
+                               const torch::Tensor& decoded_predicted) {
+  return (current_frames.to(decoded_predicted.scalar_type()) + decoded_predicted - decoded_current).clamp(0, 255);
+}
+
 VideoState VideoState::repeat_rows(int64_t times) const {
   auto repeat = [times](const torch::Tensor& t) { return t.defined() ? t.repeat_interleave(times, 0) : t; };
   return {repeat(latents), repeat(proprio), repeat(tokens)};
@@ -284,14 +289,16 @@ std::pair<torch::Tensor, torch::Tensor> VideoWorldModelImpl::denoise(const torch
 }
 
 VideoState VideoWorldModelImpl::sample_next(const VideoState& state, const torch::Tensor& actions, int64_t samples,
-                                            const OptionalGenerator& generator, int64_t steps) {
+                                            const OptionalGenerator& generator, int64_t steps,
+                                            double noise_scale) {
   detail::require(samples >= 1, "VideoWorldModel::sample_next: samples must be >= 1, got " + std::to_string(samples));
   const int64_t n = steps > 0 ? steps : options_.sampling_steps;
   detail::require(n <= 4, "VideoWorldModel::sample_next: at most 4 Euler steps, got " + std::to_string(n));
   check_state(state, actions, "VideoWorldModel::sample_next");
   const VideoState rows = samples == 1 ? state : state.repeat_rows(samples);
   const auto row_actions = samples == 1 ? actions : actions.repeat_interleave(samples, 0);
-  auto x = standard_normal(rows.latents.sizes(), rows.latents.options(), generator);
+  auto x = noise_scale == 0 ? torch::zeros_like(rows.latents)
+                            : standard_normal(rows.latents.sizes(), rows.latents.options(), generator) * noise_scale;
   torch::Tensor proprio_change;
   for (int64_t i = 0; i < n; ++i) {
     const double t = static_cast<double>(i) / static_cast<double>(n);

@@ -78,6 +78,13 @@ struct VideoLoss {
   VideoState prediction;                 // the clean prediction the loss scored (detached)
 };
 
+// Predicted frames of one stream as the change the model predicts added to the recorded frame:
+// current + decode(predicted latents) - decode(current latents), clamped to [0, 255] (float images
+// [B, H, W, 3]). What the autoencoder cannot reproduce of a static background cancels out, so a
+// model that predicts "no motion" gives back the current frame exactly.
+torch::Tensor predicted_frames(const torch::Tensor& current_frames, const torch::Tensor& decoded_current,
+                               const torch::Tensor& decoded_predicted);
+
 namespace detail {
 // A residual block whose GroupNorms are scaled and shifted from the conditioning vector.
 class AdaptiveResBlockImpl : public torch::nn::Cloneable<AdaptiveResBlockImpl> {
@@ -111,9 +118,11 @@ class VideoWorldModelImpl : public torch::nn::Cloneable<VideoWorldModelImpl> {
   std::pair<torch::Tensor, torch::Tensor> denoise(const torch::Tensor& noisy, const torch::Tensor& t,
                                                   const VideoState& state, const torch::Tensor& actions);
   // `samples` next states per row (rows b * samples + k), from independent noise, with
-  // options.sampling_steps Euler steps (or `steps` when > 0).
+  // options.sampling_steps Euler steps (or `steps` when > 0). noise_scale scales the initial
+  // noise: 0 gives the deterministic prediction from the noise distribution's centre.
   VideoState sample_next(const VideoState& state, const torch::Tensor& actions, int64_t samples = 1,
-                         const OptionalGenerator& generator = c10::nullopt, int64_t steps = 0);
+                         const OptionalGenerator& generator = c10::nullopt, int64_t steps = 0,
+                         double noise_scale = 1.0);
   // The flow-matching loss of transitions state --actions--> next (context noise included).
   VideoLoss loss(const VideoState& state, const torch::Tensor& actions, const VideoState& next,
                  const OptionalGenerator& generator = c10::nullopt);

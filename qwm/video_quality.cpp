@@ -47,11 +47,6 @@ double mean_ssim(const torch::Tensor& predicted, const torch::Tensor& truth) {
   return ssim.mean().item<double>();
 }
 
-torch::Tensor predicted_frames(const torch::Tensor& current_frames, const torch::Tensor& decoded_current,
-                               const torch::Tensor& decoded_predicted) {
-  return (current_frames.to(torch::kFloat32) + decoded_predicted - decoded_current).clamp(0, 255);
-}
-
 OpenLoopQuality open_loop_quality(models::VideoWorldModel& model, const VideoFrames& frames,
                                   const torch::Tensor& latents, const std::vector<int64_t>& starts,
                                   const std::vector<int64_t>& horizons, uint64_t seed) {
@@ -84,7 +79,7 @@ OpenLoopQuality open_loop_quality(models::VideoWorldModel& model, const VideoFra
     const auto decoded = model->decode(state.latents);
     for (int64_t k = 0; k < streams; ++k) {
       const auto truth = frames.images[k].index_select(0, target_index);
-      const auto predicted = predicted_frames(current[k], decoded_current[k].cpu(), decoded[k].cpu());
+      const auto predicted = models::predicted_frames(current[k], decoded_current[k].cpu(), decoded[k].cpu());
       auto& q = quality.streams[static_cast<size_t>(k)];
       q.psnr[h] = mean_psnr(predicted, truth);
       q.ssim[h] = mean_ssim(predicted, truth);

@@ -42,13 +42,6 @@ struct OpenLoopQuality {
   int64_t windows = 0;
 };
 
-// Predicted frames of one stream as the change the model predicts added to the recorded frame:
-// current + decode(predicted latents) - decode(current latents), clamped to [0, 255]. What the
-// autoencoder cannot reproduce of a static background cancels out, so a model that predicts "no
-// motion" gives back the current frame exactly.
-torch::Tensor predicted_frames(const torch::Tensor& current_frames, const torch::Tensor& decoded_current,
-                               const torch::Tensor& decoded_predicted);
-
 // `starts` are frame indices whose windows of max(horizons) steps stay inside their demo;
 // `latents` are the model's encodings of every frame of `frames`.
 OpenLoopQuality open_loop_quality(models::VideoWorldModel& model, const VideoFrames& frames,

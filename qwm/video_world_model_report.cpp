@@ -85,7 +85,7 @@ void write_prediction_picture(models::VideoWorldModel& model, const VideoFrames&
       cells.push_back(enlarge(current, scale));
       cells.push_back(enlarge(frames.images[k][starts[r] + 1].to(torch::kFloat32), scale));
       for (int64_t s = 0; s < samples; ++s) {
-        const auto predicted = predicted_frames(current.unsqueeze(0), decoded_now[k][r].unsqueeze(0),
+        const auto predicted = models::predicted_frames(current.unsqueeze(0), decoded_now[k][r].unsqueeze(0),
                                                 decoded_next[k][r * samples + s].unsqueeze(0));
         cells.push_back(enlarge(predicted[0], scale));
       }
@@ -118,7 +118,7 @@ void write_rollout_video(models::VideoWorldModel& model, const VideoFrames& fram
     for (int64_t k = 0; k < streams; ++k) {
       const auto start = frames.images[k][first].to(torch::kFloat32).unsqueeze(0);
       cells.push_back(enlarge(frames.images[k][first + t].to(torch::kFloat32), scale));
-      cells.push_back(enlarge(predicted_frames(start, decoded_first[k], decoded[k])[0], scale));
+      cells.push_back(enlarge(models::predicted_frames(start, decoded_first[k], decoded[k])[0], scale));
     }
     writer.write(to_image(torch::cat(cells, 1)));
   }

@@ -145,7 +145,7 @@ TEST(VideoWorldModel, OneEulerStepPredictsTheMovedSquareAndBeatsCopyingTheFrame)
   ASSERT_EQ(model->options().sampling_steps, 1);
   const auto next = model->sample_next(state, action, 1, generator);
   const auto decoded_now = model->decode(state.latents), decoded_next = model->decode(next.latents);
-  const auto predicted = predicted_frames(obs.images[0], decoded_now[0], decoded_next[0])[0];
+  const auto predicted = models::predicted_frames(obs.images[0], decoded_now[0], decoded_next[0])[0];
   const auto [x, y] = centroid(predicted);
   EXPECT_NEAR(x, 9.5, 0.75);
   EXPECT_NEAR(y, 7.5, 0.75);
