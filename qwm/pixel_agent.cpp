@@ -27,11 +27,6 @@ models::MultiCameraEncoderOptions pixel_encoder_options(const RunConfig& config,
 }
 
 PixelAgent::PixelAgent(const RunConfig& config, int64_t proprio_dim, int64_t action_dim) {
-  if (config.search.at != SearchAt::None) {
-    throw std::invalid_argument(fmt::format(
-        "search.at = {}: the search from pixels needs the video world model, which does not exist yet; use search.at=none",
-        to_string(config.search.at)));
-  }
   const auto options = pixel_encoder_options(config, proprio_dim);
   feature_dim_ = options.feature_dim();
   inner_ = make_agent(config, feature_dim_, action_dim);  // seeds torch's generator for its weights

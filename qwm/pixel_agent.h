@@ -28,8 +28,8 @@ models::MultiCameraEncoderOptions pixel_encoder_options(const RunConfig& config,
 
 class PixelAgent {
  public:
-  // Throws std::invalid_argument on a bad pixel section or a search setting (QWM from pixels
-  // needs the video world model).
+  // Throws std::invalid_argument on a bad pixel section. The search is PixelSearchPolicy's
+  // (qwm/pixel_search_policy.h).
   PixelAgent(const RunConfig& config, int64_t proprio_dim, int64_t action_dim);
   ~PixelAgent();
 

@@ -12,6 +12,7 @@
 #include "envs/pixel_tasks.h"
 #include "envs/tasks/libero_language.h"
 #include "qwm/pixel_agent.h"
+#include "qwm/pixel_search_policy.h"
 
 namespace fs = std::filesystem;
 
@@ -32,8 +33,8 @@ std::vector<double> action_values(const torch::Tensor& row) {
 }
 
 // Seeded evaluation episodes with the Eval mode, the agent's generator re-seeded as in evaluate().
-EvalResult evaluate_pixel(PixelAgent& agent, const RunConfig& config, const EvalOptions& options) {
-  auto& generator = agent.generator();
+EvalResult evaluate_pixel(PixelSearchPolicy& policy, const RunConfig& config, const EvalOptions& options) {
+  auto& generator = policy.agent().generator();
   const auto saved = generator.get_state();
   generator.set_current_seed(options.seed);
   EvalResult result;
@@ -48,7 +49,7 @@ EvalResult evaluate_pixel(PixelAgent& agent, const RunConfig& config, const Eval
             auto [history, first] = histories.try_emplace(episodes[i], config.pixel.frame_stack);
             rows.push_back(first ? history->second.start(frame) : history->second.push(frame));
           }
-          return agent.act(stack_pixel_observations(rows), ActMode::Eval);
+          return policy.act(stack_pixel_observations(rows), ActMode::Eval);
         });
   } catch (...) {
     generator.set_state(saved);
@@ -170,6 +171,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
 
   PixelAgent agent(config, proprio_dim, action_dim);
+  PixelSearchPolicy policy(agent, config, proprio_dim, action_dim);  // the search only chooses actions
   const auto spec = pixel_replay_spec(config.pixel, proprio_dim, action_dim);
   PixelReplayBuffer replay(spec, config.replay.capacity, config.replay.offline_ratio);
   if (!config.replay.offline_data.empty())
@@ -232,7 +234,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   eval_options.episodes = static_cast<int>(tc.eval_episodes);
   eval_options.parallel = static_cast<int>(tc.eval_parallel);
   auto run_eval = [&] {
-    const auto result = evaluate_pixel(agent, config, eval_options);
+    const auto result = evaluate_pixel(policy, config, eval_options);
     metrics->write_eval(env_steps, result);
     summary.last_eval = result;
   };
@@ -252,7 +254,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
       stacked = history.start(initial);
       running = true;
     }
-    const auto action = agent.act(stacked, ActMode::Sample).to(torch::kCPU);
+    const auto action = policy.act(stacked, ActMode::Sample).to(torch::kCPU);
     auto step = env->step(action_values(action[0]));
     ++env_steps;
     if (!step.unstable) {

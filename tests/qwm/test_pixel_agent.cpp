@@ -10,7 +10,10 @@
 #include <map>
 
 #include "envs/env.h"
+#include "envs/tasks/libero_language.h"
+#include "models/checkpoint.h"
 #include "qwm/pixel_agent.h"
+#include "qwm/pixel_search_policy.h"
 #include "qwm/pixel_trainer.h"
 #include "qwm/replay.h"
 
@@ -108,7 +111,10 @@ TEST(PixelAgent, CheckpointRoundTripActsTheSame) {
 TEST(PixelAgent, BadInputsAreOneLineErrors) {
   auto config = pixel_config("expo");
   config.search.at = SearchAt::Eval;
-  EXPECT_THROW(PixelAgent(config, 15, 7), std::invalid_argument);
+  PixelAgent agent(config, 15, 7);
+  EXPECT_THROW(PixelSearchPolicy(agent, config, 15, 7), std::invalid_argument);  // no video world model
+  config.video_world_model.path = "/nonexistent/video_world_model.pt";
+  EXPECT_THROW(PixelSearchPolicy(agent, config, 15, 7), std::runtime_error);
 
   // An observation from the env: a wrong image size and a missing key.
   envs::EnvOptions options;
@@ -191,6 +197,67 @@ TEST(PixelTrainer, AResumedRunRepeatsTheUninterruptedOne) {
   const auto whole = critic_losses((dir / "whole").string()), cut = critic_losses((dir / "cut").string());
   ASSERT_EQ(whole.size(), cut.size());
   for (const auto& [step, loss] : whole) EXPECT_DOUBLE_EQ(cut.at(step), loss) << "env step " << step;
+  std::filesystem::remove_all(dir);
+}
+
+TEST(PixelSearchPolicy, TheSearchChoosesActionsFromPixelsWithTheVideoWorldModel) {
+  auto config = pixel_config("expo");
+  models::VideoWorldModelOptions o;
+  o.cameras = config.pixel.cameras;
+  o.autoencoder.image_size = config.pixel.image_size;
+  o.autoencoder.width = 8;
+  o.autoencoder.latent_channels = 2;
+  o.proprio_dim = 15;
+  o.action_dim = 7;
+  o.vocab_size = static_cast<int64_t>(envs::tasks::instruction_vocabulary().size()) + 1;
+  o.width = 8;
+  o.groups = 4;
+  o.condition_dim = 16;
+  o.action_hidden = 16;
+  const auto dir = std::filesystem::temp_directory_path() / fmt::format("qwm_pixel_search_{}", ::getpid());
+  std::filesystem::create_directories(dir);
+  const auto path = (dir / "video_world_model.pt").string();
+  models::save_model(models::VideoWorldModel(o), path);
+  config.video_world_model.path = path;
+  config.search.at = SearchAt::Both;
+  config.search.params.n = 3;
+  config.search.params.k = 2;
+  config.search.params.depth = 2;
+  config.search.params.beam = 2;
+  PixelAgent agent(config, 15, 7);
+  PixelSearchPolicy policy(agent, config, 15, 7);
+  const auto obs = fixture(config, 2).obs;
+  for (ActMode mode : {ActMode::Eval, ActMode::Sample}) {
+    const auto actions = policy.act(obs, mode);
+    ASSERT_EQ(actions.sizes(), (std::vector<int64_t>{2, 7}));
+    EXPECT_LE(actions.abs().max().item<double>(), 1.0);
+  }
+  EXPECT_EQ(policy.search_calls(), 2);
+
+  // A short training run that collects and evaluates with the search.
+  config.runs_dir = (dir / "runs").string();
+  config.train.horizon = 6;
+  config.train.env_steps = 12;  // two whole episodes
+  config.train.start_steps = 4;
+  config.train.batch = 4;
+  config.train.utd = 1;
+  config.train.eval_every = 0;
+  config.train.eval_episodes = 1;
+  config.train.progress = false;
+  config.replay.capacity = 50;
+  const auto summary = train_pixel(config);
+  EXPECT_EQ(summary.env_steps, 12);
+  ASSERT_TRUE(summary.last_eval.has_value());
+
+  // A world model of other frames is refused, naming what differs.
+  o.autoencoder.image_size = 64;
+  models::save_model(models::VideoWorldModel(o), path);
+  try {
+    PixelSearchPolicy other(agent, config, 15, 7);
+    FAIL() << "a 64 px world model was accepted for 32 px frames";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("64 px"), std::string::npos) << e.what();
+  }
   std::filesystem::remove_all(dir);
 }
 

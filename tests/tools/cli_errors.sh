@@ -86,7 +86,7 @@ expect_error_matching "robomimic low-dim file" "${pixel[@]}" replay.offline_data
 expect_error_matching "not an HDF5 file" "${pixel[@]}" replay.offline_data="$scratch/junk.hdf5"
 expect_error_matching "does not exist" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5"
 expect_error_matching "frame_stack" "${pixel[@]}" pixel.frame_stack=9
-expect_error_matching "video world model" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5" search.at=eval
+expect_error_matching "needs a video world model" "${pixel[@]}" replay.offline_data="$scratch/missing.hdf5" search.at=eval
 expect_error_matching "unknown env 'libero_3'" "${pixel[@]}" task=libero_3
 expect_error_matching "image_size" "${pixel[@]}" pixel.image_size=8
 [ -e "$scratch/runs" ] && { echo "FAIL: a failed pixel run left $scratch/runs behind"; failures=$((failures + 1)); }
