@@ -27,3 +27,13 @@ expo:
 pixel:
   image_size: 64          # 128 -> 64: 4x fewer pixels to render, store and convolve
   conv_channels: 16       # 32 -> 16: ~4x fewer conv FLOPs (3x3 convs are quadratic in the width)
+search:                   # QWM from pixels (configs/qwm-expo-pixel): as the state cpu profile, K kept > 1
+  n: 4                    # 8 -> 4 candidates per node
+  k: 2                    # 8 -> 2: the video world model is stochastic, so K > 1 still means something
+  depth: 2                # 4 -> 2 world-model steps (each decodes both cameras and re-encodes them)
+  n_leaf: 4               # 8 -> 4
+video_world_model:
+  steps: 5000             # 10,000 -> 5,000 denoiser steps
+  autoencoder_steps: 2000 # 3,000 -> 2,000
+  model:
+    width: 32             # 64 -> 32 U-Net channels: ~4x fewer FLOPs per world-model call
