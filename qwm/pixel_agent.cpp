@@ -1,7 +1,10 @@
 #include "qwm/pixel_agent.h"
 
 #include <fmt/format.h>
+#include <torch/script.h>
 #include <torch/torch.h>
+
+#include <filesystem>
 
 #include "envs/tasks/libero_language.h"
 #include "qwm/agent_base.h"
@@ -86,6 +89,29 @@ Metrics PixelAgent::update(const PixelBatch& batch, int64_t utd) {
   Metrics metrics{{"critic_loss", loss / utd}, {"q_mean", q / utd}};
   for (auto& m : update_policy(batch.slice((utd - 1) * rows, rows))) metrics.push_back(m);
   return metrics;
+}
+
+void PixelAgent::export_policy(const std::string& path, const ExportMetadata& metadata) {
+  const std::string inner_path = path + ".inner.tmp";
+  inner_->export_policy(inner_path, metadata);
+  torch::jit::Module inner = torch::jit::load(inner_path);
+  std::filesystem::remove(inner_path);
+  TorchScriptWriter writer(inner_->kind() == "expo" ? "PixelExpoPolicy" : "PixelRlpdPolicy");
+  writer.add_pixel_encoder("encoder", *encoder_);
+  writer.add_submodule("policy", inner);
+  std::string arguments, names;
+  for (const auto& camera : encoder_->options().cameras) {
+    arguments += camera + ": Tensor, ";
+    names += camera + ", ";
+  }
+  writer.add_method(fmt::format(R"(def forward(self, {args}proprio: Tensor, tokens: Tensor) -> Tensor:
+    return self.policy.forward(self.encoder({names}proprio, tokens))
+)", fmt::arg("args", arguments), fmt::arg("names", names)));
+  if (inner.find_method("act_from_noise"))
+    writer.add_method(fmt::format(R"(def act_from_noise(self, {args}proprio: Tensor, tokens: Tensor, noise: Tensor) -> Tensor:
+    return self.policy.act_from_noise(self.encoder({names}proprio, tokens), noise)
+)", fmt::arg("args", arguments), fmt::arg("names", names)));
+  writer.save(path, metadata);
 }
 
 void PixelAgent::save(torch::serialize::OutputArchive& archive) const {

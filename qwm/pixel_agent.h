@@ -16,6 +16,7 @@
 #include "qwm/agent.h"
 #include "qwm/pixel_replay.h"
 #include "qwm/run_config.h"
+#include "qwm/torchscript_export.h"
 
 namespace torch::optim {
 class Adam;
@@ -38,6 +39,11 @@ class PixelAgent {
   Metrics update(const PixelBatch& batch, int64_t utd);
   Metrics update_critic(const PixelBatch& minibatch);
   Metrics update_policy(const PixelBatch& minibatch);
+
+  // The acting policy (encoder + the inner agent's policy, act(obs, Eval)) as TorchScript:
+  // forward(<camera> uint8 [B, S, S, 3]..., proprio [B, P], tokens [B, L]) -> actions [B, A], and,
+  // when the inner policy has it (EXPO), act_from_noise(..., noise) (qwm/torchscript_export.h).
+  void export_policy(const std::string& path, const ExportMetadata& metadata);
 
   void save(torch::serialize::OutputArchive& archive) const;
   void load(torch::serialize::InputArchive& archive);  // std::runtime_error on a mismatch

@@ -290,4 +290,26 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   return summary;
 }
 
+void export_pixel_run(const std::string& run_dir, const std::string& out) {
+  const auto config = load_run_config_for_resume(run_dir, {});
+  auto env = make_pixel_env(config);
+  const auto first = pixel_observation(env->reset(0), config.pixel);
+  const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
+  PixelAgent agent(config, proprio_dim, action_dim);
+  const auto checkpoint = (fs::path(run_dir) / "checkpoints" / "latest.pt").string();
+  if (!fs::exists(checkpoint))
+    throw std::runtime_error(fmt::format("run '{}' has no checkpoint yet ({})", run_dir, checkpoint));
+  torch::serialize::InputArchive archive;
+  try {
+    archive.load_from(checkpoint);
+  } catch (const c10::Error&) {
+    throw std::runtime_error(fmt::format("checkpoint '{}' is corrupt or not a qwm run checkpoint", checkpoint));
+  }
+  agent.load(archive);
+  ExportMetadata metadata{agent.inner().kind(), config.task, config.pixel.cameras, proprio_dim, action_dim};
+  metadata.obs_keys.insert(metadata.obs_keys.end(), config.pixel.proprio_keys.begin(), config.pixel.proprio_keys.end());
+  if (config.pixel.instruction) metadata.obs_keys.push_back("instruction_tokens");
+  agent.export_policy(out, metadata);
+}
+
 }  // namespace qwm

@@ -34,4 +34,9 @@ std::unique_ptr<envs::Env> make_pixel_env(const RunConfig& config);
 
 TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options = {});
 
+// `qwm export` of a pixel run: the latest checkpoint's encoder + policy as TorchScript
+// (PixelAgent::export_policy). Metadata: obs_keys = the cameras, then the proprio keys, then
+// "instruction_tokens" when the instruction is fed; state_dim = the proprio size.
+void export_pixel_run(const std::string& run_dir, const std::string& out);
+
 }  // namespace qwm

@@ -6,6 +6,8 @@
 #include <filesystem>
 #include <stdexcept>
 
+#include "envs/pixel_tasks.h"
+#include "qwm/pixel_trainer.h"
 #include "qwm/trainer.h"
 
 namespace qwm {
@@ -136,6 +138,46 @@ void TorchScriptWriter::add_flow_sampler(const std::string& name, models::FlowPo
       fmt::arg("w_action", w_action), fmt::arg("clip", fmt::format("{:.17g}", o.action_clip))));
 }
 
+void TorchScriptWriter::add_pixel_encoder(const std::string& name, models::MultiCameraEncoderImpl& encoder) {
+  const auto& o = encoder.options();
+  std::string arguments, parts;
+  for (size_t k = 0; k < o.cameras.size(); ++k) {
+    auto& camera = encoder.camera(k);
+    const std::string method = fmt::format("{}_camera{}", name, k);
+    std::string body = "    h = images.permute([0, 3, 1, 2]).float() / 255.0 - 0.5\n";
+    for (size_t i = 0; i < camera->convs().size(); ++i) {
+      const auto& conv = camera->convs()[i];
+      body += fmt::format("    h = torch.relu(torch.conv2d(h, {}, {}, [{}, {}]))\n",
+                          add_tensor(fmt::format("{}_conv{}_weight", method, i), conv->weight),
+                          add_tensor(fmt::format("{}_conv{}_bias", method, i), conv->bias), i == 0 ? 2 : 1, i == 0 ? 2 : 1);
+    }
+    const int64_t features = o.encoder.feature_dim;
+    body += fmt::format("    h = {}\n", linear(method + "_linear", named_child<torch::nn::LinearImpl>(*camera, "linear"), "torch.flatten(h, 1)"));
+    const auto& norm = named_child<torch::nn::LayerNormImpl>(*camera, "norm");
+    body += fmt::format("    return torch.tanh(torch.layer_norm(h, [{}], {}, {}, {:.17g}))\n", features,
+                        add_tensor(method + "_norm_weight", norm.weight), add_tensor(method + "_norm_bias", norm.bias),
+                        norm.options.eps());
+    add_method(fmt::format("def {}(self, images: Tensor) -> Tensor:\n{}", method, body));
+    arguments += fmt::format("{}: Tensor, ", o.cameras[k]);
+    parts += fmt::format("self.{}({}), ", method, o.cameras[k]);
+  }
+  std::string body = fmt::format("    parts = [{}]\n", parts.substr(0, parts.size() - 2));
+  if (o.proprio_dim > 0) body += "    parts.append(proprio.float())\n";
+  if (o.vocab_size > 0) {
+    body += fmt::format(R"(    ids = tokens.long()
+    embedded = torch.embedding({}, ids)
+    mask = (ids != 0).to(embedded.dtype).unsqueeze(-1)
+    parts.append((embedded * mask).sum(1) / torch.clamp(mask.sum(1), min=1.0))
+)", add_tensor(name + "_instruction_weight", encoder.instruction_embedding()->weight));
+  }
+  add_method(fmt::format("def {}(self, {}proprio: Tensor, tokens: Tensor) -> Tensor:\n{}    return torch.cat(parts, 1)\n",
+                         name, arguments, body));
+}
+
+void TorchScriptWriter::add_submodule(const std::string& name, const torch::jit::Module& module) {
+  module_.register_module(name, module);
+}
+
 void TorchScriptWriter::add_method(const std::string& source) { source_ += source + "\n"; }
 
 void TorchScriptWriter::save(const std::string& path, const ExportMetadata& metadata) {
@@ -162,6 +204,7 @@ void TorchScriptWriter::save(const std::string& path, const ExportMetadata& meta
 }
 
 void export_run(const std::string& run_dir, const std::string& out) {
+  if (envs::is_pixel_task(load_run_config_for_resume(run_dir, {}).task)) return export_pixel_run(run_dir, out);
   auto run = load_run_agent(run_dir);
   ExportMetadata metadata{run.agent->kind(), run.config.task, run.config.replay.obs_keys, run.state_dim, run.action_dim};
   run.agent->export_policy(out, metadata);

@@ -18,6 +18,7 @@
 #include "models/critic_ensemble.h"
 #include "models/flow_policy.h"
 #include "models/mlp.h"
+#include "models/pixel_encoder.h"
 
 namespace qwm {
 
@@ -42,6 +43,12 @@ class TorchScriptWriter {
   // def <name>(self, s: Tensor, noise: Tensor) -> Tensor: Euler sampling of the flow policy from
   // noise [B, n, A] -> actions [B, n, A] (as FlowPolicy::sample_from_noise).
   void add_flow_sampler(const std::string& name, models::FlowPolicyImpl& flow);
+  // def <name>(self, <camera>: Tensor..., proprio: Tensor, tokens: Tensor) -> Tensor: the
+  // multi-camera encoder in eval mode (no augmentation) on uint8 HWC images -> features [B, F].
+  // The camera arguments are named after encoder.options().cameras, in order.
+  void add_pixel_encoder(const std::string& name, models::MultiCameraEncoderImpl& encoder);
+  // A compiled TorchScript module as submodule `name` (self.<name> in the methods).
+  void add_submodule(const std::string& name, const torch::jit::Module& module);
   // Any further TorchScript method source (one or more `def`s, 4-space indented bodies).
   void add_method(const std::string& source);
 

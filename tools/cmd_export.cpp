@@ -18,7 +18,9 @@ qwm::cli::Command export_command("export", "write a run's acting policy as Torch
       cmd.add_option("--out", *out, "TorchScript file to write (policy.pt)")->required();
       cmd.callback([run, out] {
         qwm::export_run(*run, *out);
-        fmt::print("wrote {}: policy(obs [B, S]) -> actions [B, A]; obs is the run's replay.obs_keys concatenated\n", *out);
+        fmt::print("wrote {}: policy(obs) -> actions [B, A]; its obs_keys attribute lists the inputs (a state run: obs "
+                   "[B, S], the keys concatenated; a pixel run: each camera uint8 [B, S, S, 3], proprio [B, P], tokens [B, L])\n",
+                   *out);
       });
     });
 

@@ -10,6 +10,7 @@
 
 #include "models/random.h"
 #include "qwm/agent.h"
+#include "qwm/pixel_agent.h"
 #include "qwm/run_config.h"
 #include "qwm/torchscript_export.h"
 #include "qwm/trainer.h"
@@ -94,6 +95,66 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
 }
 
 INSTANTIATE_TEST_SUITE_P(BothAgents, Export, ::testing::Values("rlpd", "expo"));
+
+// From pixels: the encoder (both cameras, proprio, instruction) in front of the inner policy.
+class PixelExport : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(PixelExport, TorchScriptMatchesNativeInCppAndPython) {
+  const std::string kind = GetParam();
+  auto config = export_config(kind);
+  config.task = "libero_28";
+  config.pixel.image_size = 32;
+  config.pixel.conv_channels = 4;
+  config.pixel.feature_dim = 8;
+  constexpr int64_t kProprio = 15, kActions = 7;
+  PixelAgent agent(config, kProprio, kActions);
+  const fs::path dir = fs::temp_directory_path() / ("qwm_pixel_export_" + kind);
+  fs::create_directories(dir);
+  const std::string policy_path = (dir / "policy.pt").string();
+  agent.export_policy(policy_path, {kind, "libero_28", config.pixel.cameras, kProprio, kActions});
+
+  torch::manual_seed(5);
+  models::PixelObservation obs;
+  for (int c = 0; c < 2; ++c)
+    obs.images.push_back(torch::randint(0, 256, {kBatch, 32, 32, 3}, torch::TensorOptions().dtype(torch::kUInt8)));
+  obs.proprio = torch::randn({kBatch, kProprio});
+  obs.tokens = torch::randint(0, 5, {kBatch, 16}, torch::kLong);
+  auto loaded = torch::jit::load(policy_path);
+  std::vector<torch::jit::IValue> inputs{obs.images[0], obs.images[1], obs.proprio, obs.tokens};
+  torch::Tensor expected, got, noise = torch::zeros({1});
+  if (kind == "expo") {
+    auto replay = agent.generator().clone();
+    expected = agent.act(obs, ActMode::Eval);
+    noise = models::standard_normal({kBatch, 4, kActions}, obs.proprio.options(), replay);
+    auto with_noise = inputs;
+    with_noise.push_back(noise);
+    got = loaded.get_method("act_from_noise")(with_noise).toTensor();
+  } else {
+    expected = agent.act(obs, ActMode::Eval);
+    got = loaded.forward(inputs).toTensor();
+  }
+  ASSERT_EQ(got.sizes(), expected.sizes());
+  EXPECT_LT((got - expected).abs().max().item<float>(), 1e-5f);
+  EXPECT_GT((expected[0] - expected[1]).abs().max().item<float>(), 1e-4f);  // the images matter
+
+  torch::jit::Module fixture("__torch__.PixelExportFixture");
+  fixture.register_buffer("agentview_rgb", obs.images[0]);
+  fixture.register_buffer("eye_in_hand_rgb", obs.images[1]);
+  fixture.register_buffer("proprio", obs.proprio);
+  fixture.register_buffer("tokens", obs.tokens);
+  fixture.register_buffer("noise", noise);
+  fixture.register_buffer("expected", expected);
+  const std::string fixture_path = (dir / "fixture.pt").string();
+  fixture.save(fixture_path);
+  const std::string python = python_with_torch();
+  ASSERT_FALSE(python.empty()) << "no python3 with torch (Debian python3-torch; run tools/setup)";
+  const std::string command =
+      python + " " + QWM_SOURCE_DIR + "/tests/qwm/check_export.py " + policy_path + " " + fixture_path + " pixel";
+  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+  fs::remove_all(dir);
+}
+
+INSTANTIATE_TEST_SUITE_P(BothAgents, PixelExport, ::testing::Values("rlpd", "expo"));
 
 TEST(ExportErrors, RunWithoutCheckpointOrWithACorruptOneSaysSo) {
   const fs::path dir = fs::temp_directory_path() / "qwm_export_errors";
