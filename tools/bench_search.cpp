@@ -1,5 +1,6 @@
 // qwm bench search: the batched tree-search kernel against the one-node-at-a-time reference on
-// the paper's network sizes with random weights (docs/performance.md, "Tree search").
+// the paper's network sizes with random weights (docs/performance.md, "Tree search"), and the
+// search over pixel states at the pixel cpu profile's sizes (cases named pixel-*).
 #ifdef QWM_BUILD_BENCH
 #include <ATen/CPUGeneratorImpl.h>
 #include <c10/core/InferenceMode.h>
@@ -17,6 +18,7 @@
 
 #include "qwm/runtime.h"
 #include "search/adapters.h"
+#include "search/pixel_adapters.h"
 #include "search/reference_search.h"
 #include "search/tree_search.h"
 #include "tools/command_registry.h"
@@ -136,9 +138,95 @@ struct Networks {
   }
 };
 
+// The pixel search at the pixel cpu profile's sizes (configs/profiles/pixel-cpu.yaml): 64 px, two
+// cameras, the DrQ-v2 encoder of 16 channels, 5 critics of 128 x 2 and EXPO of width 128 on its
+// features, and the video world model (autoencoders of width 32, U-Net of width 32).
+constexpr int64_t kPixelSize = 64, kProprio = 15, kTokens = 16;
+
+struct PixelNetworks {
+  models::MultiCameraEncoder encoder{nullptr};
+  models::CriticEnsemble critic{nullptr};
+  models::FlowPolicy flow{nullptr};
+  models::EditPolicy edit{nullptr};
+  models::VideoWorldModel world_model{nullptr};
+
+  PixelNetworks() {
+    models::MultiCameraEncoderOptions e;
+    e.encoder.image_size = kPixelSize;
+    e.encoder.conv_channels = 16;
+    e.proprio_dim = kProprio;
+    e.vocab_size = 20;
+    encoder = models::MultiCameraEncoder(e);
+    const int64_t features = e.feature_dim();
+    models::CriticEnsembleOptions c;
+    c.state_dim = features, c.action_dim = kActionDim, c.ensemble_size = 5, c.hidden_sizes = {128, 128};
+    critic = models::CriticEnsemble(c);
+    models::FlowPolicyOptions f;
+    f.state_dim = features, f.action_dim = kActionDim, f.width = 128, f.blocks = 2, f.sampling_steps = 5;
+    f.time_embedding_dim = 64;
+    flow = models::FlowPolicy(f);
+    models::EditPolicyOptions d;
+    d.state_dim = features, d.action_dim = kActionDim, d.hidden_sizes = {128, 128};
+    edit = models::EditPolicy(d);
+    models::VideoWorldModelOptions w;
+    w.autoencoder.image_size = kPixelSize;
+    w.proprio_dim = kProprio, w.action_dim = kActionDim, w.vocab_size = 20, w.width = 32;
+    world_model = models::VideoWorldModel(w);
+    for (torch::nn::Module* m : std::vector<torch::nn::Module*>{encoder.get(), critic.get(), flow.get(), edit.get(),
+                                                                 world_model.get()}) {
+      m->eval();
+      models::set_requires_grad(*m, false);
+    }
+  }
+};
+
+// Multiply-add FLOPs x 2 of a k x k conv from `in` to `out` channels over a res x res output.
+double conv_flops(int64_t in, int64_t out, int64_t k, int64_t res) { return 2.0 * in * out * k * k * res * res; }
+
+// One observation through the encoder: every camera's conv stack and Linear.
+double encoder_flops(const models::MultiCameraEncoderOptions& o) {
+  const auto& e = o.encoder;
+  int64_t side = (e.image_size - 3) / 2 + 1;
+  double flops = conv_flops(e.input_channels(), e.conv_channels, 3, side);
+  for (int64_t layer = 1; layer < e.conv_layers; ++layer) flops += conv_flops(e.conv_channels, e.conv_channels, 3, side -= 2);
+  flops += 2.0 * e.flat_dim() * e.feature_dim;
+  return static_cast<double>(o.cameras.size()) * flops;
+}
+
+// One next-state sample of the video world model: sampling_steps U-Net passes (convs counted per
+// output position, its Linear layers once), then every camera's decoder.
+double world_model_flops(models::VideoWorldModel& model) {
+  const auto& o = model->options();
+  const int64_t c = o.latent_channels(), w = o.width, h = o.latent_size();
+  auto block = [](int64_t in, int64_t out, int64_t res) {
+    return conv_flops(in, out, 3, res) + conv_flops(out, out, 3, res) + conv_flops(in, out, 1, res);
+  };
+  double linears = 0.0;
+  for (const auto& p : model->named_parameters())
+    if (p.value().dim() == 2 && p.key().rfind("autoencoder_", 0) != 0 && p.key() != "instruction.weight")
+      linears += 2.0 * p.value().numel();
+  const double unet = conv_flops(2 * c, w, 3, h) + block(w, w, h) + conv_flops(w, 2 * w, 3, h / 2) +
+                      2 * block(2 * w, 2 * w, h / 2) + conv_flops(2 * w, w, 3, h) + block(2 * w, w, h) +
+                      conv_flops(w, c, 3, h);
+  const auto& a = o.autoencoder;
+  double decoder = conv_flops(a.latent_channels, a.width, 3, h);
+  for (int64_t i = 0, res = h * 2; i < a.downsamples; ++i, res *= 2)
+    decoder += i + 1 == a.downsamples ? conv_flops(a.width, 3, 3, res) : 2 * conv_flops(a.width, a.width, 3, res);
+  return o.sampling_steps * (unet + linears) + o.streams() * decoder;
+}
+
+models::PixelObservation random_pixel_observation(int64_t batch) {
+  models::PixelObservation obs;
+  for (int camera = 0; camera < 2; ++camera)
+    obs.images.push_back(torch::randint(0, 256, {batch, kPixelSize, kPixelSize, 3}, torch::TensorOptions().dtype(torch::kUInt8)));
+  obs.proprio = torch::randn({batch, kProprio});
+  obs.tokens = torch::randint(1, 20, {batch, kTokens}, torch::kLong);
+  return obs;
+}
+
 struct Case {
   std::string name;
-  std::string sampler;  // "gaussian" or "expo"
+  std::string sampler;  // "gaussian", "expo", or "pixel-expo" (the pixel search)
   int64_t batch;
   SearchParams params;
 };
@@ -225,6 +313,30 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
   no_collapse.collapse_deterministic = false;
   cases.push_back({"gaussian-paper-B16-no-collapse", "gaussian", 16, no_collapse});
 
+  PixelNetworks pixel_nets;
+  const PixelStateLayout layout{2};
+  EnsembleCritic pixel_feature_critic(pixel_nets.critic);
+  ExpoSampler pixel_expo(pixel_nets.flow, pixel_nets.edit, ExpoProposal::Edited);
+  PixelFeatureSampler pixel_sampler(pixel_nets.encoder, &pixel_expo, layout);
+  PixelFeatureCritic pixel_critic(pixel_nets.encoder, &pixel_feature_critic, layout);
+  VideoWorldModelAdapter pixel_world(pixel_nets.world_model);
+  const double pixel_encoder_flops = encoder_flops(pixel_nets.encoder->options());
+  const auto& pixel_flow = pixel_nets.flow->options();
+  const double pixel_flow_step = matrix_flops(*pixel_nets.flow, "block") + matrix_flops(*pixel_nets.flow, "output") +
+                                 2.0 * pixel_flow.width * kActionDim;
+  CountingSampler counting_pixel_sampler(&pixel_sampler, &counter,
+                                         pixel_encoder_flops + 2.0 * pixel_flow.width * pixel_flow.state_dim,
+                                         pixel_flow.sampling_steps * pixel_flow_step + matrix_flops(*pixel_nets.edit));
+  CountingCritic counting_pixel_critic(&pixel_critic, &counter, pixel_encoder_flops + matrix_flops(*pixel_nets.critic));
+  CountingWorldModel counting_pixel_world(&pixel_world, &counter, world_model_flops(pixel_nets.world_model));
+  SearchParams pixel_cpu;  // configs/profiles/pixel-cpu.yaml
+  pixel_cpu.n = 4, pixel_cpu.k = 2, pixel_cpu.depth = 2, pixel_cpu.beam = 1, pixel_cpu.n_leaf = 4;
+  cases.push_back({"pixel-expo-cpu-B1", "pixel-expo", 1, pixel_cpu});
+  if (!quick) {
+    cases.push_back({"pixel-expo-cpu-B4", "pixel-expo", 4, pixel_cpu});
+    cases.push_back({"pixel-expo-paper-B1", "pixel-expo", 1, paper});
+  }
+
   const double sgemm = sgemm_gflops(min_seconds / 2);
   auto generator = at::detail::createCPUGenerator(seed);
   // Rate and network calls per decision; the reference's do not depend on B (one env at a time).
@@ -232,11 +344,20 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
   nlohmann::json results = nlohmann::json::array();
   std::map<std::string, double> batched_rate;
   for (const auto& c : cases) {
-    ActionSampler* sampler =
-        c.sampler == "gaussian" ? static_cast<ActionSampler*>(&counting_gaussian) : &counting_expo;
-    const SearchModels models{sampler, &counting_world, &counting_critic, nullptr};
+    const bool pixel = c.sampler == "pixel-expo";
+    ActionSampler* sampler = pixel ? static_cast<ActionSampler*>(&counting_pixel_sampler)
+                             : c.sampler == "gaussian" ? static_cast<ActionSampler*>(&counting_gaussian)
+                                                       : &counting_expo;
+    const SearchModels models =
+        pixel ? SearchModels{sampler, &counting_pixel_world, &counting_pixel_critic, nullptr}
+              : SearchModels{sampler, &counting_world, &counting_critic, nullptr};
+    auto make_roots = [&](int64_t batch) {
+      c10::InferenceMode guard;
+      return pixel ? make_pixel_root(pixel_nets.world_model, random_pixel_observation(batch))
+                   : State(torch::randn({batch, kStateDim}));
+    };
     const TreeSearch batched(c.params, models);
-    const State roots(torch::randn({c.batch, kStateDim}));
+    const State roots = make_roots(c.batch);
     counter.reset();
     batched.search(roots, generator);
     const int64_t calls = counter.calls;
@@ -250,7 +371,7 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
                                         c.params.k);
     if (!reference_cache.count(key)) {
       const ReferenceSearch reference(c.params, models);
-      const State one(torch::randn({1, kStateDim}));
+      const State one = make_roots(1);
       counter.reset();
       double seconds = 0.0;
       for (int i = 0; i < reference_decisions; ++i) {
