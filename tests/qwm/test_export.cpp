@@ -46,6 +46,19 @@ std::string python_with_torch() {
   return "";
 }
 
+// Saves `fixture` (inputs, noise, the native actions) beside the policy and has Python's
+// torch.jit.load reproduce them (tests/qwm/check_export.py; `mode` "pixel" for pixel inputs).
+void expect_python_matches(const std::string& policy_path, torch::jit::Module& fixture, const fs::path& dir,
+                           const std::string& mode) {
+  const std::string fixture_path = (dir / "fixture.pt").string();
+  fixture.save(fixture_path);
+  const std::string python = python_with_torch();
+  ASSERT_FALSE(python.empty()) << "no python3 with torch (Debian python3-torch; run tools/setup)";
+  const std::string command =
+      python + " " + QWM_SOURCE_DIR + "/tests/qwm/check_export.py " + policy_path + " " + fixture_path + " " + mode;
+  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+}
+
 class Export : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
@@ -86,12 +99,7 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   fixture.register_buffer("obs", obs);
   fixture.register_buffer("noise", noise);
   fixture.register_buffer("expected", expected);
-  const std::string fixture_path = (dir / "fixture.pt").string();
-  fixture.save(fixture_path);
-  const std::string python = python_with_torch();
-  ASSERT_FALSE(python.empty()) << "no python3 with torch (Debian python3-torch; run tools/setup)";
-  const std::string command = python + " " + QWM_SOURCE_DIR + "/tests/qwm/check_export.py " + policy_path + " " + fixture_path;
-  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+  expect_python_matches(policy_path, fixture, dir, "");
 }
 
 INSTANTIATE_TEST_SUITE_P(BothAgents, Export, ::testing::Values("rlpd", "expo"));
@@ -144,13 +152,7 @@ TEST_P(PixelExport, TorchScriptMatchesNativeInCppAndPython) {
   fixture.register_buffer("tokens", obs.tokens);
   fixture.register_buffer("noise", noise);
   fixture.register_buffer("expected", expected);
-  const std::string fixture_path = (dir / "fixture.pt").string();
-  fixture.save(fixture_path);
-  const std::string python = python_with_torch();
-  ASSERT_FALSE(python.empty()) << "no python3 with torch (Debian python3-torch; run tools/setup)";
-  const std::string command =
-      python + " " + QWM_SOURCE_DIR + "/tests/qwm/check_export.py " + policy_path + " " + fixture_path + " pixel";
-  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+  expect_python_matches(policy_path, fixture, dir, "pixel");
   fs::remove_all(dir);
 }
 
