@@ -248,8 +248,13 @@ torch::Tensor MultiCameraEncoderImpl::embed_instruction(const torch::Tensor& tok
                     "MultiCameraEncoder: token ids must be in [0, " + std::to_string(options_.vocab_size) +
                         "), got [" + std::to_string(low) + ", " + std::to_string(high) + "]");
   }
-  const torch::Tensor embedded = embedding_->forward(ids);                         // [B, L, E]
-  const torch::Tensor mask = ids.ne(0).to(embedded.scalar_type()).unsqueeze(-1);         // [B, L, 1]
+  return mean_token_embedding(embedding_, ids);
+}
+
+torch::Tensor mean_token_embedding(torch::nn::Embedding& embedding, const torch::Tensor& tokens) {
+  const torch::Tensor ids = tokens.to(torch::kLong);
+  const torch::Tensor embedded = embedding->forward(ids);                          // [B, L, E]
+  const torch::Tensor mask = ids.ne(0).to(embedded.scalar_type()).unsqueeze(-1);   // [B, L, 1]
   return (embedded * mask).sum(1) / mask.sum(1).clamp_min(1.0);
 }
 

@@ -96,6 +96,11 @@ class PixelEncoderImpl : public torch::nn::Cloneable<PixelEncoderImpl> {
 };
 TORCH_MODULE(PixelEncoder);
 
+// The mean of the token embeddings over the non-padding ids (0 is padding): tokens int64 [B, L]
+// -> [B, E]; a row of only padding embeds to zeros. The instruction embedding of the encoder and
+// of the video world model.
+torch::Tensor mean_token_embedding(torch::nn::Embedding& embedding, const torch::Tensor& tokens);
+
 // One observation bundle of a pixel task (also what qwm/pixel_replay.h samples):
 struct PixelObservation {
   std::vector<torch::Tensor> images;  // one per camera, in MultiCameraEncoderOptions.cameras order,

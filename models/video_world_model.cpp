@@ -260,12 +260,7 @@ torch::Tensor VideoWorldModelImpl::condition(const torch::Tensor& t, const Video
                                              const torch::Tensor& actions) {
   auto c = time_->forward(time_features(t)) + action_encoder_->forward(actions);
   if (options_.proprio_dim > 0) c = c + proprio_in_->forward((state.proprio - proprio_mean_) / proprio_std_);
-  if (options_.vocab_size > 0) {
-    const auto ids = state.tokens.to(torch::kLong);
-    const auto embedded = instruction_->forward(ids);
-    const auto mask = ids.ne(0).to(embedded.scalar_type()).unsqueeze(-1);
-    c = c + instruction_in_->forward((embedded * mask).sum(1) / mask.sum(1).clamp_min(1.0));
-  }
+  if (options_.vocab_size > 0) c = c + instruction_in_->forward(mean_token_embedding(instruction_, state.tokens));
   return torch::silu(c);
 }
 
@@ -306,8 +301,7 @@ VideoState VideoWorldModelImpl::sample_next(const VideoState& state, const torch
     proprio_change = change;
     x = i + 1 == n ? clean : x + (clean - x) / (1.0 - t) / static_cast<double>(n);  // Euler on v = (x1 - x) / (1 - t)
   }
-  VideoState next{x, rows.proprio + proprio_change * delta_std_ + delta_mean_, rows.tokens};
-  return next;
+  return {x, rows.proprio + proprio_change * delta_std_ + delta_mean_, rows.tokens};
 }
 
 VideoLoss VideoWorldModelImpl::loss(const VideoState& state, const torch::Tensor& actions, const VideoState& next,
