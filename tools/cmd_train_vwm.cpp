@@ -58,7 +58,8 @@ class VwmProgress {
       fmt::print(stderr, "\r{:<11} {:>6}/{:<6} loss {:.5f}  {:.1f} steps/s  ETA {:.0f} s   ", p.stage, p.step, p.total,
                  p.loss, rate, rate > 0 ? static_cast<double>(p.total - p.step) / rate : 0.0);
     if (p.quality != nullptr) {
-      std::string line = fmt::format("\n{} step {}:", p.stage == "done" ? "held-out" : "step", p.step);
+      std::string line = fmt::format("\n{} at step {} (PSNR of stream s, horizon h):",
+                                     p.stage == "done" ? "held-out, final" : "held-out", p.step);
       for (size_t k = 0; k < p.quality->streams.size(); ++k)
         for (const auto& [h, psnr] : p.quality->streams[k].psnr)
           line += fmt::format(" s{} h{} {:.2f} dB (copy {:.2f})", k, h, psnr, p.quality->streams[k].copy_psnr.at(h));
