@@ -47,6 +47,12 @@ double mean_ssim(const torch::Tensor& predicted, const torch::Tensor& truth) {
   return ssim.mean().item<double>();
 }
 
+models::VideoState video_state_at(const VideoFrames& frames, const torch::Tensor& latents, const torch::Tensor& index) {
+  const auto device = latents.device();
+  return {latents.index_select(0, index.to(device)), frames.proprio.index_select(0, index).to(device),
+          frames.tokens.defined() ? frames.tokens.index_select(0, index).to(device) : torch::Tensor()};
+}
+
 OpenLoopQuality open_loop_quality(models::VideoWorldModel& model, const VideoFrames& frames,
                                   const torch::Tensor& latents, const std::vector<int64_t>& starts,
                                   const std::vector<int64_t>& horizons, uint64_t seed) {
@@ -61,8 +67,7 @@ OpenLoopQuality open_loop_quality(models::VideoWorldModel& model, const VideoFra
   auto generator = at::detail::createCPUGenerator(seed);
   const auto proprio_std = frames.proprio.std(0).clamp_min(1e-4);
 
-  models::VideoState state{latents.index_select(0, index.to(device)), frames.proprio.index_select(0, index).to(device),
-                           frames.tokens.defined() ? frames.tokens.index_select(0, index).to(device) : torch::Tensor()};
+  models::VideoState state = video_state_at(frames, latents, index);
   const auto decoded_current = model->decode(state.latents);
   std::vector<torch::Tensor> current(streams);
   for (int64_t k = 0; k < streams; ++k) current[k] = frames.images[k].index_select(0, index);

@@ -30,6 +30,10 @@ struct VideoFrames {
   int64_t frames() const { return proprio.defined() ? proprio.size(0) : 0; }
 };
 
+// The world-model state of frames `index` (int64 [M] on the CPU): their latents (rows of
+// `latents`, on its device), proprio and tokens, moved to that device.
+models::VideoState video_state_at(const VideoFrames& frames, const torch::Tensor& latents, const torch::Tensor& index);
+
 // Quality at every horizon h: from the recorded frame f, apply actions f .. f + h - 1 through the
 // model (one sample, fixed noise) and compare with the recorded frame f + h.
 struct StreamQuality {

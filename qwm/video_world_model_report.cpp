@@ -71,8 +71,7 @@ void write_prediction_picture(models::VideoWorldModel& model, const VideoFrames&
   const auto index = torch::tensor(starts, torch::kLong);
   const int64_t rows = index.numel(), streams = model->options().streams();
   const int64_t size = frames.images.front().size(1), scale = size <= 64 ? 2 : 1;
-  models::VideoState state{latents.index_select(0, index), frames.proprio.index_select(0, index),
-                           frames.tokens.defined() ? frames.tokens.index_select(0, index) : torch::Tensor()};
+  models::VideoState state = video_state_at(frames, latents, index);
   auto generator = at::detail::createCPUGenerator(seed);
   const auto next = model->sample_next(state, frames.actions.index_select(0, index), samples, generator);
   const auto decoded_now = model->decode(state.latents), decoded_next = model->decode(next.latents);
@@ -106,8 +105,7 @@ void write_rollout_video(models::VideoWorldModel& model, const VideoFrames& fram
   const int64_t steps = std::min(max_steps, frames.demo_lengths[demo] - 1);
   const int64_t size = frames.images.front().size(1), scale = size <= 64 ? 2 : 1, streams = model->options().streams();
   const auto index = torch::tensor({first}, torch::kLong);
-  models::VideoState state{latents.index_select(0, index), frames.proprio.index_select(0, index),
-                           frames.tokens.defined() ? frames.tokens.index_select(0, index) : torch::Tensor()};
+  models::VideoState state = video_state_at(frames, latents, index);
   const auto decoded_first = model->decode(state.latents);
   auto generator = at::detail::createCPUGenerator(seed);
   envs::VideoWriter writer(path, static_cast<int>(2 * streams * size * scale), static_cast<int>(size * scale), 20.0);

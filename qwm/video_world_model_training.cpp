@@ -34,11 +34,6 @@ std::vector<int64_t> demo_frames(const VideoFrames& frames, const std::vector<in
   return window_starts(frames, demos, 0);
 }
 
-models::VideoState state_at(const VideoFrames& frames, const torch::Tensor& latents, const torch::Tensor& index) {
-  return {latents.index_select(0, index), frames.proprio.index_select(0, index),
-          frames.tokens.defined() ? frames.tokens.index_select(0, index) : torch::Tensor()};
-}
-
 std::vector<torch::Tensor> autoencoder_parameters(models::VideoWorldModel& model) {
   std::vector<torch::Tensor> out;
   for (const auto& item : model->named_parameters())
@@ -236,10 +231,10 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
   };
   while (step < options.steps) {
     const auto starts = train_starts.index_select(0, torch::randint(train_starts.size(0), {options.batch}, generator, kLong));
-    models::VideoState context = state_at(frames, latents, starts);
+    models::VideoState context = video_state_at(frames, latents, starts);
     torch::Tensor loss = torch::zeros({});
     for (int64_t i = 0; i < options.clip_length; ++i) {
-      const auto next = state_at(frames, latents, starts + (i + 1));
+      const auto next = video_state_at(frames, latents, starts + (i + 1));
       auto part = model->loss(context, frames.actions.index_select(0, starts + i), next, generator);
       loss = loss + part.total / static_cast<double>(options.clip_length);
       context = part.prediction;  // the next step of the clip starts from the model's own frame
