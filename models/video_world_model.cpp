@@ -187,12 +187,21 @@ void VideoWorldModelImpl::reset() {
   delta_std_ = register_buffer("delta_std", torch::ones({p}));
 }
 
-std::vector<torch::Tensor> VideoWorldModelImpl::dynamics_parameters() {
+namespace {
+
+// The parameters whose names start (or do not start) with "autoencoder_".
+std::vector<torch::Tensor> parameters_where(torch::nn::Module& module, bool autoencoder) {
   std::vector<torch::Tensor> out;
-  for (const auto& item : named_parameters())
-    if (item.key().rfind("autoencoder_", 0) != 0) out.push_back(item.value());
+  for (const auto& item : module.named_parameters())
+    if ((item.key().rfind("autoencoder_", 0) == 0) == autoencoder) out.push_back(item.value());
   return out;
 }
+
+}  // namespace
+
+std::vector<torch::Tensor> VideoWorldModelImpl::autoencoder_parameters() { return parameters_where(*this, true); }
+
+std::vector<torch::Tensor> VideoWorldModelImpl::dynamics_parameters() { return parameters_where(*this, false); }
 
 void VideoWorldModelImpl::set_proprio_statistics(const torch::Tensor& proprio, const torch::Tensor& next_proprio) {
   const int64_t p = options_.proprio_dim;
@@ -305,7 +314,7 @@ VideoState VideoWorldModelImpl::sample_next(const VideoState& state, const torch
 }
 
 VideoLoss VideoWorldModelImpl::loss(const VideoState& state, const torch::Tensor& actions, const VideoState& next,
-                                    const OptionalGenerator& generator) {
+                                    const OptionalGenerator& generator, const torch::Tensor& stream_weights) {
   check_state(state, actions, "VideoWorldModel::loss");
   detail::require(next.latents.defined() && next.latents.sizes() == state.latents.sizes() &&
                       next.proprio.defined() && next.proprio.sizes() == state.proprio.sizes(),
@@ -326,7 +335,16 @@ VideoLoss VideoWorldModelImpl::loss(const VideoState& state, const torch::Tensor
   const auto noisy = t4 * next.latents + (1 - t4) * standard_normal(next.latents.sizes(), options, generator);
   auto [clean, change] = denoise(noisy, t, context, actions);
   VideoLoss out;
-  out.latent = torch::mse_loss(clean, next.latents);
+  if (stream_weights.defined()) {
+    const int64_t streams = options_.streams();
+    detail::require(stream_weights.dim() == 1 && stream_weights.size(0) == streams,
+                    "VideoWorldModel::loss: expected stream weights [" + std::to_string(streams) + "], got " +
+                        detail::shape_string(stream_weights));
+    const auto per_stream = (clean - next.latents).pow(2).view({b, streams, -1}).mean(std::vector<int64_t>{0, 2});
+    out.latent = (per_stream * stream_weights.to(options)).mean();
+  } else {
+    out.latent = torch::mse_loss(clean, next.latents);
+  }
   out.proprio = options_.proprio_dim > 0
                     ? torch::mse_loss(change, (next.proprio - state.proprio - delta_mean_) / delta_std_)
                     : torch::zeros({}, options);

@@ -124,15 +124,19 @@ class VideoWorldModelImpl : public torch::nn::Cloneable<VideoWorldModelImpl> {
                          const OptionalGenerator& generator = c10::nullopt, int64_t steps = 0,
                          double noise_scale = 1.0);
   // The flow-matching loss of transitions state --actions--> next (context noise included).
+  // stream_weights [streams] scales each camera's latent error (undefined: 1 each); the latent
+  // loss is the mean over streams of weight * that stream's mean squared error.
   VideoLoss loss(const VideoState& state, const torch::Tensor& actions, const VideoState& next,
-                 const OptionalGenerator& generator = c10::nullopt);
+                 const OptionalGenerator& generator = c10::nullopt, const torch::Tensor& stream_weights = {});
 
   // Proprio standardisation for the head: statistics of proprio [N, P] and of its change [N, P].
   void set_proprio_statistics(const torch::Tensor& proprio, const torch::Tensor& next_proprio);
 
   const VideoWorldModelOptions& options() const { return options_; }
   FrameAutoencoder& autoencoder(size_t camera) { return autoencoders_.at(camera); }
-  // The denoiser's parameters (everything but the autoencoders), for its optimiser.
+  // The autoencoders' parameters (stage 1, frozen after it) and the denoiser's (everything else,
+  // stage 2), for the two optimisers.
+  std::vector<torch::Tensor> autoencoder_parameters();
   std::vector<torch::Tensor> dynamics_parameters();
 
  private:

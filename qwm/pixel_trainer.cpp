@@ -19,7 +19,6 @@ namespace fs = std::filesystem;
 namespace qwm {
 namespace {
 
-constexpr int64_t kPixelCheckpointMagic = 0x51574D50495831;  // "QWMPIX1"
 
 torch::Tensor image_tensor(const envs::Image& image) {
   return torch::from_blob(const_cast<uint8_t*>(image.pixels.data()), {1, image.height, image.width, image.channels},
@@ -165,7 +164,6 @@ std::vector<PixelDemo> load_libero_pixel_demos(const std::string& path, const st
 TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   const auto& tc = config.train;
   const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
-  const fs::path checkpoint_path = run_dir / "checkpoints" / "latest.pt";
   auto env = make_pixel_env(config);
   const auto first = pixel_observation(env->reset(0), config.pixel);
   const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
@@ -182,45 +180,21 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   std::vector<double> resumed_success;  // the recent-success window of a resumed run
   std::unique_ptr<RunMetrics> metrics;   // opened once the run folder exists
   auto save_checkpoint = [&] {
-    torch::serialize::OutputArchive archive;
-    archive.write("meta/magic", torch::tensor(kPixelCheckpointMagic));
-    archive.write("meta/counters", torch::tensor({env_steps, updates, episodes}, torch::kLong));
-    archive.write("meta/recent_success", torch::tensor(metrics->recent_success(), torch::kFloat64));
-    agent.save(archive);
-    replay.save(archive);
-    fs::create_directories(checkpoint_path.parent_path());
-    const auto temp = checkpoint_path.string() + ".tmp";
-    archive.save_to(temp);
-    fs::rename(temp, checkpoint_path);
+    save_run_checkpoint(run_dir.string(), RunKind::Pixel, {env_steps, updates, episodes, metrics->recent_success()},
+                        config, [&](torch::serialize::OutputArchive& archive) {
+                          agent.save(archive);
+                          replay.save(archive);
+                        });
   };
   if (options.resume) {
-    torch::serialize::InputArchive archive;
-    torch::Tensor magic, counters, recent;
-    try {
-      archive.load_from(checkpoint_path.string());
-      archive.read("meta/magic", magic);
-      archive.read("meta/counters", counters);
-    } catch (const c10::Error&) {
-      throw std::runtime_error(fmt::format("'{}' is corrupt or not a qwm pixel-run checkpoint", checkpoint_path.string()));
-    }
-    if (magic.item<int64_t>() != kPixelCheckpointMagic)
-      throw std::runtime_error(fmt::format("'{}' is not a qwm pixel-run checkpoint", checkpoint_path.string()));
-    try {  // absent from the first pixel checkpoints: an empty window then
-      archive.read("meta/recent_success", recent);
-    } catch (const c10::Error&) {
-      recent = torch::zeros({0}, torch::kFloat64);
-    }
-    try {
+    const auto counters = load_run_checkpoint(run_dir.string(), RunKind::Pixel, [&](torch::serialize::InputArchive& archive) {
       agent.load(archive);
       replay.load(archive);
-    } catch (const c10::Error& e) {
-      throw std::runtime_error(fmt::format("checkpoint '{}' does not match this run's config: {}",
-                                           checkpoint_path.string(), e.what_without_backtrace()));
-    }
-    env_steps = counters[0].item<int64_t>();
-    updates = counters[1].item<int64_t>();
-    episodes = counters[2].item<int64_t>();
-    for (int64_t i = 0; i < recent.numel(); ++i) resumed_success.push_back(recent[i].item<double>());
+    });
+    env_steps = counters.env_steps;
+    updates = counters.updates;
+    episodes = counters.episodes;
+    resumed_success = counters.recent_success;
     next_checkpoint = tc.checkpoint_every > 0 ? (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every : -1;
     truncate_metrics_after(run_dir.string(), env_steps);
   } else {
@@ -296,16 +270,7 @@ void export_pixel_run(const std::string& run_dir, const std::string& out) {
   const auto first = pixel_observation(env->reset(0), config.pixel);
   const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
   PixelAgent agent(config, proprio_dim, action_dim);
-  const auto checkpoint = (fs::path(run_dir) / "checkpoints" / "latest.pt").string();
-  if (!fs::exists(checkpoint))
-    throw std::runtime_error(fmt::format("run '{}' has no checkpoint yet ({})", run_dir, checkpoint));
-  torch::serialize::InputArchive archive;
-  try {
-    archive.load_from(checkpoint);
-  } catch (const c10::Error&) {
-    throw std::runtime_error(fmt::format("checkpoint '{}' is corrupt or not a qwm run checkpoint", checkpoint));
-  }
-  agent.load(archive);
+  load_run_checkpoint(run_dir, RunKind::Pixel, [&](torch::serialize::InputArchive& archive) { agent.load(archive); });
   ExportMetadata metadata{agent.inner().kind(), config.task, config.pixel.cameras, proprio_dim, action_dim};
   metadata.obs_keys.insert(metadata.obs_keys.end(), config.pixel.proprio_keys.begin(), config.pixel.proprio_keys.end());
   if (config.pixel.instruction) metadata.obs_keys.push_back("instruction_tokens");

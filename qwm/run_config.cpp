@@ -148,6 +148,8 @@ void VideoWorldModelConfig::describe(config::FieldVisitor& v) {
   v.field("lr", t.lr, "denoiser Adam learning rate", between(0, 1));
   v.field("clip_length", t.clip_length,
           "transitions per training clip, unrolled on the model's own predictions (paper: 4)", between(1, 16));
+  v.field("balance_streams", t.balance_streams,
+          "weigh each camera's latent error by 1 / its mean squared latent change (a camera where little moves counts as much)");
   v.field("validation_fraction", t.validation_fraction, "share of demos held out", between(0, 0.9));
   v.field("horizons", t.horizons, "open-loop horizons scored (PSNR, SSIM, proprio)", at_least(1));
   v.field("eval_windows", t.eval_windows, "held-out windows per evaluation", at_least(1));

@@ -34,13 +34,6 @@ std::vector<int64_t> demo_frames(const VideoFrames& frames, const std::vector<in
   return window_starts(frames, demos, 0);
 }
 
-std::vector<torch::Tensor> autoencoder_parameters(models::VideoWorldModel& model) {
-  std::vector<torch::Tensor> out;
-  for (const auto& item : model->named_parameters())
-    if (item.key().rfind("autoencoder_", 0) == 0) out.push_back(item.value());
-  return out;
-}
-
 void check_frames(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options) {
   const auto& m = options.model;
   if (frames.demo_starts.size() < 2)
@@ -107,6 +100,16 @@ torch::Tensor encode_frames(models::VideoWorldModel& model, const VideoFrames& f
   return torch::cat(chunks);
 }
 
+torch::Tensor stream_balance_weights(const torch::Tensor& latents, const torch::Tensor& starts, int64_t streams) {
+  if (streams < 1 || latents.dim() != 4 || latents.size(1) % streams != 0 || starts.numel() == 0)
+    throw std::invalid_argument(fmt::format("stream_balance_weights: latents [{}] do not split into {} streams, or no starts",
+                                            fmt::join(latents.sizes(), ", "), streams));
+  torch::NoGradGuard no_grad;  // not InferenceMode: the weights enter the loss's autograd graph
+  const auto change = latents.index_select(0, starts + 1) - latents.index_select(0, starts);
+  const auto inverse = 1.0 / change.pow(2).view({starts.numel(), streams, -1}).mean(std::vector<int64_t>{0, 2}).clamp_min(1e-8);
+  return inverse / inverse.mean();
+}
+
 models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options,
                                                 const std::string& checkpoint_path, bool resume,
                                                 VideoTrainingReport& report,
@@ -145,7 +148,7 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
     validation_starts = chosen;
   }
 
-  torch::optim::Adam autoencoder_optimizer(autoencoder_parameters(model),
+  torch::optim::Adam autoencoder_optimizer(model->autoencoder_parameters(),
                                            torch::optim::AdamOptions(options.autoencoder_lr));
   torch::optim::Adam optimizer(model->dynamics_parameters(), torch::optim::AdamOptions(options.lr));
   int64_t autoencoder_step = 0, step = 0;
@@ -222,8 +225,11 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
     const auto starts = torch::tensor(window_starts(frames, train_demos, 1), kLong);
     model->set_proprio_statistics(frames.proprio.index_select(0, starts), frames.proprio.index_select(0, starts + 1));
   }
-  for (auto& p : autoencoder_parameters(model)) p.requires_grad_(false);  // frozen from here on
+  for (auto& p : model->autoencoder_parameters()) p.requires_grad_(false);  // frozen from here on
   const auto latents = encode_frames(model, frames);
+  const auto stream_weights = options.balance_streams
+                                  ? stream_balance_weights(latents, train_starts, model_options.streams())
+                                  : torch::Tensor();
 
   // Stage 2: the denoiser and the proprio head on clips of the latent cache.
   auto evaluate = [&] {
@@ -235,7 +241,7 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
     torch::Tensor loss = torch::zeros({});
     for (int64_t i = 0; i < options.clip_length; ++i) {
       const auto next = video_state_at(frames, latents, starts + (i + 1));
-      auto part = model->loss(context, frames.actions.index_select(0, starts + i), next, generator);
+      auto part = model->loss(context, frames.actions.index_select(0, starts + i), next, generator, stream_weights);
       loss = loss + part.total / static_cast<double>(options.clip_length);
       context = part.prediction;  // the next step of the clip starts from the model's own frame
     }

@@ -26,6 +26,10 @@ struct VideoWorldModelTrainingOptions {
   // (detached) clean prediction of the step before, so training sees what an open-loop rollout
   // feeds the model; 1 = single transitions, 4 = the paper's 5-frame clips.
   int64_t clip_length = 1;
+  // Weigh each camera's latent error by the inverse of its mean squared latent change over the
+  // training transitions (stream_balance_weights), so that a stream where little moves (the fixed
+  // agentview camera) counts as much as one that changes a lot (the wrist camera).
+  bool balance_streams = true;
   double validation_fraction = 0.1;      // of the demos (at least one when there are two)
   std::vector<int64_t> horizons{1, 2, 4};
   int64_t eval_windows = 64;             // held-out windows scored per evaluation
@@ -68,5 +72,9 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
 
 // Every frame's latents [F, C, h, h] (chunks of 256 frames, no gradient).
 torch::Tensor encode_frames(models::VideoWorldModel& model, const VideoFrames& frames);
+
+// The loss weights of balance_streams: w_k proportional to 1 / (mean squared change of stream k's
+// latents from frame s to s + 1 over `starts`), normalised to mean 1. latents [F, streams * c, h, h].
+torch::Tensor stream_balance_weights(const torch::Tensor& latents, const torch::Tensor& starts, int64_t streams);
 
 }  // namespace qwm

@@ -245,5 +245,37 @@ TEST(VideoWorldModel, ShapesAndBadInputs) {
                std::invalid_argument);
 }
 
+// balance_streams: stream 0's latents change by 1 per frame, stream 1's by 2, so their mean
+// squared changes are 1 and 4 and the weights (1 / change, mean 1) are 1.6 and 0.4.
+TEST(VideoWorldModel, StreamBalanceWeightsAreTheInverseMeanSquaredChange) {
+  const auto frame = torch::arange(3, torch::kFloat32).view({3, 1, 1, 1});
+  const auto latents = torch::cat({frame, 2 * frame}, 1);  // [3 frames, 2 streams x 1 channel, 1, 1]
+  const auto weights = stream_balance_weights(latents, torch::tensor({0, 1}, torch::kLong), 2);
+  EXPECT_TRUE(torch::allclose(weights, torch::tensor({1.6f, 0.4f}))) << weights;
+  EXPECT_THROW(stream_balance_weights(latents, torch::tensor({0}, torch::kLong), 3), std::invalid_argument);
+}
+
+// The weighted latent loss is linear in the weights, and weights of 1 give the plain loss.
+TEST(VideoWorldModel, StreamWeightsScaleEachCamerasLatentError) {
+  auto options = small_options().model;
+  options.proprio_dim = 2;
+  models::VideoWorldModel model(options);
+  torch::NoGradGuard no_grad;
+  const auto frames = video_frames_from_demos(square_demos(1, 5, 4));
+  const auto latents = encode_frames(model, frames);
+  const auto index = torch::tensor({0, 1, 2}, torch::kLong);
+  const auto state = video_state_at(frames, latents, index), next = video_state_at(frames, latents, index + 1);
+  const auto actions = frames.actions.index_select(0, index);
+  auto latent_loss = [&](const torch::Tensor& weights) {
+    auto generator = at::detail::createCPUGenerator(7);  // the same noise every call
+    return model->loss(state, actions, next, generator, weights).latent.item<double>();
+  };
+  const double plain = latent_loss({});
+  EXPECT_NEAR(latent_loss(torch::ones({2})), plain, 1e-6 * plain);
+  EXPECT_NEAR(latent_loss(torch::tensor({2.0f, 0.0f})) + latent_loss(torch::tensor({0.0f, 2.0f})), 2 * plain, 1e-5 * plain);
+  EXPECT_GT(std::abs(latent_loss(torch::tensor({2.0f, 0.0f})) - plain), 1e-3 * plain);  // the streams' errors differ
+  EXPECT_THROW(latent_loss(torch::ones({3})), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace qwm

@@ -1,0 +1,210 @@
+#include "qwm/run_folder.h"
+
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "qwm/learning_curves.h"  // read_metrics
+
+namespace fs = std::filesystem;
+
+namespace qwm {
+
+namespace {
+
+torch::Tensor text_tensor(const std::string& text) {
+  return torch::from_blob(const_cast<char*>(text.data()), {static_cast<int64_t>(text.size())}, torch::kUInt8).clone();
+}
+
+const char* kind_name(int64_t magic) {
+  if (magic == static_cast<int64_t>(RunKind::State)) return "state-run";
+  if (magic == static_cast<int64_t>(RunKind::Pixel)) return "pixel-run";
+  return nullptr;
+}
+
+std::string format_duration(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) return "?";
+  const auto s = static_cast<int64_t>(seconds);
+  if (s >= 3600) return fmt::format("{}h{:02}m", s / 3600, (s % 3600) / 60);
+  if (s >= 60) return fmt::format("{}m{:02}s", s / 60, s % 60);
+  return fmt::format("{}s", s);
+}
+
+}  // namespace
+
+void start_run_folder(const std::string& run_dir, RunConfig config) {
+  const fs::path dir(run_dir);
+  if (fs::exists(run_checkpoint_path(run_dir)))
+    throw std::runtime_error(fmt::format("run folder '{}' already holds a run: pass --resume {} to continue it, "
+                                         "or choose another name=",
+                                         run_dir, run_dir));
+  fs::create_directories(dir);
+  std::ofstream(dir / "config.yaml") << dump_run_config(config, true);
+  std::ofstream(dir / "metrics.csv", std::ios::trunc) << "env_steps,metric,value\n";
+}
+
+void truncate_metrics_after(const std::string& run_dir, int64_t env_steps) {
+  std::vector<MetricRow> kept;
+  for (const auto& row : read_metrics(run_dir))
+    if (row.env_steps <= env_steps) kept.push_back(row);
+  std::ofstream out(fs::path(run_dir) / "metrics.csv", std::ios::trunc);
+  out << "env_steps,metric,value\n";
+  for (const auto& row : kept) out << fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
+}
+
+RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides) {
+  const fs::path dir(run_dir);
+  const auto config_path = dir / "config.yaml";
+  if (!fs::exists(config_path))
+    throw std::runtime_error(fmt::format("'{}' is not a run folder: it has no config.yaml", run_dir));
+  if (!fs::exists(run_checkpoint_path(run_dir)))
+    throw std::runtime_error(fmt::format("run '{}' has no checkpoints/latest.pt to resume from", run_dir));
+  std::vector<std::string> all = overrides;
+  auto absolute = fs::absolute(dir).lexically_normal();
+  if (absolute.filename().empty()) absolute = absolute.parent_path();
+  all.push_back("name=" + absolute.filename().string());
+  all.push_back("runs_dir=" + absolute.parent_path().string());
+  return load_run_config({config_path.string()}, all);
+}
+
+std::string run_checkpoint_path(const std::string& run_dir) {
+  return (fs::path(run_dir) / "checkpoints" / "latest.pt").string();
+}
+
+void save_run_checkpoint(const std::string& run_dir, RunKind kind, const RunCounters& counters,
+                         const RunConfig& config,
+                         const std::function<void(torch::serialize::OutputArchive&)>& write_body) {
+  torch::serialize::OutputArchive archive;
+  archive.write("meta/magic", torch::tensor(static_cast<int64_t>(kind)));
+  archive.write("meta/counters", torch::tensor({counters.env_steps, counters.updates, counters.episodes}, torch::kLong));
+  archive.write("meta/recent_success", torch::tensor(counters.recent_success, torch::kFloat64));
+  RunConfig copy = config;  // dump_run_config visits the fields by non-const reference
+  archive.write("meta/config", text_tensor(dump_run_config(copy)));
+  write_body(archive);
+  const fs::path path = run_checkpoint_path(run_dir);
+  fs::create_directories(path.parent_path());
+  const auto temp = path.string() + ".tmp";
+  archive.save_to(temp);
+  fs::rename(temp, path);
+}
+
+RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
+                                const std::function<void(torch::serialize::InputArchive&)>& read_body) {
+  const auto path = run_checkpoint_path(run_dir);
+  if (!fs::exists(path))
+    throw std::runtime_error(
+        fmt::format("run '{}' has no checkpoint yet ({}): let qwm train write one (train.checkpoint_every)", run_dir, path));
+  torch::serialize::InputArchive archive;
+  try {
+    archive.load_from(path);
+  } catch (const c10::Error&) {
+    throw std::runtime_error(fmt::format(
+        "checkpoint '{}' is corrupt or not a qwm run checkpoint (delete it and start a new run, or restore a backup)", path));
+  }
+  torch::Tensor magic, counters, recent;
+  try {
+    archive.read("meta/magic", magic);
+    archive.read("meta/counters", counters);
+  } catch (const c10::Error&) {
+    throw std::runtime_error(fmt::format("'{}' is not a qwm run checkpoint (it has no run header)", path));
+  }
+  const int64_t found = magic.item<int64_t>();
+  if (found != static_cast<int64_t>(kind)) {
+    const char* found_kind = kind_name(found);
+    throw std::runtime_error(found_kind ? fmt::format("'{}' is a {} checkpoint, not a {} one", path, found_kind,
+                                                      kind_name(static_cast<int64_t>(kind)))
+                                        : fmt::format("'{}' is not a qwm run checkpoint (unknown magic)", path));
+  }
+  RunCounters out;
+  out.env_steps = counters[0].item<int64_t>();
+  out.updates = counters[1].item<int64_t>();
+  out.episodes = counters[2].item<int64_t>();
+  try {  // absent from the first pixel checkpoints: an empty window then
+    archive.read("meta/recent_success", recent);
+    for (int64_t i = 0; i < recent.numel(); ++i) out.recent_success.push_back(recent[i].item<double>());
+  } catch (const c10::Error&) {
+  }
+  try {
+    read_body(archive);
+  } catch (const c10::Error& e) {
+    throw std::runtime_error(
+        fmt::format("checkpoint '{}' does not match this run's config: {}", path, e.what_without_backtrace()));
+  }
+  return out;
+}
+
+RunMetrics::RunMetrics(const std::string& run_dir) : out_(fs::path(run_dir) / "metrics.csv", std::ios::app) {
+  if (!out_) throw std::runtime_error(fmt::format("cannot append to '{}/metrics.csv'", run_dir));
+}
+
+void RunMetrics::write(int64_t env_steps, const std::string& metric, double value) {
+  out_ << fmt::format("{},{},{}\n", env_steps, metric, value);
+}
+
+void RunMetrics::episode_ended(bool success) {
+  recent_.push_back(success ? 1.0 : 0.0);
+  if (recent_.size() > 20) recent_.pop_front();
+}
+
+void RunMetrics::set_recent_success(const std::vector<double>& outcomes) { recent_.assign(outcomes.begin(), outcomes.end()); }
+
+void RunMetrics::write_training(int64_t env_steps, int64_t episodes, int64_t updates, const Metrics& last_update,
+                                const ProgressLine& progress) {
+  write(env_steps, "episodes", static_cast<double>(episodes));
+  write(env_steps, "updates", static_cast<double>(updates));
+  double recent = 0;
+  for (double s : recent_) recent += s;
+  write(env_steps, "train_success_recent", recent_.empty() ? 0.0 : recent / recent_.size());
+  for (const auto& [name, value] : last_update) write(env_steps, name, value);
+  write(env_steps, "wall_seconds", progress.seconds());
+  write(env_steps, "updates_per_second", progress.updates_per_second(updates));
+  write(env_steps, "env_steps_per_second", progress.steps_per_second(env_steps));
+  out_.flush();
+}
+
+void RunMetrics::write_eval(int64_t env_steps, const EvalResult& result) {
+  write(env_steps, "eval_success_rate", result.success_rate);
+  write(env_steps, "eval_wilson_low", result.wilson_low);
+  write(env_steps, "eval_wilson_high", result.wilson_high);
+  write(env_steps, "eval_mean_length", result.mean_length);
+  out_.flush();
+}
+
+ProgressLine::ProgressLine(bool enabled, int64_t total_steps, int64_t steps_at_start, int64_t updates_at_start)
+    : enabled_(enabled),
+      total_(total_steps),
+      steps_at_start_(steps_at_start),
+      updates_at_start_(updates_at_start),
+      started_(std::chrono::steady_clock::now()),
+      last_print_(started_ - std::chrono::seconds(10)) {}
+
+double ProgressLine::seconds() const {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+}
+
+double ProgressLine::steps_per_second(int64_t env_steps) const {
+  return (env_steps - steps_at_start_) / std::max(seconds(), 1e-9);
+}
+
+double ProgressLine::updates_per_second(int64_t updates) const {
+  return (updates - updates_at_start_) / std::max(seconds(), 1e-9);
+}
+
+void ProgressLine::update(int64_t env_steps, int64_t updates, double last_eval_success, int64_t episodes) {
+  if (!enabled_ || std::chrono::steady_clock::now() - last_print_ < std::chrono::milliseconds(500)) return;
+  last_print_ = std::chrono::steady_clock::now();
+  const double fraction = std::min(1.0, static_cast<double>(env_steps) / total_);
+  const int filled = static_cast<int>(fraction * 24);
+  const std::string last = last_eval_success >= 0 ? fmt::format("{:.2f}", last_eval_success) : "-";
+  fmt::print(stderr, "\r[{}{}] {}/{} steps | {:.1f} upd/s | ETA {} | last eval success {} | episodes {}   ",
+             std::string(filled, '#'), std::string(24 - filled, '.'), env_steps, total_, updates_per_second(updates),
+             format_duration((total_ - env_steps) / std::max(steps_per_second(env_steps), 1e-9)), last, episodes);
+}
+
+void ProgressLine::finish() {
+  if (enabled_) fmt::print(stderr, "\n");
+}
+
+}  // namespace qwm

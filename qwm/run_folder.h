@@ -1,0 +1,94 @@
+#pragma once
+// The run folder both trainers write (qwm/trainer.h for state tasks, qwm/pixel_trainer.h for pixel
+// tasks; docs/training.md "Run folders"): <runs_dir>/<name>/ holds config.yaml (the resolved
+// config), metrics.csv (long format: env_steps,metric,value) and checkpoints/latest.pt.
+//
+// A checkpoint is written atomically (temp file, then rename) and starts with a header: a magic
+// number naming the kind of run, the counters and the recent-success window. Every load checks the
+// magic, so a pixel checkpoint is never read as a state one (or a stray .pt as either).
+#include <torch/serialize.h>
+
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <fstream>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "qwm/agent.h"      // Metrics
+#include "qwm/evaluator.h"  // EvalResult
+#include "qwm/run_config.h"
+
+namespace qwm {
+
+// Creates the run folder with its resolved config.yaml and a fresh metrics.csv; throws when the
+// folder already holds a run (resume it instead).
+void start_run_folder(const std::string& run_dir, RunConfig config);
+// Drops metrics.csv rows written after `env_steps` (a resumed run writes them again).
+void truncate_metrics_after(const std::string& run_dir, int64_t env_steps);
+// The config of an existing run folder (its config.yaml) with `overrides` applied on top; the run
+// name and runs_dir are taken from the folder. Throws a clear error for a missing/broken folder.
+RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides);
+
+// What kind of run a checkpoint belongs to (its magic number).
+enum class RunKind : int64_t {
+  State = 0x51574D52554E31,  // "QWMRUN1": qwm/trainer.h
+  Pixel = 0x51574D50495831,  // "QWMPIX1": qwm/pixel_trainer.h
+};
+
+// The header of a run checkpoint: where the run stood.
+struct RunCounters {
+  int64_t env_steps = 0, updates = 0, episodes = 0;
+  std::vector<double> recent_success;  // the train_success_recent window
+};
+
+std::string run_checkpoint_path(const std::string& run_dir);  // <run_dir>/checkpoints/latest.pt
+// Writes the header, the config (as text, for inspection) and whatever `write_body` adds, then
+// replaces latest.pt atomically.
+void save_run_checkpoint(const std::string& run_dir, RunKind kind, const RunCounters& counters,
+                         const RunConfig& config,
+                         const std::function<void(torch::serialize::OutputArchive&)>& write_body);
+// Opens latest.pt, checks its magic and hands the archive to `read_body` (agent, replay, ...).
+// Throws a one-line error for a missing, corrupt or other-kind checkpoint, and for a body that does
+// not match the run's config.
+RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
+                                const std::function<void(torch::serialize::InputArchive&)>& read_body);
+
+// The rows a run appends to its metrics.csv ("env_steps,metric,value"), and the window of recent
+// episode outcomes the training rows report.
+class RunMetrics {
+ public:
+  explicit RunMetrics(const std::string& run_dir);  // appends
+  void write(int64_t env_steps, const std::string& metric, double value);
+  void episode_ended(bool success);  // the last 20 outcomes make train_success_recent
+  // episodes, updates, train_success_recent, the last update's metrics, wall_seconds,
+  // updates_per_second, env_steps_per_second.
+  void write_training(int64_t env_steps, int64_t episodes, int64_t updates, const Metrics& last_update,
+                      const class ProgressLine& progress);
+  void write_eval(int64_t env_steps, const EvalResult& result);  // eval_success_rate, its interval, length
+  std::vector<double> recent_success() const { return {recent_.begin(), recent_.end()}; }
+  void set_recent_success(const std::vector<double>& outcomes);
+
+ private:
+  std::ofstream out_;
+  std::deque<double> recent_;
+};
+
+// The progress bar on stderr: steps, update rate, ETA, last evaluation, episodes.
+class ProgressLine {
+ public:
+  ProgressLine(bool enabled, int64_t total_steps, int64_t steps_at_start, int64_t updates_at_start);
+  void update(int64_t env_steps, int64_t updates, double last_eval_success, int64_t episodes);  // < 0: none yet
+  void finish();
+  double seconds() const;
+  double steps_per_second(int64_t env_steps) const;
+  double updates_per_second(int64_t updates) const;
+
+ private:
+  bool enabled_;
+  int64_t total_, steps_at_start_, updates_at_start_;
+  std::chrono::steady_clock::time_point started_, last_print_;
+};
+
+}  // namespace qwm
