@@ -15,7 +15,7 @@ std::mutex last_warning_mutex;
 std::string last_warning;
 
 void throw_mujoco_error(const char* message) {
-  throw std::runtime_error(fmt::format("MuJoCo error: {}", message));
+  throw MujocoError(fmt::format("MuJoCo error: {}", message));
 }
 
 const char* object_type_name(mjtObj type) {
@@ -74,7 +74,7 @@ std::shared_ptr<const mjModel> compile_model(const std::string& xml) {
   mjModel* raw = mj_loadXML(file_name, vfs.get(), error, sizeof(error));
   mj_deleteVFS(vfs.get());
   if (!raw) {
-    throw std::runtime_error(fmt::format("compile_model: MuJoCo rejected the scene XML: {}", error));
+    throw MujocoError(fmt::format("compile_model: MuJoCo rejected the scene XML: {}", error));
   }
   std::shared_ptr<const mjModel> model(raw, [](const mjModel* m) { mj_deleteModel(const_cast<mjModel*>(m)); });
   cache[xml] = model;

@@ -6,12 +6,21 @@
 
 #include <cstdint>
 #include <memory>
+#include <stdexcept>
 #include <string>
 
 namespace qwm::envs {
 
-// Installs process-wide hooks (idempotent): MuJoCo errors become std::runtime_error (never
-// exit()), warnings are counted and kept instead of being printed or logged to MUJOCO_LOG.TXT.
+// An error MuJoCo itself raised (through mju_error, or a scene it would not compile). A task's
+// step() catches this type, and only this type, as a simulator instability: any other exception
+// is a bug and propagates.
+class MujocoError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Installs process-wide hooks (idempotent): MuJoCo errors become MujocoError (never exit()),
+// warnings are counted and kept instead of being printed or logged to MUJOCO_LOG.TXT.
 void install_mujoco_handlers();
 // The library's own warning hook (what install_mujoco_handlers sets), for tests that swap hooks.
 void record_mujoco_warning(const char* message);
@@ -23,7 +32,7 @@ struct DataDeleter {
 };
 using DataPtr = std::unique_ptr<mjData, DataDeleter>;
 
-// Compiles an MJCF string; throws std::runtime_error with MuJoCo's message on failure.
+// Compiles an MJCF string; throws MujocoError with MuJoCo's message on failure.
 // Identical XML returns the same shared model (it is never modified after compilation).
 std::shared_ptr<const mjModel> compile_model(const std::string& xml);
 

@@ -140,8 +140,8 @@ StepResult TaskEnv::step(const std::vector<double>& action) {
       mj_step2(m, d);
       unstable = simulator_unstable();
     }
-  } catch (const std::runtime_error&) {
-    unstable = true;  // a MuJoCo error inside the step (our hook throws): end the episode
+  } catch (const MujocoError&) {
+    unstable = true;  // MuJoCo gave up inside the step (our hook throws): end the episode
   }
 
   StepResult result;

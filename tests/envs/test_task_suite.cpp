@@ -287,6 +287,20 @@ TEST(TaskInstability, HugeVelocityEndsEpisodeAsUnstable) {
   EXPECT_FALSE(next.unstable);
 }
 
+// MuJoCo's own errors are their own type, and one raised inside a step (here: no stack left for
+// the step's scratch memory) ends the episode as an instability, like a blow-up.
+TEST(TaskInstability, AMujocoErrorInsideTheStepEndsTheEpisodeAsUnstable) {
+  auto env = make_env("lift");
+  env->reset(0);
+  EXPECT_THROW(mju_error("raised by the test"), MujocoError);
+  env->data()->pstack = env->data()->nstack;  // the step's first stack allocation fails
+  auto r = env->step(std::vector<double>(7, 0.0));
+  EXPECT_TRUE(r.unstable);
+  EXPECT_EQ(env->instability_count(), 1);
+  env->reset(1);  // mj_resetData frees the stack again
+  EXPECT_FALSE(env->step(std::vector<double>(7, 0.0)).unstable);
+}
+
 // End to end through the action interface: open, go above the cube, descend, close, lift.
 TEST_F(TaskSuccessTest, ScriptedGraspLiftsTheCube) {
   auto env = make_env("lift");
