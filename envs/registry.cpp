@@ -23,6 +23,7 @@ const std::vector<std::pair<std::string, Factory>>& factories() {
       {"libero_29", tasks::make_libero_29},
       {"libero_60", tasks::make_libero_60},
       {"libero_79", tasks::make_libero_79},
+      {"reach1d", tasks::make_reach1d},
   };
   return table;
 }

@@ -12,14 +12,12 @@
 
 #include "envs/experts/expert.h"
 #include "qwm/qwm_policy.h"
-#include "qwm/reach_env.h"
 
 namespace fs = std::filesystem;
 
 namespace qwm {
 
 std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon) {
-  if (task == "reach1d") return std::make_unique<ReachEnv>(horizon > 0 ? horizon : 30);
   envs::EnvOptions options;
   options.horizon = horizon;
   return envs::make_env(task, options);

@@ -25,7 +25,7 @@
 
 namespace qwm {
 
-// "reach1d" -> ReachEnv, else envs::make_env(task). horizon 0 = the task default.
+// envs::make_env(task) with the run's horizon (0 = the task default).
 std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon);
 // The state vector of an observation: obs_keys concatenated ([S] float). reach1d ignores the keys
 // and uses its only entry "state".

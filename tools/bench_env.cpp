@@ -118,7 +118,9 @@ double time_render(qwm::envs::Env& env, int size, bool pretty, double seconds, i
 }
 
 void run_bench_env(BenchEnvOptions o) {
-  if (o.tasks.empty()) o.tasks = qwm::envs::env_names();
+  if (o.tasks.empty())  // the MuJoCo tasks: reach1d has no simulator to time
+    for (const auto& name : qwm::envs::env_names())
+      if (name != "reach1d") o.tasks.push_back(name);
   std::vector<TaskSpeed> tasks;
   for (const auto& task : o.tasks) tasks.push_back(time_task(task, o.seconds));
 

@@ -16,5 +16,7 @@ std::unique_ptr<Env> make_libero_28(const EnvOptions& options);
 std::unique_ptr<Env> make_libero_29(const EnvOptions& options);
 std::unique_ptr<Env> make_libero_60(const EnvOptions& options);
 std::unique_ptr<Env> make_libero_79(const EnvOptions& options);
+// The 1-D reach toy, no MuJoCo (envs/tasks/reach1d.h).
+std::unique_ptr<Env> make_reach1d(const EnvOptions& options);
 
 }  // namespace qwm::envs::tasks

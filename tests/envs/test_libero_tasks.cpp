@@ -160,7 +160,7 @@ TEST_F(PixelGoalTest, BookInTheLeftCompartmentCountsButNotInTheRightOne) {
 }
 
 TEST(PixelTaskInfo, InstructionsTokenizeAndUnknownNamesAreClearErrors) {
-  EXPECT_EQ(env_names().size(), 9u);
+  EXPECT_EQ(env_names().size(), 10u);  // the nine MuJoCo tasks and reach1d
   for (const auto& info : pixel_tasks()) {
     const auto ids = tasks::tokenize_instruction(info.instruction);
     ASSERT_EQ(ids.size(), static_cast<size_t>(tasks::kInstructionTokens));

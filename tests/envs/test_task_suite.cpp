@@ -352,7 +352,7 @@ TEST_F(TaskSuccessTest, CameraObservationsAreRendered) {
 
 TEST(TaskRegistry, UnknownNameListsValidNames) {
   EXPECT_EQ(env_names(), (std::vector<std::string>{"lift", "can", "square", "tool_hang", "libero_2", "libero_28",
-                                                   "libero_29", "libero_60", "libero_79"}));
+                                                   "libero_29", "libero_60", "libero_79", "reach1d"}));
   try {
     make_env("lfit");
     FAIL() << "expected an error";

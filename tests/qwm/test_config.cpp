@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include "qwm/config.h"
+#include "error_of.h"
 
 namespace qwm::config {
 namespace {
@@ -49,14 +50,7 @@ struct ToyConfig {
   }
 };
 
-std::string error_of(const std::function<void()>& action) {
-  try {
-    action();
-  } catch (const ConfigError& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+std::string error_of(const std::function<void()>& action) { return qwm::test_util::error_of<ConfigError>(action); }
 
 TEST(Config, DefaultsSurviveAnEmptyConfig) {
   ToyConfig config;

@@ -9,7 +9,7 @@
 #include "qwm/diagnostics.h"
 #include "qwm/evaluator.h"
 #include "qwm/qwm_policy.h"
-#include "qwm/reach_env.h"
+#include "qwm/reach_demos.h"
 #include "qwm/trainer.h"
 
 namespace fs = std::filesystem;

@@ -9,6 +9,7 @@
 
 #include "models/pixel_encoder.h"
 #include "qwm/pixel_replay.h"
+#include "error_of.h"
 
 namespace qwm {
 namespace {
@@ -88,14 +89,7 @@ void expect_consistent(const PixelTransitionStore& store, const std::string& whe
   ASSERT_TRUE((store.frame_stamps(store.next_rows(rows)) > store.frame_stamps(rows)).all().item<bool>()) << when;
 }
 
-std::string error_of(const std::function<void()>& action) {
-  try {
-    action();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using qwm::test_util::error_of;
 
 TEST(PixelReplay, NextObservationIsTheNextRowAndEpisodeEndsAreStoredOnce) {
   PixelTransitionStore store(small_spec(), 40);

@@ -4,8 +4,9 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
-#include "qwm/reach_env.h"
+#include "qwm/reach_demos.h"
 #include "qwm/replay.h"
+#include "error_of.h"
 
 namespace qwm {
 namespace {
@@ -15,14 +16,7 @@ Batch rows_with_reward(int64_t n, float reward, float first_obs = 0) {
   return {obs, torch::zeros({n, 1}), torch::full({n}, reward), obs + 1, torch::zeros({n})};
 }
 
-std::string error_of(const std::function<void()>& action) {
-  try {
-    action();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using qwm::test_util::error_of;
 
 TEST(Replay, RingBufferKeepsTheNewestInOrder) {
   TransitionStore store(3, 2, 1);

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "qwm/run_folder.h"
+#include "error_of.h"
 
 namespace fs = std::filesystem;
 
@@ -20,14 +21,7 @@ std::string fresh_dir(const std::string& name) {
   return dir.string();
 }
 
-std::string error_of(const std::function<void()>& action) {
-  try {
-    action();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using qwm::test_util::error_of;
 
 TEST(RunCheckpoint, HeaderAndBodyRoundTrip) {
   const auto dir = fresh_dir("round_trip");

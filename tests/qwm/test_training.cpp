@@ -10,9 +10,11 @@
 #include "envs/experts/expert.h"
 #include "models/checkpoint.h"
 #include "qwm/qwm_policy.h"
-#include "qwm/reach_env.h"
+#include "envs/tasks/reach1d.h"
+#include "qwm/reach_demos.h"
 #include "qwm/run_config.h"
 #include "qwm/trainer.h"
+#include "error_of.h"
 
 namespace fs = std::filesystem;
 
@@ -28,25 +30,18 @@ RunConfig toy_config(const std::string& name) {
   return config;
 }
 
-std::string error_of(const std::function<void()>& action) {
-  try {
-    action();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using qwm::test_util::error_of;
 
 // An env that records every transition it really produced.
-class RecordingEnv : public ReachEnv {
+class RecordingEnv : public envs::ReachEnv {
  public:
   explicit RecordingEnv(std::vector<Transition>* log) : log_(log) {}
   envs::Observation reset(uint64_t seed) override {
-    last_ = ReachEnv::reset(seed);
+    last_ = envs::ReachEnv::reset(seed);
     return last_;
   }
   envs::StepResult step(const std::vector<double>& action) override {
-    auto result = ReachEnv::step(action);
+    auto result = envs::ReachEnv::step(action);
     Transition t;
     for (double v : last_.at("state")) t.obs.push_back(float(v));
     t.action = {float(std::clamp(action[0], -1.0, 1.0))};

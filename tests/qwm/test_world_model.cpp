@@ -6,7 +6,7 @@
 
 #include "models/checkpoint.h"
 #include "qwm/qwm_policy.h"
-#include "qwm/reach_env.h"
+#include "qwm/reach_demos.h"
 #include "qwm/world_model_training.h"
 
 namespace qwm {

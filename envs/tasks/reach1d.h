@@ -3,29 +3,29 @@
 // in [-1, 1] must reach a goal g; the action is a 1-D velocity, x' = clip(x + 0.2 a, -1, 1). The
 // observation "state" is [x, g]. Success (|x' - g| < 0.1) gives reward 1 and ends the episode as a
 // TD terminal; the horizon (default 30) truncates. Reset draws x and g uniformly from the seed.
-// No MuJoCo model: the raw-access and rendering members throw or return null.
+// No MuJoCo model: the raw-access members return null, and render() draws a strip (goal green,
+// point white). Registered as "reach1d" (make_env), like the MuJoCo tasks.
 #include <cstdint>
 #include <string>
 
 #include "envs/env.h"
-#include "qwm/replay.h"
 
-namespace qwm {
+namespace qwm::envs {
 
-class ReachEnv : public envs::Env {
+class ReachEnv : public Env {
  public:
   explicit ReachEnv(int horizon = 30);
 
   const std::string& name() const override { return name_; }
-  envs::Observation reset(uint64_t seed) override;
-  envs::StepResult step(const std::vector<double>& action) override;
-  std::vector<envs::ArraySpec> observation_spec() const override;
+  Observation reset(uint64_t seed) override;
+  StepResult step(const std::vector<double>& action) override;
+  std::vector<ArraySpec> observation_spec() const override;
   int action_dim() const override { return 1; }
   int horizon() const override { return horizon_; }
   int steps_taken() const override { return steps_; }
   bool success() const override { return success_; }
-  envs::Observation observe() override;
-  envs::Image render(const std::string& camera, int width, int height) override;
+  Observation observe() override;
+  Image render(const std::string& camera, int width, int height) override;
   std::vector<double> get_state() const override { return {x_, goal_}; }
   void set_state(const std::vector<double>& state) override;
   std::string model_xml() const override { return ""; }
@@ -35,7 +35,7 @@ class ReachEnv : public envs::Env {
   const mjData* data() const override { return nullptr; }
 
   // The scripted expert: full speed towards the goal.
-  static std::vector<double> expert_action(const envs::Observation& obs);
+  static std::vector<double> expert_action(const Observation& obs);
 
  private:
   std::string name_ = "reach1d";
@@ -45,7 +45,4 @@ class ReachEnv : public envs::Env {
   double x_ = 0, goal_ = 0;
 };
 
-// Demos of the toy from its scripted expert (episode i resets with seed + i).
-DemoData reach_expert_demos(int episodes, uint64_t seed, int horizon = 30);
-
-}  // namespace qwm
+}  // namespace qwm::envs
