@@ -19,7 +19,6 @@ namespace fs = std::filesystem;
 namespace qwm {
 namespace {
 
-
 torch::Tensor image_tensor(const envs::Image& image) {
   return torch::from_blob(const_cast<uint8_t*>(image.pixels.data()), {1, image.height, image.width, image.channels},
                           torch::kUInt8)
