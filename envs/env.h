@@ -1,5 +1,5 @@
 #pragma once
-// The environment interface of the MuJoCo task suite (docs/envs.md, design/ENVS.md).
+// The environment interface of the MuJoCo task suite (docs/envs.md).
 // Torch-free on purpose: datasets, renderers, experts and the CLI build on this header alone;
 // only envs/vec_env.h hands out torch tensors.
 #include <array>

@@ -1,5 +1,5 @@
 #pragma once
-// OSC_POSE: operational-space control of the grip site (design/ENVS.md "Controller"), plus
+// OSC_POSE: operational-space control of the grip site (docs/envs.md), plus
 // the robosuite-style gripper state machine. One controller per mjData; no allocation after
 // bind(), so the per-substep cost is the linear algebra alone.
 #include <mujoco/mujoco.h>

@@ -5,7 +5,7 @@
 namespace qwm::envs {
 namespace {
 
-// Arm: Panda kinematics (ENVS.md). Each body: offset and rotation from its parent, a capsule
+// Arm: Panda kinematics (docs/envs.md). Each body: offset and rotation from its parent, a capsule
 // along the link to the next joint, explicit mass (inertia from a 7 cm radius of gyration).
 constexpr const char* kArmXml = R"(
     <body name="robot0_link0" pos="{bx} {by} {bz}">

@@ -1,5 +1,5 @@
 #pragma once
-// The Panda-like arm and its two-finger gripper as MJCF (design/ENVS.md "Common physics and
+// The Panda-like arm and its two-finger gripper as MJCF (docs/envs.md "Common physics and
 // robot"), and the scene wrapper every task uses. The MJCF is generated here, in one place,
 // so the binary needs no asset files.
 #include <array>

@@ -1,5 +1,5 @@
 #pragma once
-// Replay for the online learners (design/ALGORITHMS.md "Shared online protocol"):
+// Replay for the online learners (docs/training.md):
 //   - an offline store of demonstration transitions read from a Robomimic HDF5 file,
 //   - an online ring buffer of real env transitions (nothing a world model predicts enters it),
 //   - symmetric sampling: every minibatch is offline_ratio demos and the rest online replay.

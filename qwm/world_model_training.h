@@ -1,5 +1,5 @@
 #pragma once
-// World-model pretraining (`qwm train-wm`, design/ALGORITHMS.md "World models"): a DynamicsModel
+// World-model pretraining (`qwm train-wm`, docs/models.md): a DynamicsModel
 // fit to demonstration transitions with MSE (or Gaussian NLL), Adam, batch 256, on a split that
 // holds out whole demos; reports 1-step and open-loop multi-step errors on both splits.
 #include <cstdint>

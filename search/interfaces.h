@@ -1,5 +1,5 @@
 #pragma once
-// The four ingredients of the search (design/SEARCH.md), as batched interfaces. Every call takes
+// The four ingredients of the search (docs/search.md), as batched interfaces. Every call takes
 // a whole layer of nodes at once: B below is whatever flat batch the kernel passes.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>

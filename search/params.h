@@ -1,5 +1,5 @@
 #pragma once
-// Parameters of the world-model tree search (design/SEARCH.md). Plain fields so that the config
+// Parameters of the world-model tree search (docs/search.md). Plain fields so that the config
 // system can bind them one to one (search.n, search.k, search.depth, search.beam, ...).
 #include <cstdint>
 #include <string>

@@ -1,5 +1,5 @@
 #pragma once
-// The batched world-model tree search of design/SEARCH.md: the full tree (beam = 0) and the beam
+// The batched world-model tree search of docs/search.md: the full tree (beam = 0) and the beam
 // (beam = J >= 1). Every depth makes one world-model call, one sampler call and one critic call
 // (plus one reward call when a reward model is given) for the whole layer of all environments.
 #include <ATen/core/Generator.h>

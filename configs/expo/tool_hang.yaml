@@ -1,4 +1,4 @@
-# expo on tool_hang: the paper's settings (design/ALGORITHMS.md, paper appendix). Layer
+# expo on tool_hang: the paper's settings (docs/training.md, the paper's appendix). Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/expo/tool_hang.yaml --config configs/profiles/cpu.yaml
 name: expo-tool_hang
 task: tool_hang

@@ -1,4 +1,4 @@
-# qwm-expo on tool_hang: the paper's settings (design/ALGORITHMS.md, paper appendix). Layer
+# qwm-expo on tool_hang: the paper's settings (docs/training.md, the paper's appendix). Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/qwm-expo/tool_hang.yaml --config configs/profiles/cpu.yaml
 name: qwm-expo-tool_hang
 task: tool_hang

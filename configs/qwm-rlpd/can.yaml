@@ -1,4 +1,4 @@
-# qwm-rlpd on can: the paper's settings (design/ALGORITHMS.md, paper appendix). Layer
+# qwm-rlpd on can: the paper's settings (docs/training.md, the paper's appendix). Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/qwm-rlpd/can.yaml --config configs/profiles/cpu.yaml
 name: qwm-rlpd-can
 task: can

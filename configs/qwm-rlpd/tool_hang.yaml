@@ -1,4 +1,4 @@
-# qwm-rlpd on tool_hang: the paper's settings (design/ALGORITHMS.md, paper appendix). Layer
+# qwm-rlpd on tool_hang: the paper's settings (docs/training.md, the paper's appendix). Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/qwm-rlpd/tool_hang.yaml --config configs/profiles/cpu.yaml
 name: qwm-rlpd-tool_hang
 task: tool_hang

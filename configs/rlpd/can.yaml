@@ -1,4 +1,4 @@
-# rlpd on can: the paper's settings (design/ALGORITHMS.md, paper appendix). Layer
+# rlpd on can: the paper's settings (docs/training.md, the paper's appendix). Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/rlpd/can.yaml --config configs/profiles/cpu.yaml
 name: rlpd-can
 task: can

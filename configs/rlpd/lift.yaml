@@ -1,4 +1,4 @@
-# rlpd on lift: the paper's settings (design/ALGORITHMS.md, paper appendix). Layer
+# rlpd on lift: the paper's settings (docs/training.md, the paper's appendix). Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/rlpd/lift.yaml --config configs/profiles/cpu.yaml
 name: rlpd-lift
 task: lift

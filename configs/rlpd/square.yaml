@@ -1,4 +1,4 @@
-# rlpd on square: the paper's settings (design/ALGORITHMS.md, paper appendix). Layer
+# rlpd on square: the paper's settings (docs/training.md, the paper's appendix). Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/rlpd/square.yaml --config configs/profiles/cpu.yaml
 name: rlpd-square
 task: square

@@ -1,5 +1,5 @@
 #pragma once
-// Demonstration datasets in Robomimic's HDF5 layout (design/ENVS.md, docs/datasets.md):
+// Demonstration datasets in Robomimic's HDF5 layout (docs/datasets.md):
 //
 //   data                      attrs: total (sum of num_samples), env_args (JSON string)
 //   data/demo_<i>             attrs: num_samples, model_file (MJCF XML; absent in Robomimic's

@@ -11,7 +11,7 @@
 namespace qwm::envs::experts {
 namespace {
 
-// The can's goal cell in the goal bin (ENVS.md) is x in (0.1, 0.295), y in (0.28, 0.525); aim
+// The can's goal cell in the goal bin (docs/envs.md) is x in (0.1, 0.295), y in (0.28, 0.525); aim
 // 6-7 cm inside its near corner, the side the arm reaches comfortably.
 constexpr double kGoalX = 0.16, kGoalY = 0.35;
 

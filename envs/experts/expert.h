@@ -1,5 +1,5 @@
 #pragma once
-// Scripted expert demonstrators (design/ENVS.md "Demonstrations"): waypoint controllers over the
+// Scripted expert demonstrators (docs/envs.md): waypoint controllers over the
 // same 7-D OSC action interface a policy uses, one phase state machine per task.
 //
 //   auto env = qwm::envs::make_env("lift");

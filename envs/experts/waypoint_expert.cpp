@@ -9,7 +9,7 @@
 namespace qwm::envs::experts {
 namespace {
 
-constexpr double kPositionScale = 0.05;  // m per unit of translation action (ENVS.md)
+constexpr double kPositionScale = 0.05;  // m per unit of translation action (docs/envs.md)
 constexpr double kRotationScale = 0.5;   // rad per unit of rotation action
 
 bool ends_with(const std::string& text, const std::string& suffix) {

@@ -34,7 +34,7 @@ constexpr double kHookX = kArmLength - kArmRadius;       // hook axis (local x)
 constexpr double kRingOuter = 0.0175, kRingInner = 0.0105, kRingHalfThick = 0.0035;
 constexpr double kHandleHalf[3] = {0.05, 0.008, 0.006};
 constexpr double kHandleZ = kHandleHalf[2] - kRingHalfThick;
-// Reset placements (our own: ENVS.md's source table is not available): the frame lies with its
+// Reset placements (our own: no source table of them was available): the frame lies with its
 // shaft along world x (top toward the robot) and its arm pointing -y; the tool lies with its
 // handle pointing -y. Upright in the stand, the frame's arm points -y, toward the table's middle.
 constexpr double kFramePos[2] = {0.05, -0.15};
