@@ -2,6 +2,7 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include "qwm/agent_base.h"
 
@@ -14,6 +15,21 @@ std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, in
   if (config.agent == "rlpd") return make_rlpd(config, state_dim, action_dim);
   if (config.agent == "expo") return make_expo(config, state_dim, action_dim);
   throw std::invalid_argument(fmt::format("agent = '{}' is not known: use rlpd or expo", config.agent));
+}
+
+void copy_networks(Agent& from, Agent& to) {
+  const auto source = from.network_tensors();
+  auto target = to.network_tensors();
+  if (from.kind() != to.kind() || source.size() != target.size())
+    throw std::invalid_argument(fmt::format("copy_networks: a {} agent ({} tensors) cannot be copied into a {} agent ({})",
+                                            from.kind(), source.size(), to.kind(), target.size()));
+  torch::NoGradGuard no_grad;
+  for (size_t i = 0; i < source.size(); ++i) {
+    if (!source[i].sizes().equals(target[i].sizes()))
+      throw std::invalid_argument(fmt::format("copy_networks: tensor {} has shape [{}] in the source, [{}] in the target", i,
+                                              fmt::join(source[i].sizes(), ", "), fmt::join(target[i].sizes(), ", ")));
+    target[i].copy_(source[i]);
+  }
 }
 
 namespace detail {
@@ -53,6 +69,18 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
                                                            torch::optim::AdamOptions(config.train.lr));
   temperature_optimizer_ = std::make_unique<torch::optim::Adam>(
       std::vector<torch::Tensor>{log_temperature_}, torch::optim::AdamOptions(config.train.lr));
+}
+
+std::vector<torch::Tensor> AgentBase::network_tensors() {
+  std::vector<torch::Tensor> tensors{log_temperature_};
+  auto add = [&](const torch::nn::Module& module) {
+    for (const auto& p : module.parameters(true)) tensors.push_back(p);
+    for (const auto& b : module.buffers(true)) tensors.push_back(b);
+  };
+  add(*critic_);
+  add(*target_critic_);
+  for (const auto* module : own_networks()) add(*module);
+  return tensors;
 }
 
 search::Critic::Estimate AgentBase::q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) {

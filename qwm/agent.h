@@ -1,5 +1,5 @@
 #pragma once
-// Learners (design/ALGORITHMS.md): an Agent acts on batched observations, learns from replay
+// Learners (docs/training.md): an Agent acts on batched observations, learns from replay
 // batches, and exposes the two ingredients the world-model search needs from it: a policy sampler
 // and a critic. QWM (qwm/qwm_policy.h) wraps any Agent with a frozen world model and TreeSearch.
 //
@@ -70,6 +70,11 @@ class Agent {
   // qwm/torchscript_export.h and docs/training.md ("Export").
   virtual void export_policy(const std::string& path, const ExportMetadata& metadata) = 0;
 
+  // Every network tensor of the agent (parameters and buffers of all its networks, the
+  // temperature), in a fixed order; optimiser state and the generator are not included.
+  // train.overlap acts with a copy of the agent whose tensors are refreshed with copy_networks.
+  virtual std::vector<torch::Tensor> network_tensors() = 0;
+
   virtual const torch::Device& device() const = 0;
   // The agent's random generator (every draw of the agent and of its search sampler).
   virtual at::Generator& generator() = 0;
@@ -78,5 +83,9 @@ class Agent {
 // Builds the agent named by config.agent with the config's network options; state_dim and
 // action_dim come from the env or the data. Throws std::invalid_argument on bad options.
 std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+
+// Copies every network tensor of `from` into `to` (two agents built from the same config): `to`
+// then acts and scores as `from` does. Throws std::invalid_argument when the two do not match.
+void copy_networks(Agent& from, Agent& to);
 
 }  // namespace qwm

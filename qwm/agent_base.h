@@ -22,6 +22,7 @@ class AgentBase : public Agent {
   const torch::Device& device() const override { return device_; }
   at::Generator& generator() override { return generator_; }
   search::Critic& search_critic() override { return *search_critic_; }
+  std::vector<torch::Tensor> network_tensors() override;
   search::Critic::Estimate q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) override;
   Metrics update(const Batch& batch, int64_t utd) override;
   // One critic step towards the agent's own td_target; the same for every agent.
@@ -43,6 +44,8 @@ class AgentBase : public Agent {
   torch::Tensor temperature_step(const torch::Tensor& log_prob);
   torch::Tensor temperature() const { return log_temperature_.exp().detach(); }
   Batch on_device(const Batch& batch) const { return batch.to(device_); }
+  // The networks of the agent beyond the critic and its target (network_tensors()).
+  virtual std::vector<const torch::nn::Module*> own_networks() const = 0;
 
   void save_common(torch::serialize::OutputArchive& archive) const;
   void load_common(torch::serialize::InputArchive& archive);

@@ -162,6 +162,10 @@ def forward(self, obs: Tensor) -> Tensor:
   }
 
  private:
+  std::vector<const torch::nn::Module*> own_networks() const override {
+    return {flow_.get(), flow_ema_.get(), edit_.get()};
+  }
+
   ExpoConfig expo_;
   models::FlowPolicy flow_{nullptr}, flow_ema_{nullptr};
   models::EditPolicy edit_{nullptr};

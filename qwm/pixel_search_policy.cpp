@@ -57,8 +57,8 @@ PixelSearchPolicy::PixelSearchPolicy(PixelAgent& agent, const RunConfig& config,
   world_ = std::make_unique<search::VideoWorldModelAdapter>(world_model_);
   sampler_ = std::make_unique<search::PixelFeatureSampler>(agent.encoder(), &agent.inner().search_sampler(), layout);
   critic_ = std::make_unique<search::PixelFeatureCritic>(agent.encoder(), &agent.inner().search_critic(), layout);
-  search_ = std::make_unique<search::TreeSearch>(config.search.params,
-                                                 search::SearchModels{sampler_.get(), world_.get(), critic_.get()});
+  search_ = std::make_unique<search::BudgetedSearch>(
+      config.search.params, search::SearchModels{sampler_.get(), world_.get(), critic_.get()}, config.search.budget_ms);
 }
 
 PixelSearchPolicy::~PixelSearchPolicy() = default;

@@ -12,7 +12,7 @@
 #include "qwm/pixel_agent.h"
 #include "qwm/run_config.h"
 #include "search/pixel_adapters.h"
-#include "search/tree_search.h"
+#include "search/latency_budget.h"
 
 namespace qwm {
 
@@ -43,7 +43,7 @@ class PixelSearchPolicy {
   std::unique_ptr<search::WorldModel> world_;
   std::unique_ptr<search::PixelFeatureSampler> sampler_;
   std::unique_ptr<search::PixelFeatureCritic> critic_;
-  std::unique_ptr<search::TreeSearch> search_;
+  std::unique_ptr<search::BudgetedSearch> search_;
   int64_t search_calls_ = 0;
 };
 

@@ -36,14 +36,14 @@ models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t s
 }
 
 QwmPolicy::QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
-                     std::shared_ptr<search::WorldModel> world_model)
+                     std::shared_ptr<search::WorldModel> world_model, double budget_ms)
     : agent_(agent), at_(at), world_model_(std::move(world_model)) {
   if (!world_model_) world_model_ = std::make_shared<IdentityWorldModel>();
   search::SearchModels models;
   models.sampler = &agent_.search_sampler();
   models.critic = &agent_.search_critic();
   models.world_model = world_model_.get();
-  search_ = std::make_unique<search::TreeSearch>(params, models);
+  search_ = std::make_unique<search::BudgetedSearch>(params, models, budget_ms);
 }
 
 bool QwmPolicy::search_active(ActMode mode) const {
@@ -88,7 +88,8 @@ std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, in
         "`qwm train-wm` checkpoint (or search.at=none, or search.depth=0 for best-of-N)",
         to_string(config.search.at), config.search.params.depth));
   }
-  return std::make_unique<QwmPolicy>(agent, config.search.params, config.search.at, world_model);
+  return std::make_unique<QwmPolicy>(agent, config.search.params, config.search.at, world_model,
+                                     config.search.budget_ms);
 }
 
 }  // namespace qwm

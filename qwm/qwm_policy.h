@@ -1,5 +1,5 @@
 #pragma once
-// QWM = any Agent + a frozen world model + TreeSearch (design/SEARCH.md "Where the search is
+// QWM = any Agent + a frozen world model + TreeSearch (docs/search.md "Where the search is
 // used"). The policy decides per call whether the search chooses the action (search.at: sample,
 // eval, both, none); otherwise the agent acts alone. It only ever chooses actions: nothing the
 // world model predicts reaches the replay buffer or a TD target (the trainer stores real env
@@ -13,8 +13,8 @@
 #include "models/dynamics_model.h"
 #include "qwm/agent.h"
 #include "qwm/run_config.h"
+#include "search/latency_budget.h"
 #include "search/params.h"
-#include "search/tree_search.h"
 
 namespace qwm {
 
@@ -40,9 +40,10 @@ struct Decision {
 
 class QwmPolicy {
  public:
-  // `world_model` may be null when the search is off or depth is 0.
+  // `world_model` may be null when the search is off or depth is 0. budget_ms > 0: each decision
+  // shrinks N, then D, to fit that many milliseconds (search/latency_budget.h).
   QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
-            std::shared_ptr<search::WorldModel> world_model);
+            std::shared_ptr<search::WorldModel> world_model, double budget_ms = 0);
 
   // obs [B, S] -> actions [B, A]; the search decides when search_active(mode). With
   // search.anchor the agent's own act(mode) is root candidate 0.
@@ -56,13 +57,14 @@ class QwmPolicy {
   SearchAt search_at() const { return at_; }
   int64_t search_calls() const { return search_calls_; }
   Agent& agent() { return agent_; }
+  // The configured search (with a budget, the decisions may use smaller N and D).
   const search::SearchParams& search_params() const { return search_->params(); }
 
  private:
   Agent& agent_;
   SearchAt at_;
   std::shared_ptr<search::WorldModel> world_model_;
-  std::unique_ptr<search::TreeSearch> search_;
+  std::unique_ptr<search::BudgetedSearch> search_;
   int64_t search_calls_ = 0;
 };
 

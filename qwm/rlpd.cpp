@@ -84,6 +84,8 @@ class RLPD : public detail::AgentBase {
   }
 
  private:
+  std::vector<const torch::nn::Module*> own_networks() const override { return {actor_.get()}; }
+
   models::GaussianActor actor_{nullptr};
   std::unique_ptr<torch::optim::Adam> actor_optimizer_;
   std::unique_ptr<search::GaussianActorSampler> sampler_;

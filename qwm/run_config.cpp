@@ -62,6 +62,10 @@ void TrainConfig::describe(config::FieldVisitor& v) {
   v.field("eval_every", eval_every, "env steps between evaluations (0: only at the end)", at_least(0));
   v.field("eval_episodes", eval_episodes, "episodes per evaluation (fixed seeds)", at_least(1));
   v.field("eval_parallel", eval_parallel, "evaluation episodes stepped together", at_least(1));
+  v.field("num_envs", num_envs, "training envs stepped together, one batched act (or search) for all", at_least(1));
+  v.field("overlap", overlap,
+          "act and step the envs on one thread while the learner updates on another, with a policy one "
+          "step behind (deterministic; the learner keeps --threads, acting uses one)");
   v.field("checkpoint_every", checkpoint_every,
           "env steps between checkpoints (written at the next episode end; 0: only at the end)",
           at_least(0));
@@ -108,6 +112,10 @@ void SearchConfig::describe(config::FieldVisitor& v) {
           [this](const std::string& text) { critic = search::parse_critic_reduction(text); }},
          "ensemble reduction scoring search nodes: mean | min | max | min2 (random pair) | "
          "lcb(k) (mean - k std)");
+  v.field("budget_ms", budget_ms,
+          "time budget per decision in ms (0: none): N shrinks first, then D, to fit it "
+          "(decisions then depend on timing)",
+          at_least(0));
 }
 
 RunConfig::RunConfig() = default;

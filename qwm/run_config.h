@@ -21,7 +21,7 @@
 
 namespace qwm {
 
-// Where the world-model search chooses actions (design/SEARCH.md "Where the search is used").
+// Where the world-model search chooses actions (docs/search.md "Where the search is used").
 enum class SearchAt { None, Sample, Eval, Both };
 SearchAt parse_search_at(const std::string& text);  // throws std::invalid_argument
 std::string to_string(SearchAt at);
@@ -49,6 +49,8 @@ struct TrainConfig {
   int64_t eval_every = 10'000;
   int64_t eval_episodes = 50;
   int64_t eval_parallel = 10;       // evaluation episodes stepped in lockstep (one batched act)
+  int64_t num_envs = 1;             // training envs stepped in lockstep (one batched act per step)
+  bool overlap = false;             // act with a copy of the agent while the learner updates
   int64_t checkpoint_every = 50'000;
   int64_t log_every = 1000;
   bool backup_entropy = true;       // RLPD: -alpha log pi in the TD target (EXPO's scripts: off)
@@ -81,6 +83,7 @@ struct SearchConfig {
   search::SearchParams params;
   SearchAt at = SearchAt::None;
   search::CriticReduction critic;   // how the ensemble scores search nodes (default: mean)
+  double budget_ms = 0;             // > 0: each decision fits this many ms (N, then D, shrink)
   void describe(config::FieldVisitor& v);
 };
 

@@ -9,8 +9,15 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <condition_variable>
+#include <exception>
+#include <functional>
+#include <mutex>
+#include <thread>
+#include <utility>
 
 #include "envs/experts/expert.h"
+#include "qwm/collector.h"
 #include "qwm/qwm_policy.h"
 
 namespace fs = std::filesystem;
@@ -41,12 +48,73 @@ torch::Tensor row_tensor(const std::vector<float>& values) {
   return torch::tensor(values, torch::kFloat32).unsqueeze(0);
 }
 
-std::vector<double> to_doubles(const torch::Tensor& t) {
-  const auto c = t.detach().to(torch::kCPU, torch::kFloat64).contiguous();
-  return std::vector<double>(c.data_ptr<double>(), c.data_ptr<double>() + c.numel());
-}
+// One thread that runs a job while the caller goes on (train.overlap's learner), with its own
+// LibTorch thread count (OpenMP's is per calling thread).
+class BackgroundWorker {
+ public:
+  explicit BackgroundWorker(int threads) : threads_(threads), thread_([this] { loop(); }) {}
+  ~BackgroundWorker() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stopping_ = true;
+    }
+    ready_.notify_one();
+    thread_.join();
+  }
+  void start(std::function<void()> job) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      job_ = std::move(job);
+    }
+    ready_.notify_one();
+  }
+  // Waits for the job to end; rethrows what it threw.
+  void wait() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    done_.wait(lock, [&] { return !job_; });
+    if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  }
 
-std::vector<float> to_floats(const std::vector<double>& v) { return std::vector<float>(v.begin(), v.end()); }
+ private:
+  void loop() {
+    torch::set_num_threads(threads_);
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (;;) {
+      ready_.wait(lock, [&] { return stopping_ || job_; });
+      if (stopping_) return;
+      lock.unlock();
+      try {
+        job_();
+      } catch (...) {
+        error_ = std::current_exception();
+      }
+      lock.lock();
+      job_ = nullptr;
+      done_.notify_one();
+    }
+  }
+
+  std::mutex mutex_;
+  std::condition_variable ready_, done_;
+  std::function<void()> job_;
+  std::exception_ptr error_;
+  bool stopping_ = false;
+  int threads_;
+  std::thread thread_;
+};
+
+// Sets LibTorch's thread count for a scope.
+class ThreadCountScope {
+ public:
+  explicit ThreadCountScope(int threads) : saved_(torch::get_num_threads()) { torch::set_num_threads(threads); }
+  ~ThreadCountScope() { torch::set_num_threads(saved_); }
+
+ private:
+  int saved_;
+};
+
+// The multiples of `every` in (before, after]: a step of several env steps can cross one.
+bool crossed_multiple(int64_t before, int64_t after, int64_t every) { return every > 0 && before / every != after / every; }
 
 }  // namespace
 
@@ -56,15 +124,27 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
   EnvFactory make_env = options.make_env;
   if (!make_env) make_env = task_env_factory(config);
-  auto env = make_env();
 
-  // Dimensions from the env itself.
-  const auto first_obs = env->reset(0);
-  const int64_t state_dim = static_cast<int64_t>(observation_vector(first_obs, config.replay.obs_keys).size());
-  const int64_t action_dim = env->action_dim();
+  int64_t env_steps = 0, updates = 0, episodes = 0;
+  // Collector's seeds: the e-th episode of the run resets with seed * 1000003 + e.
+  const uint64_t seed_base = static_cast<uint64_t>(config.seed) * 1'000'003ULL;
+  Collector collector(make_env, static_cast<int>(tc.num_envs), config.replay.obs_keys, seed_base, episodes);
+  const int64_t state_dim = collector.state_dim(), action_dim = collector.action_dim();
 
   auto agent = make_agent(config, state_dim, action_dim);
-  auto policy = make_policy(config, *agent, state_dim, action_dim);
+  // train.overlap: an acting copy of the agent, refreshed from the learning one after every step.
+  // The learner keeps the process's LibTorch threads; acting gets one.
+  std::unique_ptr<Agent> acting_agent;
+  std::unique_ptr<BackgroundWorker> learner;
+  std::optional<ThreadCountScope> acting_threads;
+  if (tc.overlap) {
+    acting_agent = make_agent(config, state_dim, action_dim);
+    acting_agent->generator().set_current_seed(static_cast<uint64_t>(config.seed) * 7919 + 1'000'003);
+    learner = std::make_unique<BackgroundWorker>(torch::get_num_threads());
+    acting_threads.emplace(1);
+  }
+  Agent& actor = acting_agent ? *acting_agent : *agent;
+  auto policy = make_policy(config, actor, state_dim, action_dim);
   ReplayBuffer replay(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio);
   if (options.demos) {
     replay.set_offline(*options.demos);
@@ -77,7 +157,6 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     replay.set_offline(demos.transitions);
   }
 
-  int64_t env_steps = 0, updates = 0, episodes = 0;
   int64_t next_checkpoint = tc.checkpoint_every > 0 ? tc.checkpoint_every : -1;
   std::vector<double> resumed_success;  // the recent-success window of a resumed run
   std::unique_ptr<RunMetrics> metrics;   // opened once the run folder exists
@@ -86,6 +165,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
                         config, [&](torch::serialize::OutputArchive& archive) {
                           agent->save(archive);
                           replay.save(archive);
+                          if (acting_agent) archive.write("trainer/acting_generator", acting_agent->generator().get_state());
                         });
   };
 
@@ -93,6 +173,10 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     const auto counters = load_run_checkpoint(run_dir.string(), RunKind::State, [&](torch::serialize::InputArchive& archive) {
       agent->load(archive);
       replay.load(archive);
+      torch::Tensor acting_generator;
+      // A run resumed with train.overlap switched on keeps the fresh acting seed.
+      if (acting_agent && archive.try_read("trainer/acting_generator", acting_generator))
+        acting_agent->generator().set_state(acting_generator);
     });
     env_steps = counters.env_steps;
     updates = counters.updates;
@@ -102,9 +186,11 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     // Rows written after the checkpoint (a run that went on past it) are dropped: they will be
     // written again by the resumed run.
     truncate_metrics_after(run_dir.string(), env_steps);
+    collector.restart_seeds_at(episodes);
   } else {
     start_run_folder(run_dir.string(), config);
   }
+  if (acting_agent) copy_networks(*agent, *acting_agent);
   metrics = std::make_unique<RunMetrics>(run_dir.string());
   metrics->set_recent_success(resumed_success);
 
@@ -121,47 +207,67 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
 
   ProgressLine progress(tc.progress, tc.env_steps, env_steps, updates);
   Metrics last_update;
-  bool running = false;
-  envs::Observation obs;
-  double episode_return = 0;
-
-  for (;;) {
-    if (!running) {
-      if (env_steps >= tc.env_steps) break;
-      obs = env->reset(static_cast<uint64_t>(config.seed) * 1'000'003ULL + static_cast<uint64_t>(episodes));
-      running = true;
-      episode_return = 0;
-    }
-    const auto state = observation_vector(obs, config.replay.obs_keys);
-    const auto state_tensor = row_tensor(state);
-    const auto action_tensor = policy->act(state_tensor, ActMode::Sample).to(torch::kCPU);
-    const auto action = to_doubles(action_tensor);
-    auto step = env->step(action);
-    ++env_steps;
-    episode_return += step.reward;
-    if (!step.unstable) {
-      const auto next_state = observation_vector(step.obs, config.replay.obs_keys);
-      replay.add(state_tensor, action_tensor.to(torch::kFloat32), step.reward, row_tensor(next_state), step.terminated);
-      if (options.on_env_step)
-        options.on_env_step({state, to_floats(action), next_state, step.reward, step.terminated, step.truncated});
-    }
-    obs = step.obs;
-    if (env_steps >= tc.start_steps && replay.online().size() + replay.offline().size() > 0) {
+  // One Agent::update (utd critic updates, one actor update) per env step from train.start_steps on.
+  auto learn = [&](int64_t env_step_count) {
+    if (replay.online().size() + replay.offline().size() == 0) return;
+    for (int64_t i = 0; i < env_step_count; ++i) {
       last_update = agent->update(replay.sample(tc.batch, tc.utd, agent->generator()), tc.utd);
       updates += tc.utd;
     }
-    const bool episode_over = step.terminated || step.truncated || step.unstable;
-    if (episode_over) {
-      running = false;
-      ++episodes;
-      metrics->episode_ended(step.success);
-    }
-    if (env_steps % tc.log_every == 0) metrics->write_training(env_steps, episodes, updates, last_update, progress);
-    if (tc.eval_every > 0 && env_steps % tc.eval_every == 0) run_eval();
-    if (episode_over && next_checkpoint > 0 && env_steps >= next_checkpoint) {
+  };
+  // train.overlap: the learning owed for the last step's env steps, done while the next step acts.
+  int64_t owed_learning = 0;
+  auto catch_up = [&] {
+    learn(std::exchange(owed_learning, 0));
+    if (acting_agent) copy_networks(*agent, *acting_agent);
+  };
+
+  for (;;) {
+    // Checkpoints and the end of the run wait for every env's episode to end, so a checkpoint
+    // never cuts an episode and a resumed run starts where the uninterrupted one stood.
+    const bool draining = env_steps >= tc.env_steps || (next_checkpoint > 0 && env_steps >= next_checkpoint);
+    if (!draining) collector.start_idle_envs();
+    if (collector.live_envs() == 0) {
+      catch_up();
+      if (env_steps >= tc.env_steps) break;
       save_checkpoint();
       next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
+      continue;
     }
+    const auto states = collector.live_states();
+    if (learner) learner->start([&, owed = std::exchange(owed_learning, 0)] { learn(owed); });
+    std::vector<CollectedStep> steps;
+    try {
+      steps = collector.step(policy->act(states, ActMode::Sample));
+    } catch (...) {
+      if (learner) learner->wait();
+      throw;
+    }
+    if (learner) {
+      learner->wait();
+      copy_networks(*agent, *acting_agent);
+    }
+
+    const int64_t steps_before = env_steps;
+    for (const auto& step : steps) {
+      ++env_steps;
+      if (!step.unstable) {
+        replay.add(row_tensor(step.state), row_tensor(step.action), step.reward, row_tensor(step.next_state),
+                   step.terminated);
+        if (options.on_env_step)
+          options.on_env_step({step.state, step.action, step.next_state, step.reward, step.terminated, step.truncated});
+      }
+      if (step.episode_over()) {
+        ++episodes;
+        metrics->episode_ended(step.success);
+      }
+    }
+    const int64_t learning_steps = std::max<int64_t>(0, env_steps - std::max(steps_before, tc.start_steps - 1));
+    if (learner) owed_learning += learning_steps;
+    else learn(learning_steps);
+    if (crossed_multiple(steps_before, env_steps, tc.log_every))
+      metrics->write_training(env_steps, episodes, updates, last_update, progress);
+    if (crossed_multiple(steps_before, env_steps, tc.eval_every)) run_eval();
     progress.update(env_steps, updates, summary.last_eval ? summary.last_eval->success_rate : -1, episodes);
   }
   progress.finish();

@@ -8,7 +8,10 @@
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <tuple>
 #include <functional>
 #include <iostream>
 #include <map>
@@ -18,6 +21,7 @@
 
 #include "qwm/runtime.h"
 #include "search/adapters.h"
+#include "search/latency_budget.h"
 #include "search/pixel_adapters.h"
 #include "search/reference_search.h"
 #include "search/tree_search.h"
@@ -440,6 +444,73 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
   }
 }
 
+// search.budget_ms: decisions of the paper search (random weights) through a LatencyBudget, as
+// QwmPolicy makes them; the second half of the decisions is reported (the first is warm-up).
+void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uint64_t seed) {
+  torch::manual_seed(seed);
+  Networks nets;
+  EnsembleCritic critic(nets.critic);
+  GaussianActorSampler gaussian(nets.actor);
+  ExpoSampler expo(nets.flow, nets.edit, ExpoProposal::Edited);
+  DynamicsWorldModel world(nets.dynamics);
+  auto generator = at::detail::createCPUGenerator(seed);
+  const SearchParams paper;
+  nlohmann::json results = nlohmann::json::array();
+  for (const auto& [name, sampler, batch] : std::vector<std::tuple<std::string, ActionSampler*, int64_t>>{
+           {"gaussian-paper-B1", &gaussian, 1}, {"expo-paper-B1", &expo, 1}, {"gaussian-paper-B16", &gaussian, 16}}) {
+    const SearchModels models{sampler, &world, &critic, nullptr};
+    LatencyBudget budget(paper, budget_ms);
+    std::map<std::pair<int64_t, int64_t>, std::unique_ptr<TreeSearch>> searches;
+    State roots;
+    {
+      c10::InferenceMode guard;
+      roots = State(torch::randn({batch, kStateDim}));
+    }
+    std::vector<double> times;
+    std::map<std::pair<int64_t, int64_t>, int> rungs;
+    for (int i = 0; i < decisions; ++i) {
+      const auto& params = budget.next(batch);
+      auto& search = searches[{params.n, params.depth}];
+      if (!search) search = std::make_unique<TreeSearch>(params, models);
+      const auto start = std::chrono::steady_clock::now();
+      search->search(roots, generator);
+      const double ms = 1000.0 * seconds_since(start);
+      budget.record(batch, ms);
+      if (2 * i >= decisions) {
+        times.push_back(ms);
+        ++rungs[{params.n, params.depth}];
+      }
+    }
+    std::vector<double> sorted = times;
+    std::sort(sorted.begin(), sorted.end());
+    const double median = sorted[sorted.size() / 2];
+    int within = 0;
+    for (double t : times) within += std::abs(t - budget_ms) <= 0.2 * budget_ms;
+    const auto common = std::max_element(rungs.begin(), rungs.end(),
+                                         [](const auto& a, const auto& b) { return a.second < b.second; });
+    nlohmann::json item{{"name", name},
+                        {"b", batch},
+                        {"budget_ms", budget_ms},
+                        {"median_ms", median},
+                        {"median_over_budget", median / budget_ms},
+                        {"within_20pct", static_cast<double>(within) / times.size()},
+                        {"n", common->first.first},
+                        {"depth", common->first.second},
+                        {"configured_n", paper.n},
+                        {"configured_depth", paper.depth},
+                        {"decisions", times.size()}};
+    results.push_back(item);
+    if (!json_output)
+      fmt::print("{:<22} budget {:6.2f} ms: median {:7.2f} ms ({:.2f} of budget), {:3.0f} % within 20 %, mostly N {} D {} "
+                 "(configured N {} D {})\n",
+                 name, budget_ms, median, median / budget_ms, 100.0 * within / times.size(), common->first.first,
+                 common->first.second, paper.n, paper.depth);
+  }
+  if (json_output)
+    std::cout << nlohmann::json{{"benchmark", "search-budget"}, {"threads", thread_count()}, {"cases", results}}.dump(2)
+              << "\n";
+}
+
 const cli::Command bench_search(
     "bench search",
     "time the batched tree search against the node-by-node reference (paper sizes, random "
@@ -451,7 +522,14 @@ const cli::Command bench_search(
       auto reference_decisions = std::make_shared<int>(1);
       auto min_seconds = std::make_shared<double>(1.0);
       auto seed = std::make_shared<uint64_t>(0);
+      auto budget_ms = std::make_shared<double>(0.0);
+      auto budget_decisions = std::make_shared<int>(200);
       cmd.add_flag("--json", *json, "print one JSON object instead of the table");
+      cmd.add_option("--budget-ms", *budget_ms,
+                     "instead: decisions of the paper search under search.budget_ms = this (N, then D shrink)")
+          ->check(CLI::Range(0.001, 1e6));
+      cmd.add_option("--budget-decisions", *budget_decisions, "decisions per --budget-ms case (the later half is reported)")
+          ->check(CLI::Range(2, 1'000'000));
       cmd.add_flag("--quick", *quick, "only the paper-setting cases");
       cmd.add_flag("--critic-diagnostics", *diagnostics,
                    "only time the critic ensemble against its matmuls and LayerNorm (512 rows)");
@@ -462,6 +540,7 @@ const cli::Command bench_search(
           ->check(CLI::Range(0.0, 600.0));
       cmd.add_option("--seed", *seed, "seed of the random weights, states and search");
       cmd.callback([=] {
+        if (*budget_ms > 0) return run_budget_benchmark(*json, *budget_ms, *budget_decisions, *seed);
         run_benchmark(*json, *reference_decisions, *min_seconds, *seed, *quick, *diagnostics);
       });
     });

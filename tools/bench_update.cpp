@@ -4,11 +4,13 @@
 #ifdef QWM_BUILD_BENCH
 #include <ATen/CPUGeneratorImpl.h>
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
 
 
 #include <algorithm>
+#include <cstdio>
 #include <chrono>
 #include <functional>
 #include <iostream>
@@ -37,9 +39,27 @@ struct BenchOptions {
   int64_t ensemble = 10;
   int64_t hidden = 256;
   int64_t layers = 3;
+  int64_t actor_hidden = 256;
   int64_t sgemm_size = 2048;
   uint64_t seed = 0;
+  std::vector<std::string> cases{"paper", "cpu"};  // paper | cpu | custom (the size flags)
+  bool compare_eager = false;
+  std::string python = "/usr/bin/python3";  // Debian's, with python3-torch
+  std::string eager_script = "tools/bench_update_eager.py";
 };
+
+// The sizes of a named case: paper (EXPO's critic, 10 x 256 x 3, actor 256 x 2) or the cpu
+// profile's (5 x 128 x 2, actor 128 x 2); custom keeps the flags.
+BenchOptions case_sizes(BenchOptions o, const std::string& name) {
+  if (name == "paper") {
+    o.ensemble = 10, o.hidden = 256, o.layers = 3, o.actor_hidden = 256;
+  } else if (name == "cpu") {
+    o.ensemble = 5, o.hidden = 128, o.layers = 2, o.actor_hidden = 128;
+  } else if (name != "custom") {
+    throw std::invalid_argument(fmt::format("bench update: --cases has '{}': use paper, cpu or custom", name));
+  }
+  return o;
+}
 
 constexpr double kGamma = 0.99;
 constexpr double kTau = 0.005;
@@ -201,17 +221,41 @@ double sgemm_gflops(int64_t n, int rounds) {
   return 2.0 * n * n * n / best_seconds / 1e9;
 }
 
-void run_benchmark(const BenchOptions& o) {
-  if (o.iters < 1 || o.rounds < 1 || o.batch < 1 || o.state_dim < 1 || o.action_dim < 1 ||
-      o.hidden < 1 || o.layers < 1 || o.sgemm_size < 1)
-    throw std::invalid_argument("bench update: every size and count must be >= 1");
-  if (o.ensemble < 2)
-    throw std::invalid_argument("bench update: --ensemble must be >= 2 (the target takes the min of 2)");
+// The eager script's rate (updates/s) for the sizes of `o`, as installed or with glibc's
+// allocator tuned the way `qwm` tunes its own (qwm/runtime.h).
+double eager_updates_per_s(const BenchOptions& o, bool tuned_allocator) {
+  const std::string environment = tuned_allocator ? "env MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824"
+                                                  : "env -u MALLOC_MMAP_MAX_ -u MALLOC_TRIM_THRESHOLD_";
+  const std::string command = fmt::format(
+      "{} '{}' '{}' --json --ensemble {} --hidden {} --layers {} --actor-hidden {} --batch {} --state-dim {} "
+      "--action-dim {} --iters {} --rounds {} --threads {} --seed {}",
+      environment, o.python, o.eager_script, o.ensemble, o.hidden, o.layers, o.actor_hidden, o.batch, o.state_dim,
+      o.action_dim, o.iters, o.rounds, thread_count(), o.seed);
+  FILE* pipe = popen(command.c_str(), "r");
+  if (!pipe) throw std::runtime_error(fmt::format("bench update --compare-eager: cannot run {}", o.python));
+  std::string output;
+  char buffer[4096];
+  while (size_t n = std::fread(buffer, 1, sizeof buffer, pipe)) output.append(buffer, n);
+  const int status = pclose(pipe);
+  if (status != 0)
+    throw std::runtime_error(fmt::format(
+        "bench update --compare-eager: `{} {}` failed (status {}): it needs Debian's python3-torch (--python) and "
+        "the script (--eager-script, run from the repository root)", o.python, o.eager_script, status));
+  try {
+    return nlohmann::json::parse(output).at("updates_per_s").get<double>();
+  } catch (const nlohmann::json::exception&) {
+    throw std::runtime_error(fmt::format("bench update --compare-eager: {} printed no updates_per_s: '{}'",
+                                         o.eager_script, output.substr(0, 200)));
+  }
+}
+
+nlohmann::json measure_case(const BenchOptions& o, const std::string& name, double sgemm) {
   torch::manual_seed(o.seed);
   at::Generator generator = at::detail::createCPUGenerator(o.seed + 1);
   GaussianActorOptions actor_options;
   actor_options.state_dim = o.state_dim;
   actor_options.action_dim = o.action_dim;
+  actor_options.hidden_sizes = {o.actor_hidden, o.actor_hidden};
   GaussianActor actor(actor_options);
   const std::vector<Batch> batches = make_batches(o, 8);
 
@@ -225,60 +269,87 @@ void run_benchmark(const BenchOptions& o) {
   const double loop_rate = 1.0 / median(timings.loop);
   const double stacked_best = 1.0 / minimum(timings.stacked);
   const double loop_best = 1.0 / minimum(timings.loop);
-  const double sgemm = sgemm_gflops(o.sgemm_size, o.rounds + 1);
 
   // Analytic FLOPs per update: online forward over E members, backward ~2x forward, target forward
   // over the 2 drawn members, the actor's forward for a'. Norms, activations and Adam not counted.
   const double critic_row = member_flops_per_row(o.state_dim + o.action_dim, o.hidden, o.layers, 1);
-  const double actor_row = member_flops_per_row(o.state_dim, 256, 2, 2 * o.action_dim);
-  const double flops_per_update =
-      o.batch * (3.0 * o.ensemble * critic_row + 2.0 * critic_row + actor_row);
+  const double actor_row = member_flops_per_row(o.state_dim, o.actor_hidden, 2, 2 * o.action_dim);
+  const double flops_per_update = o.batch * (3.0 * o.ensemble * critic_row + 2.0 * critic_row + actor_row);
   const double gflops = flops_per_update * stacked_rate / 1e9;
-  const double speedup = stacked_rate / loop_rate;
+  nlohmann::json result{{"name", name},
+                        {"stacked_updates_per_s", stacked_rate},
+                        {"loop_updates_per_s", loop_rate},
+                        {"stacked_best_updates_per_s", stacked_best},
+                        {"loop_best_updates_per_s", loop_best},
+                        {"best_speedup", stacked_best / loop_best},
+                        {"best_gflops", flops_per_update * stacked_best / 1e9},
+                        {"speedup", stacked_rate / loop_rate},
+                        {"gflops", gflops},
+                        {"gflops_fraction_of_sgemm", gflops / sgemm},
+                        {"flops_per_update", flops_per_update},
+                        {"ensemble", o.ensemble},
+                        {"hidden", std::vector<int64_t>(o.layers, o.hidden)},
+                        {"actor_hidden", o.actor_hidden},
+                        {"batch", o.batch},
+                        {"state_dim", o.state_dim},
+                        {"action_dim", o.action_dim}};
+  if (o.compare_eager) {
+    const double eager = eager_updates_per_s(o, false), tuned = eager_updates_per_s(o, true);
+    result["eager_updates_per_s"] = eager;
+    result["eager_tuned_updates_per_s"] = tuned;
+    result["speedup_vs_eager"] = stacked_rate / eager;
+    result["speedup_vs_eager_tuned"] = stacked_rate / tuned;
+  }
+  return result;
+}
 
-  const nlohmann::json report{{"benchmark", "update"},
-                              {"stacked_updates_per_s", stacked_rate},
-                              {"loop_updates_per_s", loop_rate},
-                              {"stacked_best_updates_per_s", stacked_best},
-                              {"loop_best_updates_per_s", loop_best},
-                              {"best_speedup", stacked_best / loop_best},
-                              {"best_gflops", flops_per_update * stacked_best / 1e9},
-                              {"speedup", speedup},
-                              {"gflops", gflops},
-                              {"sgemm_gflops", sgemm},
-                              {"gflops_fraction_of_sgemm", gflops / sgemm},
-                              {"flops_per_update", flops_per_update},
-                              {"blas", loaded_blas_library()},
-                              {"threads", thread_count()},
-                              {"ensemble", o.ensemble},
-                              {"hidden", std::vector<int64_t>(o.layers, o.hidden)},
-                              {"batch", o.batch},
-                              {"state_dim", o.state_dim},
-                              {"action_dim", o.action_dim},
-                              {"iters", o.iters},
-                              {"rounds", o.rounds},
-                              {"sgemm_size", o.sgemm_size},
-                              {"keep_freed_memory", keeps_freed_memory()}};
+void run_benchmark(const BenchOptions& o) {
+  if (o.iters < 1 || o.rounds < 1 || o.batch < 1 || o.state_dim < 1 || o.action_dim < 1 ||
+      o.hidden < 1 || o.layers < 1 || o.actor_hidden < 1 || o.sgemm_size < 1)
+    throw std::invalid_argument("bench update: every size and count must be >= 1");
+  if (o.ensemble < 2)
+    throw std::invalid_argument("bench update: --ensemble must be >= 2 (the target takes the min of 2)");
+  std::vector<BenchOptions> sizes;
+  for (const auto& name : o.cases) sizes.push_back(case_sizes(o, name));  // every name checked before timing
+  const double sgemm = sgemm_gflops(o.sgemm_size, o.rounds + 1);
+  nlohmann::json cases = nlohmann::json::array();
+  for (size_t i = 0; i < sizes.size(); ++i) cases.push_back(measure_case(sizes[i], o.cases[i], sgemm));
+
   if (o.json) {
+    const nlohmann::json report{{"benchmark", "update"},
+                                {"cases", cases},
+                                {"sgemm_gflops", sgemm},
+                                {"blas", loaded_blas_library()},
+                                {"threads", thread_count()},
+                                {"iters", o.iters},
+                                {"rounds", o.rounds},
+                                {"sgemm_size", o.sgemm_size},
+                                {"keep_freed_memory", keeps_freed_memory()}};
     std::cout << report.dump() << std::endl;
     return;
   }
   std::cout << fmt::format(
-      "critic-ensemble TD update: E={} hidden={}x{} batch={} state={} action={} ({} updates per "
-      "variant, interleaved; median update, best in brackets)\n",
-      o.ensemble, o.layers, o.hidden, o.batch, o.state_dim, o.action_dim, o.iters * o.rounds);
-  std::cout << fmt::format("  stacked ensemble (baddbmm) : {:8.1f} updates/s  ({:.1f})\n",
-                           stacked_rate, stacked_best);
-  std::cout << fmt::format("  loop over {} MLP modules   : {:8.1f} updates/s  ({:.1f})\n", o.ensemble,
-                           loop_rate, loop_best);
-  std::cout << fmt::format("  speedup                    : {:8.2f}x  ({:.2f}x)\n", speedup,
-                           stacked_best / loop_best);
-  std::cout << fmt::format("  stacked update GFLOP/s     : {:8.1f}  ({:.2f} GFLOP per update)\n",
-                           gflops, flops_per_update / 1e9);
-  std::cout << fmt::format("  sgemm {}^3 GFLOP/s       : {:8.1f}\n", o.sgemm_size, sgemm);
-  std::cout << fmt::format("  update / sgemm             : {:8.2f}\n", gflops / sgemm);
-  std::cout << fmt::format("  BLAS: {}\n  threads: {}\n  keep freed memory: {}\n",
-                           loaded_blas_library(), thread_count(),
+      "critic-ensemble TD update, batch {} state {} action {} ({} updates per variant, interleaved; median update, "
+      "best in brackets); sgemm {}^3: {:.1f} GFLOP/s\n",
+      o.batch, o.state_dim, o.action_dim, o.iters * o.rounds, o.sgemm_size, sgemm);
+  for (const auto& c : cases) {
+    std::cout << fmt::format("{}: E={} hidden={} actor {}\n", c["name"].get<std::string>(), c["ensemble"].get<int64_t>(),
+                             fmt::join(c["hidden"].get<std::vector<int64_t>>(), "x"), c["actor_hidden"].get<int64_t>());
+    std::cout << fmt::format("  stacked ensemble (baddbmm) : {:8.1f} updates/s  ({:.1f})\n",
+                             c["stacked_updates_per_s"].get<double>(), c["stacked_best_updates_per_s"].get<double>());
+    std::cout << fmt::format("  loop of MLP modules        : {:8.1f} updates/s  ({:.1f}), stacked {:.2f}x\n",
+                             c["loop_updates_per_s"].get<double>(), c["loop_best_updates_per_s"].get<double>(),
+                             c["speedup"].get<double>());
+    std::cout << fmt::format("  stacked GFLOP/s            : {:8.1f}  ({:.2f} of sgemm, {:.3f} GFLOP per update)\n",
+                             c["gflops"].get<double>(), c["gflops_fraction_of_sgemm"].get<double>(),
+                             c["flops_per_update"].get<double>() / 1e9);
+    if (c.contains("eager_updates_per_s"))
+      std::cout << fmt::format(
+          "  eager PyTorch              : {:8.1f} updates/s as installed ({:.2f}x), {:.1f} allocator tuned ({:.2f}x)\n",
+          c["eager_updates_per_s"].get<double>(), c["speedup_vs_eager"].get<double>(),
+          c["eager_tuned_updates_per_s"].get<double>(), c["speedup_vs_eager_tuned"].get<double>());
+  }
+  std::cout << fmt::format("BLAS: {}\nthreads: {}\nkeep freed memory: {}\n", loaded_blas_library(), thread_count(),
                            keeps_freed_memory() ? "yes" : "no (--default-malloc)");
 }
 
@@ -302,7 +373,18 @@ const qwm::cli::Command bench_update_command(
       cmd.add_option("--layers", options->layers, "hidden layers")->check(CLI::Range(1, 100));
       cmd.add_option("--sgemm-size", options->sgemm_size, "n of the n x n x n sgemm reference")
           ->check(CLI::Range(1, 16384));
+      cmd.add_option("--actor-hidden", options->actor_hidden, "hidden width of the actor (2 layers) for a'")
+          ->check(CLI::Range(1, 100000));
       cmd.add_option("--seed", options->seed, "seed of the weights and batches");
+      cmd.add_option("--cases", options->cases,
+                     "sizes to time: paper (10 x 256x3, actor 256), cpu (5 x 128x2, actor 128), custom (the size flags)")
+          ->delimiter(',')
+          ->capture_default_str();
+      cmd.add_flag("--compare-eager", options->compare_eager,
+                   "also time tools/bench_update_eager.py (eager PyTorch) as installed and with the allocator tuned");
+      cmd.add_option("--python", options->python, "the Python with torch for --compare-eager")->capture_default_str();
+      cmd.add_option("--eager-script", options->eager_script, "the eager script for --compare-eager")
+          ->capture_default_str();
       cmd.callback([options] { run_benchmark(*options); });
     });
 

@@ -148,6 +148,35 @@ TEST_P(Agents, CheckpointRoundTripAndMismatch) {
   EXPECT_THROW(other->load(third), std::runtime_error);
 }
 
+// train.overlap's acting copy: after copy_networks a second agent acts and scores as the first.
+TEST_P(Agents, CopiedNetworksActAndScoreAsTheSource) {
+  auto config = small_config(GetParam());
+  auto learner = make_agent(config, 3, 2);
+  learner->update(fixed_batch(32), 2);
+  auto other_seed = config;
+  other_seed.seed = 6;
+  auto copy = make_agent(other_seed, 3, 2);
+  const auto obs = torch::randn({4, 3});
+  const auto actions = torch::rand({4, 2}) * 2 - 1;
+  // EXPO's evaluation policy samples its flow too: both draw from generators in one state.
+  auto act_alike = [&] {
+    copy->generator().set_state(learner->generator().get_state());
+    return torch::equal(learner->act(obs, ActMode::Eval), copy->act(obs, ActMode::Eval));
+  };
+  EXPECT_FALSE(act_alike());
+  copy_networks(*learner, *copy);
+  EXPECT_TRUE(act_alike());
+  EXPECT_TRUE(torch::equal(learner->q_estimate(obs, actions).q, copy->q_estimate(obs, actions).q));
+  auto wider = config;
+  wider.critic.hidden_sizes = {48, 32};
+  auto mismatched = make_agent(wider, 3, 2);
+  EXPECT_THROW(copy_networks(*learner, *mismatched), std::invalid_argument);
+  auto other_kind = config;
+  other_kind.agent = GetParam() == "rlpd" ? "expo" : "rlpd";
+  auto other = make_agent(other_kind, 3, 2);
+  EXPECT_THROW(copy_networks(*learner, *other), std::invalid_argument);
+}
+
 INSTANTIATE_TEST_SUITE_P(RlpdAndExpo, Agents, ::testing::Values("rlpd", "expo"));
 
 TEST(Rlpd, BackupEntropyLowersTheTarget) {

@@ -46,6 +46,7 @@ class ToyReachAgent : public Agent {
   void save(torch::serialize::OutputArchive&) const override {}
   void load(torch::serialize::InputArchive&) override {}
   void export_policy(const std::string&, const ExportMetadata&) override {}
+  std::vector<torch::Tensor> network_tensors() override { return {}; }
   const torch::Device& device() const override { return device_; }
   at::Generator& generator() override { return generator_; }
 

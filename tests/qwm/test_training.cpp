@@ -1,6 +1,7 @@
 // The training loop on the reach1d toy: it learns, resume continues the same run, the replay holds
 // only real env transitions (search on), and broken checkpoints/configs give clear errors.
 #include <gtest/gtest.h>
+#include <fmt/format.h>
 #include <torch/torch.h>
 
 #include <filesystem>
@@ -77,8 +78,20 @@ TEST(Training, RlpdLearnsTheReachToy) {
   EXPECT_EQ(summary.updates, (summary.env_steps - config.train.start_steps + 1) * config.train.utd);
 }
 
-TEST(Training, ResumeGivesTheSameMetricsAsAnUninterruptedRun) {
-  auto whole = toy_config("whole");
+// The loop's two speed settings: train.num_envs envs in lockstep, and train.overlap (acting beside
+// learning). Every combination must resume exactly and count UTD per env step.
+struct LoopSetting {
+  int64_t num_envs;
+  bool overlap;
+};
+class TrainingLoop : public ::testing::TestWithParam<LoopSetting> {};
+
+TEST_P(TrainingLoop, ResumeGivesTheSameMetricsAsAnUninterruptedRun) {
+  const auto setting = GetParam();
+  const std::string tag = fmt::format("_e{}_o{}", setting.num_envs, setting.overlap);
+  auto whole = toy_config("whole" + tag);
+  whole.train.num_envs = setting.num_envs;
+  whole.train.overlap = setting.overlap;
   whole.train.env_steps = 300;
   whole.train.start_steps = 50;
   whole.train.eval_every = 100;
@@ -87,11 +100,12 @@ TEST(Training, ResumeGivesTheSameMetricsAsAnUninterruptedRun) {
   whole.train.log_every = 25;
   TrainOptions options;
   options.demos = reach_expert_demos(5, 100).transitions;
-  train(whole, options);
+  const auto uninterrupted = train(whole, options);
+  EXPECT_EQ(uninterrupted.updates, (uninterrupted.env_steps - whole.train.start_steps + 1) * whole.train.utd);
 
   auto split = whole;
-  split.name = "split";
-  fs::remove_all(fs::path(split.runs_dir) / "split");
+  split.name = "split" + tag;
+  fs::remove_all(fs::path(split.runs_dir) / split.name);
   split.train.env_steps = 150;
   const auto first = train(split, options);
   ASSERT_GE(first.env_steps, 150);
@@ -99,7 +113,9 @@ TEST(Training, ResumeGivesTheSameMetricsAsAnUninterruptedRun) {
   resumed.train.progress = false;
   TrainOptions resume = options;
   resume.resume = true;
-  train(resumed, resume);
+  const auto second = train(resumed, resume);
+  EXPECT_EQ(second.env_steps, uninterrupted.env_steps);
+  EXPECT_EQ(second.updates, uninterrupted.updates);
 
   auto comparable = [](const std::string& dir) {
     std::vector<std::tuple<int64_t, std::string, double>> rows;
@@ -108,7 +124,7 @@ TEST(Training, ResumeGivesTheSameMetricsAsAnUninterruptedRun) {
         rows.emplace_back(row.env_steps, row.metric, row.value);
     return rows;
   };
-  const auto a = comparable(fs::path(whole.runs_dir) / "whole");
+  const auto a = comparable(uninterrupted.run_dir);
   const auto b = comparable(first.run_dir);
   ASSERT_EQ(a.size(), b.size());
   for (size_t i = 0; i < a.size(); ++i) {
@@ -118,8 +134,40 @@ TEST(Training, ResumeGivesTheSameMetricsAsAnUninterruptedRun) {
   }
 }
 
-TEST(Training, ReplayHoldsOnlyRealTransitionsWhileSearching) {
-  auto config = toy_config("real_only");
+INSTANTIATE_TEST_SUITE_P(Settings, TrainingLoop,
+                         ::testing::Values(LoopSetting{1, false}, LoopSetting{3, false}, LoopSetting{1, true},
+                                           LoopSetting{3, true}),
+                         [](const auto& info) {
+                           return fmt::format("envs{}_{}", info.param.num_envs, info.param.overlap ? "overlap" : "serial");
+                         });
+
+// The policy one step behind (overlap) on four envs still learns the toy, given 4,000 env steps
+// instead of 3,000 (seeds 0 to 3 reached 0.77, 0.83, 0.97 and 0.97; at 3,000 seed 0 was at 0.50,
+// where the serial loop had 0.73).
+TEST(Training, FourEnvsWithOverlapLearnTheReachToy) {
+  auto config = toy_config("learns_overlap");
+  config.train.num_envs = 4;
+  config.train.overlap = true;
+  config.train.env_steps = 4000;
+  config.train.eval_every = 4000;
+  TrainOptions options;
+  options.demos = reach_expert_demos(20, 100).transitions;
+  auto agent = make_agent(config, 2, 1);
+  auto untrained = make_policy(config, *agent, 2, 1);
+  EvalOptions eval;
+  eval.episodes = 30;
+  const auto before = evaluate(*untrained, [] { return make_task_env("reach1d", 30); }, {}, eval);
+  const auto summary = train(config, options);
+  ASSERT_TRUE(summary.last_eval.has_value());
+  EXPECT_GE(summary.last_eval->success_rate, 0.7) << "before training: " << before.success_rate;
+  EXPECT_GT(summary.last_eval->success_rate, before.success_rate);
+}
+
+class RealTransitions : public ::testing::TestWithParam<int64_t> {};
+
+TEST_P(RealTransitions, ReplayHoldsOnlyRealTransitionsWhileSearching) {
+  auto config = toy_config(fmt::format("real_only_{}", GetParam()));
+  config.train.num_envs = GetParam();
   config.train.env_steps = 120;
   config.train.start_steps = 40;
   config.train.eval_every = 0;
@@ -170,6 +218,9 @@ TEST(Training, ReplayHoldsOnlyRealTransitionsWhileSearching) {
   }
   EXPECT_TRUE(saw_truncation) << "the run never hit the horizon: the truncation row went untested";
 }
+
+// The training envs step in env order, so with several envs the log still matches the replay row by row.
+INSTANTIATE_TEST_SUITE_P(Envs, RealTransitions, ::testing::Values(1, 3));
 
 TEST(Training, BrokenCheckpointsAndConfigsGiveClearErrors) {
   auto config = toy_config("broken");

@@ -1,0 +1,60 @@
+#pragma once
+// A time budget per decision (search.budget_ms; docs/search.md, "A time budget per decision"): the
+// search settings of each decision are chosen from a ladder that shrinks N first, then D,
+//   (N, D), (N - 1, D), ..., (2, D), (2, D - 1), ..., (2, 0),
+// as the most expensive rung whose predicted time fits the budget. The prediction is
+// u * N * (D + 1): u, the time per unit of that cost, is a running mean over the measured
+// decisions of each batch size, so the choice follows the machine's load.
+#include <ATen/core/Generator.h>
+#include <torch/types.h>
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <utility>
+#include <vector>
+
+#include "search/params.h"
+#include "search/tree_search.h"
+
+namespace qwm::search {
+
+class LatencyBudget {
+ public:
+  // budget_ms > 0 (std::invalid_argument otherwise); `configured` is the top rung.
+  LatencyBudget(const SearchParams& configured, double budget_ms);
+
+  // The settings of the next decision over `batch` root states.
+  const SearchParams& next(int64_t batch);
+  // The wall time of a decision made with the settings next(batch) returned last.
+  void record(int64_t batch, double milliseconds);
+
+  const std::vector<SearchParams>& ladder() const { return ladder_; }
+  double budget_ms() const { return budget_ms_; }
+  // The cost units of a rung: N * (D + 1).
+  static double cost(const SearchParams& params);
+
+ private:
+  std::vector<SearchParams> ladder_;
+  double budget_ms_;
+  std::map<int64_t, double> ms_per_unit_;  // per batch size
+  std::map<int64_t, size_t> rung_;         // the rung next() chose last, per batch size
+};
+
+// The search an agent decides with: a TreeSearch of the configured settings, or, with
+// budget_ms > 0, one of the LatencyBudget's rung for each decision, timed and recorded.
+class BudgetedSearch {
+ public:
+  BudgetedSearch(const SearchParams& params, const SearchModels& models, double budget_ms = 0);
+  SearchResult search(const State& root, at::Generator& generator, const torch::Tensor& anchor = {});
+  const SearchParams& params() const { return configured_.params(); }  // the configured settings
+
+ private:
+  SearchModels models_;
+  TreeSearch configured_;
+  std::optional<LatencyBudget> budget_;
+  std::map<std::pair<int64_t, int64_t>, std::unique_ptr<TreeSearch>> rungs_;  // by (N, D)
+};
+
+}  // namespace qwm::search
