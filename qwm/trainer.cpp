@@ -9,14 +9,10 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
-#include <condition_variable>
-#include <exception>
-#include <functional>
-#include <mutex>
-#include <thread>
 #include <utility>
 
 #include "envs/experts/expert.h"
+#include "qwm/background_worker.h"
 #include "qwm/collector.h"
 #include "qwm/qwm_policy.h"
 
@@ -47,61 +43,6 @@ namespace {
 torch::Tensor row_tensor(const std::vector<float>& values) {
   return torch::tensor(values, torch::kFloat32).unsqueeze(0);
 }
-
-// One thread that runs a job while the caller goes on (train.overlap's learner), with its own
-// LibTorch thread count (OpenMP's is per calling thread).
-class BackgroundWorker {
- public:
-  explicit BackgroundWorker(int threads) : threads_(threads), thread_([this] { loop(); }) {}
-  ~BackgroundWorker() {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      stopping_ = true;
-    }
-    ready_.notify_one();
-    thread_.join();
-  }
-  void start(std::function<void()> job) {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      job_ = std::move(job);
-    }
-    ready_.notify_one();
-  }
-  // Waits for the job to end; rethrows what it threw.
-  void wait() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    done_.wait(lock, [&] { return !job_; });
-    if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
-  }
-
- private:
-  void loop() {
-    torch::set_num_threads(threads_);
-    std::unique_lock<std::mutex> lock(mutex_);
-    for (;;) {
-      ready_.wait(lock, [&] { return stopping_ || job_; });
-      if (stopping_) return;
-      lock.unlock();
-      try {
-        job_();
-      } catch (...) {
-        error_ = std::current_exception();
-      }
-      lock.lock();
-      job_ = nullptr;
-      done_.notify_one();
-    }
-  }
-
-  std::mutex mutex_;
-  std::condition_variable ready_, done_;
-  std::function<void()> job_;
-  std::exception_ptr error_;
-  bool stopping_ = false;
-  int threads_;
-  std::thread thread_;
-};
 
 // Sets LibTorch's thread count for a scope.
 class ThreadCountScope {

@@ -60,21 +60,30 @@ class RecordingEnv : public envs::ReachEnv {
   envs::Observation last_;
 };
 
-// With the entropy backup on, the soft-Q bonus of staying alive beats reaching the goal on this
-// toy (Q climbed to 12 and success fell to 0.1): its config turns train.backup_entropy off.
-TEST(Training, RlpdLearnsTheReachToy) {
-  auto config = toy_config("learns");
+// 20 expert demos of the reach toy as the offline replay.
+TrainOptions reach_demo_options() {
   TrainOptions options;
   options.demos = reach_expert_demos(20, 100).transitions;
-  // Before training: the untrained actor's success rate on the same evaluation episodes.
+  return options;
+}
+
+// The untrained actor's success rate on the evaluation episodes a run of `config` plays.
+double untrained_success(const RunConfig& config) {
   auto agent = make_agent(config, 2, 1);
   auto untrained = make_policy(config, *agent, 2, 1);
   EvalOptions eval;
   eval.episodes = 30;
-  const auto before = evaluate(*untrained, [] { return make_task_env("reach1d", 30); }, {}, eval);
-  const auto summary = train(config, options);
+  return evaluate(*untrained, [] { return make_task_env("reach1d", 30); }, {}, eval).success_rate;
+}
+
+// With the entropy backup on, the soft-Q bonus of staying alive beats reaching the goal on this
+// toy (Q climbed to 12 and success fell to 0.1): its config turns train.backup_entropy off.
+TEST(Training, RlpdLearnsTheReachToy) {
+  auto config = toy_config("learns");
+  const double before = untrained_success(config);
+  const auto summary = train(config, reach_demo_options());
   ASSERT_TRUE(summary.last_eval.has_value());
-  EXPECT_GE(summary.last_eval->success_rate, 0.7) << "before training: " << before.success_rate;
+  EXPECT_GE(summary.last_eval->success_rate, 0.7) << "before training: " << before;
   EXPECT_EQ(summary.updates, (summary.env_steps - config.train.start_steps + 1) * config.train.utd);
 }
 
@@ -150,17 +159,11 @@ TEST(Training, FourEnvsWithOverlapLearnTheReachToy) {
   config.train.overlap = true;
   config.train.env_steps = 4000;
   config.train.eval_every = 4000;
-  TrainOptions options;
-  options.demos = reach_expert_demos(20, 100).transitions;
-  auto agent = make_agent(config, 2, 1);
-  auto untrained = make_policy(config, *agent, 2, 1);
-  EvalOptions eval;
-  eval.episodes = 30;
-  const auto before = evaluate(*untrained, [] { return make_task_env("reach1d", 30); }, {}, eval);
-  const auto summary = train(config, options);
+  const double before = untrained_success(config);
+  const auto summary = train(config, reach_demo_options());
   ASSERT_TRUE(summary.last_eval.has_value());
-  EXPECT_GE(summary.last_eval->success_rate, 0.7) << "before training: " << before.success_rate;
-  EXPECT_GT(summary.last_eval->success_rate, before.success_rate);
+  EXPECT_GE(summary.last_eval->success_rate, 0.7) << "before training: " << before;
+  EXPECT_GT(summary.last_eval->success_rate, before);
 }
 
 class RealTransitions : public ::testing::TestWithParam<int64_t> {};
