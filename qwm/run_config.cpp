@@ -65,7 +65,7 @@ void TrainConfig::describe(config::FieldVisitor& v) {
   v.field("num_envs", num_envs, "training envs stepped together, one batched act (or search) for all", at_least(1));
   v.field("overlap", overlap,
           "act and step the envs on one thread while the learner updates on another, with a policy one "
-          "step behind (deterministic; the learner keeps --threads, acting uses one)");
+          "step behind (deterministic; each side on one LibTorch thread, --threads is not used)");
   v.field("checkpoint_every", checkpoint_every,
           "env steps between checkpoints (written at the next episode end; 0: only at the end)",
           at_least(0));

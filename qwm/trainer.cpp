@@ -74,14 +74,15 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
 
   auto agent = make_agent(config, state_dim, action_dim);
   // train.overlap: an acting copy of the agent, refreshed from the learning one after every step.
-  // The learner keeps the process's LibTorch threads; acting gets one.
+  // Each side runs on one LibTorch thread: a learner on two OpenMP threads beside the acting thread
+  // oversubscribes the two cores (docs/performance.md, "Training loop").
   std::unique_ptr<Agent> acting_agent;
   std::unique_ptr<BackgroundWorker> learner;
   std::optional<ThreadCountScope> acting_threads;
   if (tc.overlap) {
     acting_agent = make_agent(config, state_dim, action_dim);
     acting_agent->generator().set_current_seed(static_cast<uint64_t>(config.seed) * 7919 + 1'000'003);
-    learner = std::make_unique<BackgroundWorker>(torch::get_num_threads());
+    learner = std::make_unique<BackgroundWorker>(1);
     acting_threads.emplace(1);
   }
   Agent& actor = acting_agent ? *acting_agent : *agent;

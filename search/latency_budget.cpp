@@ -17,27 +17,32 @@ constexpr double kMeanRate = 0.3;  // weight of the newest decision in the runni
 LatencyBudget::LatencyBudget(const SearchParams& configured, double budget_ms) : budget_ms_(budget_ms) {
   if (!std::isfinite(budget_ms) || budget_ms <= 0)
     throw std::invalid_argument(fmt::format("search.budget_ms = {}: must be > 0 (0 turns the budget off)", budget_ms));
-  SearchParams rung = configured;
-  ladder_.push_back(rung);
-  while (rung.n > kSmallestN) {
-    --rung.n;
-    ladder_.push_back(rung);
-  }
-  while (rung.depth > 0) {
-    --rung.depth;
-    ladder_.push_back(rung);
+  const int64_t smallest_n = std::min(configured.n, kSmallestN);
+  for (int64_t depth = configured.depth; depth >= 0; --depth) {
+    for (int64_t n = configured.n; n >= smallest_n; --n) {
+      SearchParams rung = configured;
+      rung.n = n;
+      rung.depth = depth;
+      ladder_.push_back(rung);
+    }
   }
 }
 
 double LatencyBudget::cost(const SearchParams& params) {
-  return static_cast<double>(params.n) * static_cast<double>(params.depth + 1);
+  const double n = static_cast<double>(params.n), k = static_cast<double>(params.k);
+  double rows = n, paths = n * k;
+  for (int64_t d = 1; d <= params.depth; ++d) {
+    rows += paths * (d == params.depth ? static_cast<double>(params.n_leaf) : n);
+    paths = params.beam > 0 ? n * static_cast<double>(params.beam) * k : paths * n * k;
+  }
+  return rows + kRowsPerCall * static_cast<double>(2 + 3 * params.depth);
 }
 
 const SearchParams& LatencyBudget::next(int64_t batch) {
   size_t chosen = 0;  // nothing measured yet at this batch size: the configured search
   const auto unit = ms_per_unit_.find(batch);
   if (unit != ms_per_unit_.end()) {
-    chosen = ladder_.size() - 1;  // the cheapest, when even it does not fit
+    chosen = ladder_.size() - 1;  // the cheapest, (2, 0), when none fits
     for (size_t r = 0; r < ladder_.size(); ++r) {
       if (unit->second * cost(ladder_[r]) <= budget_ms_) {
         chosen = r;

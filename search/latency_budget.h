@@ -1,10 +1,11 @@
 #pragma once
 // A time budget per decision (search.budget_ms; docs/search.md, "A time budget per decision"): the
 // search settings of each decision are chosen from a ladder that shrinks N first, then D,
-//   (N, D), (N - 1, D), ..., (2, D), (2, D - 1), ..., (2, 0),
-// as the most expensive rung whose predicted time fits the budget. The prediction is
-// u * N * (D + 1): u, the time per unit of that cost, is a running mean over the measured
-// decisions of each batch size, so the choice follows the machine's load.
+//   (N, D), (N - 1, D), ..., (2, D), (N, D - 1), ..., (2, D - 1), ..., (N, 0), ..., (2, 0),
+// as the first rung whose predicted time fits the budget (the last one when none does). The
+// prediction is u * cost: cost() counts the (state, action) rows the sampler and the critic see in
+// one decision plus a fixed price per network call, and u, the time per unit, is a running mean
+// over the measured decisions of each batch size, so the choice follows the machine's load.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 
@@ -32,8 +33,14 @@ class LatencyBudget {
 
   const std::vector<SearchParams>& ladder() const { return ladder_; }
   double budget_ms() const { return budget_ms_; }
-  // The cost units of a rung: N * (D + 1).
+  // The cost of one decision per root state: the (state, action) rows, N at the root, then at
+  // each depth d the paths alive times the actions each samples (N, or N_leaf at depth D), with
+  // N K paths at depth 1, then N J K with a beam or N K times the paths above in the full tree;
+  // plus kRowsPerCall for each of its 2 + 3 D network calls.
   static double cost(const SearchParams& params);
+  // What a network call costs beside its rows, in rows: fitted to the paper search with Gaussian
+  // proposals at B = 1 (N 2 D 0 took 0.58 ms, N 3 D 4 17.1 ms: 0.26 ms a call, 0.033 ms a row).
+  static constexpr double kRowsPerCall = 8;
 
  private:
   std::vector<SearchParams> ladder_;

@@ -79,6 +79,8 @@ def main():
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--phases", action="store_true",
+                        help="also time the phases of the update one by one: target, forward, backward, Adam, Polyak")
     o = parser.parse_args()
     if min(o.ensemble - 1, o.hidden, o.layers, o.actor_hidden, o.batch, o.state_dim, o.action_dim, o.iters, o.rounds,
            o.threads) < 1:
@@ -97,20 +99,30 @@ def main():
     batches = [(torch.randn(o.batch, o.state_dim), torch.rand(o.batch, o.action_dim) * 2 - 1, torch.rand(o.batch),
                 torch.randn(o.batch, o.state_dim), (torch.rand(o.batch) < 0.05).float()) for _ in range(8)]
 
-    def update(i):
+    def update(i, clock=None):  # clock: a list that gets the time after each phase
+        def tick():
+            if clock is not None:
+                clock.append(time.perf_counter())
+
         s, a, r, s_next, done = batches[i % len(batches)]
+        tick()
         with torch.no_grad():
             a_next = actor.sample(s_next, generator)
             pair = torch.randperm(o.ensemble, generator=generator)[:2]
             q_next = target(torch.cat([s_next, a_next], -1), pair).min(0).values
             y = r + 0.99 * (1 - done) * q_next
+        tick()
         loss = (critic(torch.cat([s, a], -1)) - y.unsqueeze(0)).square().mean()
+        tick()
         optimizer.zero_grad()
         loss.backward()
+        tick()
         optimizer.step()
+        tick()
         with torch.no_grad():
             for t, p in zip(target.parameters(), critic.parameters()):
                 t.lerp_(p, 0.005)
+        tick()
 
     for i in range(3):  # warm-up, as the C++ bench
         update(i)
@@ -122,16 +134,29 @@ def main():
     times.sort()
     n = len(times)
     median = times[n // 2] if n % 2 else 0.5 * (times[n // 2 - 1] + times[n // 2])
+    phases = {}
+    if o.phases:
+        names = ["target_ms", "forward_ms", "backward_ms", "adam_ms", "polyak_ms"]
+        rows = []
+        for i in range(o.iters * o.rounds):
+            clock = []
+            update(i, clock)
+            rows.append([1000 * (b - a) for a, b in zip(clock[:-1], clock[1:])])
+        for j, name in enumerate(names):
+            column = sorted(row[j] for row in rows)
+            phases[name] = column[len(column) // 2]
     report = {"benchmark": "update-eager", "updates_per_s": 1.0 / median, "best_updates_per_s": 1.0 / times[0],
               "torch": torch.__version__, "threads": torch.get_num_threads(), "ensemble": o.ensemble,
               "hidden": [o.hidden] * o.layers, "actor_hidden": o.actor_hidden, "batch": o.batch,
-              "allocator_tuned": os.environ.get("MALLOC_MMAP_MAX_") == "0"}
+              "allocator_tuned": os.environ.get("MALLOC_MMAP_MAX_") == "0", **phases}
     if o.json:
         print(json.dumps(report))
     else:
         print(f"eager PyTorch {torch.__version__}: {report['updates_per_s']:.1f} updates/s "
               f"(best {report['best_updates_per_s']:.1f}), E={o.ensemble} hidden={o.layers}x{o.hidden} batch={o.batch}, "
               f"{report['threads']} thread(s), allocator tuned: {report['allocator_tuned']}")
+        if phases:
+            print("  median phases: " + ", ".join(f"{k[:-3]} {v:.3f} ms" for k, v in phases.items()))
 
 
 if __name__ == "__main__":
