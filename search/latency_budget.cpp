@@ -74,6 +74,7 @@ SearchResult BudgetedSearch::search(const State& root, at::Generator& generator,
   const auto& params = budget_->next(batch);
   auto& rung = rungs_[{params.n, params.depth}];
   if (!rung) rung = std::make_unique<TreeSearch>(params, models_);
+  last_params_ = &rung->params();
   const auto started = std::chrono::steady_clock::now();
   auto result = rung->search(root, generator, anchor);
   budget_->record(batch, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - started).count());

@@ -56,10 +56,13 @@ class BudgetedSearch {
   BudgetedSearch(const SearchParams& params, const SearchModels& models, double budget_ms = 0);
   SearchResult search(const State& root, at::Generator& generator, const torch::Tensor& anchor = {});
   const SearchParams& params() const { return configured_.params(); }  // the configured settings
+  // The settings the last decision used (the configured ones before any).
+  const SearchParams& last_params() const { return *last_params_; }
 
  private:
   SearchModels models_;
   TreeSearch configured_;
+  const SearchParams* last_params_ = &configured_.params();
   std::optional<LatencyBudget> budget_;
   std::map<std::pair<int64_t, int64_t>, std::unique_ptr<TreeSearch>> rungs_;  // by (N, D)
 };

@@ -444,7 +444,7 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
   }
 }
 
-// search.budget_ms: decisions of the paper search (random weights) through a LatencyBudget, as
+// search.budget_ms: decisions of the paper search (random weights) through BudgetedSearch, as
 // QwmPolicy makes them; the second half of the decisions is reported (the first is warm-up).
 void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uint64_t seed) {
   torch::manual_seed(seed);
@@ -459,8 +459,7 @@ void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uin
   for (const auto& [name, sampler, batch] : std::vector<std::tuple<std::string, ActionSampler*, int64_t>>{
            {"gaussian-paper-B1", &gaussian, 1}, {"expo-paper-B1", &expo, 1}, {"gaussian-paper-B16", &gaussian, 16}}) {
     const SearchModels models{sampler, &world, &critic, nullptr};
-    LatencyBudget budget(paper, budget_ms);
-    std::map<std::pair<int64_t, int64_t>, std::unique_ptr<TreeSearch>> searches;
+    BudgetedSearch search(paper, models, budget_ms);
     State roots;
     {
       c10::InferenceMode guard;
@@ -469,16 +468,12 @@ void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uin
     std::vector<double> times;
     std::map<std::pair<int64_t, int64_t>, int> rungs;
     for (int i = 0; i < decisions; ++i) {
-      const auto& params = budget.next(batch);
-      auto& search = searches[{params.n, params.depth}];
-      if (!search) search = std::make_unique<TreeSearch>(params, models);
       const auto start = std::chrono::steady_clock::now();
-      search->search(roots, generator);
+      search.search(roots, generator);
       const double ms = 1000.0 * seconds_since(start);
-      budget.record(batch, ms);
       if (2 * i >= decisions) {
         times.push_back(ms);
-        ++rungs[{params.n, params.depth}];
+        ++rungs[{search.last_params().n, search.last_params().depth}];
       }
     }
     std::vector<double> sorted = times;

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "search/latency_budget.h"
+#include "toy_models.h"
 
 namespace qwm::search {
 namespace {
@@ -78,6 +79,32 @@ TEST(LatencyBudget, FollowsTheLoadAndKeepsBatchSizesApart) {
   decide(budget, 16, 1.0);
   EXPECT_EQ(decide(budget, 16, 1.0), Rung(2, 0));
   EXPECT_EQ(decide(budget, 1, 0.2), Rung(8, 0));
+}
+
+// BudgetedSearch: without a budget it is the configured TreeSearch; with one nothing can meet,
+// the decisions after the first are best-of-2 by Q, and each is that rung's own search.
+TEST(BudgetedSearch, IsTheConfiguredSearchOrTheBudgetsRung) {
+  toy::TableSampler sampler;
+  toy::LinearWorldModel world;
+  toy::GoalCritic critic;
+  const SearchModels models{&sampler, &world, &critic, nullptr};
+  const State root(toy::root_states(3));
+  const SearchParams params = configured(4, 2);
+  auto g1 = toy::make_generator(7), g2 = toy::make_generator(7);
+  BudgetedSearch unbudgeted(params, models);
+  EXPECT_TRUE(torch::equal(unbudgeted.search(root, g1).scores, TreeSearch(params, models).search(root, g2).scores));
+  EXPECT_EQ(Rung(unbudgeted.last_params().n, unbudgeted.last_params().depth), Rung(4, 2));
+
+  BudgetedSearch budgeted(params, models, 1e-9);
+  budgeted.search(root, g1);
+  EXPECT_EQ(Rung(budgeted.last_params().n, budgeted.last_params().depth), Rung(4, 2));  // measured first
+  auto best_of_two = params;
+  best_of_two.n = 2;
+  best_of_two.depth = 0;
+  auto g3 = toy::make_generator(9), g4 = toy::make_generator(9);
+  const auto chosen = budgeted.search(root, g3);
+  EXPECT_EQ(Rung(budgeted.last_params().n, budgeted.last_params().depth), Rung(2, 0));
+  EXPECT_TRUE(torch::equal(chosen.scores, TreeSearch(best_of_two, models).search(root, g4).scores));
 }
 
 TEST(LatencyBudget, BadInputIsAnError) {
