@@ -19,6 +19,9 @@ if(CCACHE_PROGRAM)
   set(CMAKE_C_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
 endif()
 
+# QWM_SANITIZE=ON: ASan + UBSan everywhere and the libFuzzer targets (build-asan/, clang).
+include(${PROJECT_SOURCE_DIR}/cmake/QwmSanitize.cmake)
+
 # LibTorch: the distribution's CPU build by default; point CMAKE_PREFIX_PATH (or Torch_DIR)
 # at a CUDA LibTorch to build the same code for a GPU.
 find_package(Torch REQUIRED)

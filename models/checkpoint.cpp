@@ -1,13 +1,16 @@
 #include "models/checkpoint.h"
 
+#include <caffe2/serialize/inline_container.h>
+#include <caffe2/serialize/istream_adapter.h>
+#include <torch/csrc/jit/serialization/import_read.h>
 #include <torch/serialize.h>
 #include <torch/torch.h>
-
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+
+#include "models/atomic_file.h"
 
 namespace qwm::models {
 
@@ -43,6 +46,17 @@ std::vector<std::pair<std::string, torch::Tensor>> module_tensors(const torch::n
 
 TensorEntry entry_of(const std::string& name, const torch::Tensor& t) {
   return {name, t.sizes().vec(), std::string(c10::toString(t.scalar_type()))};
+}
+
+// torch::pickle_load(payload) through a stream that refuses reads past the end: pickle_load's
+// in-memory reader copies whatever range the zip reader asks for, and on a corrupt archive that
+// range runs past the buffer (a heap overflow in libtorch 1.13; tests/fuzz/fuzz_checkpoint).
+c10::IValue decode_payload(const std::vector<char>& payload) {
+  std::istringstream stream(std::string(payload.begin(), payload.end()));
+  caffe2::serialize::PyTorchStreamReader reader(
+      std::make_unique<caffe2::serialize::IStreamAdapter>(&stream));
+  return torch::jit::readArchiveAndTensors("data", /*pickle_prefix=*/"", /*tensor_prefix=*/"",
+                                           c10::nullopt, c10::nullopt, c10::nullopt, reader);
 }
 
 struct ParsedHeader {
@@ -131,27 +145,11 @@ void save_module(const torch::nn::Module& module, const std::string& path, const
     std::error_code ec;
     std::filesystem::create_directories(target.parent_path(), ec);
   }
-  // Atomic: write a temp file beside the target, then rename over it.
-  const std::string temp = path + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot write model checkpoint '" + temp + "'");
-    out << kMagic << '\n' << header_text.size() << '\n' << header_text << '\n';
-    out.write(payload.data(), static_cast<std::streamsize>(payload.size()));
-    out.flush();
-    if (!out) {
-      out.close();
-      std::filesystem::remove(temp);
-      throw std::runtime_error("failed writing model checkpoint '" + temp + "' (disk full?)");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(temp, target, ec);
-  if (ec) {
-    std::filesystem::remove(temp);
-    throw std::runtime_error("cannot move model checkpoint into place at '" + path +
-                             "': " + ec.message());
-  }
+  AtomicFile file(path);
+  const std::string preamble = std::string(kMagic) + "\n" + std::to_string(header_text.size()) + "\n" + header_text + "\n";
+  file.write(preamble.data(), preamble.size());
+  file.write(payload.data(), payload.size());
+  file.commit();
 }
 
 CheckpointHeader read_checkpoint_header(const std::string& path) { return parse_header(path).header; }
@@ -167,7 +165,7 @@ void load_module(torch::nn::Module& module, const std::string& path, const std::
   for (const auto& [name, tensor] : tensors) {
     const TensorEntry want = entry_of(name, tensor);
     const auto found = std::find_if(h.tensors.begin(), h.tensors.end(),
-                                    [&](const TensorEntry& e) { return e.name == name; });
+                                    [&](const TensorEntry& e) { return e.name == want.name; });
     if (found == h.tensors.end()) {
       differences.push_back("'" + name + "' missing from the file");
     } else if (found->shape != want.shape) {
@@ -207,7 +205,7 @@ void load_module(torch::nn::Module& module, const std::string& path, const std::
                              "' is corrupt: tensor data checksum mismatch");
   c10::IValue loaded;
   try {
-    loaded = torch::pickle_load(payload);
+    loaded = decode_payload(payload);
   } catch (const c10::Error& e) {
     throw std::runtime_error("model checkpoint '" + path + "' is corrupt: cannot decode tensors (" +
                              e.what_without_backtrace() + ")");

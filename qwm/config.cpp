@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -26,6 +27,28 @@ std::string show(const YAML::Node& node) {
 }
 
 std::string format_number(double value) { return fmt::format("{}", value); }
+
+// yaml-cpp's messages quote the offending character, which may be a newline: escaped here, so
+// that an error stays one line.
+std::string one_line(const std::string& text) {
+  std::string out;
+  for (const char c : text) {
+    if (c == '\n') out += "\\n";
+    else if (c == '\r') out += "\\r";
+    else if (c == '\t') out += "\\t";
+    else if (static_cast<unsigned char>(c) < 0x20) out += fmt::format("\\x{:02x}", static_cast<int>(c));
+    else out += c;
+  }
+  return out;
+}
+
+// A map key of the YAML as text. YAML allows any node as a key (`? [a, b]: 1`, `~: 1`); a config
+// key must be a name.
+std::string key_text(const YAML::Node& key, const std::string& where) {
+  if (!key.IsScalar())
+    throw ConfigError(fmt::format("{}: config key {} is not a name", where, show(key)));
+  return key.Scalar();
+}
 
 std::string describe_limits(const Limits& limits) {
   if (limits.min && limits.max)
@@ -225,7 +248,7 @@ class Loader final : public FieldVisitor {
   void reject_unknown_keys() const {
     if (!node_.IsDefined() || node_.IsNull()) return;
     for (const auto& entry : node_) {
-      const auto key = entry.first.as<std::string>();
+      const auto key = key_text(entry.first, where());
       if (known_.count(key)) continue;
       // Report the first leaf beneath an unknown section, so that "critc.ensemble" suggests
       // "critic.ensemble".
@@ -233,7 +256,7 @@ class Loader final : public FieldVisitor {
       YAML::Node value = entry.second;
       while (value.IsMap() && value.size() > 0) {
         const auto first = value.begin();
-        path += "." + first->first.as<std::string>();
+        path += "." + key_text(first->first, path);
         YAML::Node next = first->second;
         value.reset(next);
       }
@@ -269,6 +292,8 @@ class Loader final : public FieldVisitor {
     if ((limits.min && value < *limits.min) || (limits.max && value > *limits.max))
       fail(key, node, "is out of range: must be " + describe_limits(limits));
   }
+
+  std::string where() const { return prefix_.empty() ? "config" : "config section '" + prefix_ + "'"; }
 
   [[noreturn]] void fail(const std::string& key, const YAML::Node& node,
                          const std::string& what) const {
@@ -375,20 +400,36 @@ class Dumper final : public FieldVisitor {
 // ---------------------------------------------------------------------------------------------
 // Sources.
 
+// YAML forbids a key twice in one map; yaml-cpp keeps both, and the second would silently win.
+void reject_duplicate_keys(const YAML::Node& node, const std::string& origin, const std::string& prefix) {
+  if (!node.IsMap()) return;
+  std::set<std::string> seen;
+  for (const auto& entry : node) {
+    const auto key = entry.first.IsScalar() ? entry.first.Scalar() : show(entry.first);
+    if (!seen.insert(key).second)
+      throw ConfigError(fmt::format("{}: key '{}{}' appears twice in one map", origin, prefix, key));
+    reject_duplicate_keys(entry.second, origin, prefix + key + ".");
+  }
+}
+
 YAML::Node parse_yaml(const std::string& text, const std::string& origin) {
   try {
     YAML::Node node = YAML::Load(text);
     if (node.IsNull() || !node.IsDefined()) return YAML::Node(YAML::NodeType::Map);
     if (!node.IsMap())
       throw ConfigError(fmt::format("{}: a config must be a map of keys, got {}", origin, show(node)));
+    reject_duplicate_keys(node, origin, "");
     return node;
   } catch (const YAML::ParserException& e) {
     throw ConfigError(fmt::format("{}: not valid YAML (line {}, column {}: {})", origin,
-                                  e.mark.line + 1, e.mark.column + 1, e.msg));
+                                  e.mark.line + 1, e.mark.column + 1, one_line(e.msg)));
   }
 }
 
 YAML::Node read_yaml_file(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec))
+    throw ConfigError(fmt::format("config file '{}' is a directory, not a YAML file", path));
   std::ifstream in(path);
   if (!in) throw ConfigError(fmt::format("cannot read config file '{}': check the path", path));
   std::stringstream text;
@@ -397,12 +438,12 @@ YAML::Node read_yaml_file(const std::string& path) {
 }
 
 // Maps merge key by key; anything else in `over` replaces what `base` had.
-void merge_into(YAML::Node base, const YAML::Node& over) {
+void merge_into(YAML::Node base, const YAML::Node& over, const std::string& origin) {
   for (const auto& entry : over) {
-    const auto key = entry.first.as<std::string>();
+    const auto key = key_text(entry.first, origin);
     YAML::Node existing = base[key];
     if (existing.IsDefined() && existing.IsMap() && entry.second.IsMap()) {
-      merge_into(existing, entry.second);
+      merge_into(existing, entry.second, origin);
     } else {
       base[key] = YAML::Clone(entry.second);
     }
@@ -430,7 +471,7 @@ void apply_override(YAML::Node root, const std::string& assignment) {
     value = YAML::Load(value_text);
   } catch (const YAML::ParserException& e) {
     throw ConfigError(fmt::format("override '{}': the value is not valid YAML ({})", assignment,
-                                  e.msg));
+                                  one_line(e.msg)));
   }
   YAML::Node current;
   current.reset(root);
@@ -485,7 +526,7 @@ std::vector<KeyInfo> list_keys(const Describe& describe) {
 
 void load(const Describe& describe, const Sources& sources) {
   YAML::Node tree(YAML::NodeType::Map);
-  for (const auto& file : sources.files) merge_into(tree, read_yaml_file(file));
+  for (const auto& file : sources.files) merge_into(tree, read_yaml_file(file), file);
   for (const auto& assignment : sources.overrides) apply_override(tree, assignment);
   load_tree(describe, tree);
 }

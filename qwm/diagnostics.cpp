@@ -8,7 +8,9 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sstream>
 
+#include "models/atomic_file.h"
 #include "qwm/learning_curves.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/trainer.h"
@@ -258,14 +260,9 @@ DiagnoseReport diagnose_run(const std::string& run_dir, const std::string& searc
 void write_diagnosis(const DiagnoseReport& report, const DiagnoseOptions& options, const std::string& dir) {
   fs::create_directories(dir);
   auto write_atomically = [&](const std::string& name, const std::function<void(std::ostream&)>& write) {
-    const auto path = (fs::path(dir) / name).string(), temp = path + ".tmp";
-    {
-      std::ofstream out(temp, std::ios::trunc);
-      write(out);
-      out.flush();
-      if (!out) throw std::runtime_error(fmt::format("cannot write '{}'", path));
-    }
-    fs::rename(temp, path);
+    std::ostringstream text;
+    write(text);
+    write_file_atomically((fs::path(dir) / name).string(), text.str());
   };
   const auto summary = report.summary(options);
   write_atomically("summary.json", [&](std::ostream& out) { out << summary.dump(2) << "\n"; });

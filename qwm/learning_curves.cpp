@@ -15,6 +15,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "models/atomic_file.h"
+
 namespace fs = std::filesystem;
 
 namespace qwm {
@@ -234,13 +236,7 @@ void write_curves_png(const std::vector<GroupCurve>& groups, const PlotOptions& 
 
   std::vector<uchar> png;
   if (!cv::imencode(".png", image, png)) throw std::runtime_error("could not encode the plot as PNG");
-  const std::string temp = path + ".tmp";
-  {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    out.write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
-    if (!out) throw std::runtime_error(fmt::format("cannot write '{}': check that its folder exists and is writable", path));
-  }
-  fs::rename(temp, path);
+  write_file_atomically(path, std::string(png.begin(), png.end()));
 }
 
 }  // namespace qwm

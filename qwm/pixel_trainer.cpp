@@ -7,12 +7,14 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 
 #include "envs/dataset/libero_dataset.h"
 #include "envs/pixel_tasks.h"
 #include "envs/tasks/libero_language.h"
 #include "qwm/pixel_agent.h"
 #include "qwm/pixel_search_policy.h"
+#include "qwm/runtime.h"
 
 namespace fs = std::filesystem;
 
@@ -167,10 +169,13 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   const auto first = pixel_observation(env->reset(0), config.pixel);
   const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
 
-  PixelAgent agent(config, proprio_dim, action_dim);
+  PixelAgent agent = naming_out_of_memory("the network sizes (critic.*, actor.*, flow.*, edit.*, pixel.*)",
+                                         [&] { return PixelAgent(config, proprio_dim, action_dim); });
   PixelSearchPolicy policy(agent, config, proprio_dim, action_dim);  // the search only chooses actions
   const auto spec = pixel_replay_spec(config.pixel, proprio_dim, action_dim);
-  PixelReplayBuffer replay(spec, config.replay.capacity, config.replay.offline_ratio);
+  PixelReplayBuffer replay = naming_out_of_memory("replay.capacity (or pixel.image_size)", [&] {
+    return PixelReplayBuffer(spec, config.replay.capacity, config.replay.offline_ratio);
+  });
   if (!config.replay.offline_data.empty())
     replay.set_offline(load_libero_pixel_demos(config.replay.offline_data, config.task, config.pixel));
 
@@ -185,6 +190,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
                           replay.save(archive);
                         });
   };
+  std::optional<UnstartedRunCleanup> cleanup;  // a new run that fails to start leaves nothing
   if (options.resume) {
     const auto counters = load_run_checkpoint(run_dir.string(), RunKind::Pixel, [&](torch::serialize::InputArchive& archive) {
       agent.load(archive);
@@ -198,6 +204,7 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
     truncate_metrics_after(run_dir.string(), env_steps);
   } else {
     start_run_folder(run_dir.string(), config);
+    cleanup.emplace(run_dir.string());
   }
   metrics = std::make_unique<RunMetrics>(run_dir.string());
   metrics->set_recent_success(resumed_success);
@@ -236,8 +243,10 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
       stacked = history.push(next);
     }
     if (env_steps >= tc.start_steps) {
-      replay.sample_into(tc.batch, tc.utd, agent.generator(), batch);
-      last_update = agent.update(batch, tc.utd);
+      last_update = naming_out_of_memory("train.batch (x train.utd) or the network sizes", [&] {
+        replay.sample_into(tc.batch, tc.utd, agent.generator(), batch);
+        return agent.update(batch, tc.utd);
+      });
       updates += tc.utd;
     }
     const bool episode_over = step.terminated || step.truncated || step.unstable;

@@ -31,13 +31,23 @@ namespace {
 
 namespace dataset = envs::dataset;
 
-// A low-dim array as float32 [N, cols], checked to have `rows` rows.
+// A low-dim array as float32 [N, cols], checked to have `rows` (> 0) rows.
 torch::Tensor float_rows(const dataset::Array& array, int64_t rows, const std::string& where) {
   if (array.is_image()) throw std::runtime_error(fmt::format("{} is an image, not a low-dim key: drop it from replay.obs_keys", where));
   if (static_cast<int64_t>(array.rows()) != rows)
     throw std::runtime_error(fmt::format("{}: {} rows but actions has {}", where, array.rows(), rows));
-  const int64_t cols = rows == 0 ? 0 : static_cast<int64_t>(array.row_size());
+  const int64_t cols = static_cast<int64_t>(array.row_size());
+  if (array.f64.size() != static_cast<size_t>(rows) * static_cast<size_t>(cols))
+    throw std::runtime_error(fmt::format("{}: shape {} does not match its {} values", where, array.shape_string(), array.f64.size()));
   return torch::tensor(array.f64, torch::kFloat64).reshape({rows, cols}).to(torch::kFloat32);
+}
+
+// One value per step (rewards, dones) as float32 [N].
+torch::Tensor float_steps(const dataset::Array& array, int64_t rows, const std::string& where) {
+  const auto values = float_rows(array, rows, where);
+  if (values.size(1) != 1)
+    throw std::runtime_error(fmt::format("{}: shape {} holds {} values per step, expected 1", where, array.shape_string(), values.size(1)));
+  return values.reshape({rows});
 }
 
 dataset::Array float64_array(const torch::Tensor& tensor) {
@@ -72,6 +82,7 @@ DemoData load_robomimic_demos(const std::string& path, const std::string& filter
     const std::string where = fmt::format("{}:data/{}", path, name);
     const auto action_array = reader.read_array(name, "actions");
     const int64_t length = static_cast<int64_t>(action_array.rows());
+    if (length == 0) throw std::runtime_error(fmt::format("{} has no samples (its actions have no rows)", where));
     actions.push_back(float_rows(action_array, length, where + "/actions"));
     for (const std::string group : {"obs", "next_obs"}) {
       std::vector<torch::Tensor> parts;
@@ -79,8 +90,15 @@ DemoData load_robomimic_demos(const std::string& path, const std::string& filter
         parts.push_back(float_rows(reader.read_array(name, group + "/" + key), length, where + "/" + group + "/" + key));
       (group == "obs" ? obs : next_obs).push_back(torch::cat(parts, 1));
     }
-    rewards.push_back(float_rows(reader.read_array(name, "rewards"), length, where + "/rewards").reshape({length}));
-    terminals.push_back((float_rows(reader.read_array(name, "dones"), length, where + "/dones").reshape({length}) > 0.5).to(torch::kFloat32));
+    // Every demo has the columns of the first one, and next_obs those of obs.
+    if (obs.back().size(1) != next_obs.back().size(1) || obs.back().size(1) != obs.front().size(1) ||
+        actions.back().size(1) != actions.front().size(1))
+      throw std::runtime_error(fmt::format(
+          "{}: obs/next_obs/actions have {}/{}/{} columns but data/{} has {}/{}/{}", where, obs.back().size(1),
+          next_obs.back().size(1), actions.back().size(1), names.front(), obs.front().size(1),
+          next_obs.front().size(1), actions.front().size(1)));
+    rewards.push_back(float_steps(reader.read_array(name, "rewards"), length, where + "/rewards"));
+    terminals.push_back((float_steps(reader.read_array(name, "dones"), length, where + "/dones") > 0.5).to(torch::kFloat32));
     data.episode_starts.push_back(row);
     data.episode_lengths.push_back(length);
     data.demo_names.push_back(name);

@@ -61,8 +61,8 @@ void TrainConfig::describe(config::FieldVisitor& v) {
   v.field("env_steps", env_steps, "total env steps of the run", at_least(1));
   v.field("eval_every", eval_every, "env steps between evaluations (0: only at the end)", at_least(0));
   v.field("eval_episodes", eval_episodes, "episodes per evaluation (fixed seeds)", at_least(1));
-  v.field("eval_parallel", eval_parallel, "evaluation episodes stepped together", at_least(1));
-  v.field("num_envs", num_envs, "training envs stepped together, one batched act (or search) for all", at_least(1));
+  v.field("eval_parallel", eval_parallel, "evaluation episodes stepped together", between(1, 1024));
+  v.field("num_envs", num_envs, "training envs stepped together, one batched act (or search) for all", between(1, 1024));
   v.field("overlap", overlap,
           "act and step the envs on one thread while the learner updates on another, with a policy one "
           "step behind (deterministic; each side on one LibTorch thread, --threads is not used)");
@@ -99,6 +99,8 @@ void WorldModelConfig::describe(config::FieldVisitor& v) {
   v.field("validation_fraction", validation_fraction, "share of demos held out for validation",
           between(0, 0.9));
   v.field("eval_every", eval_every, "pretraining steps between validation reports", at_least(1));
+  v.field("checkpoint_every", checkpoint_every,
+          "pretraining steps between training checkpoints, for `qwm train-wm --resume` (0: at the end)", at_least(0));
 }
 
 void SearchConfig::describe(config::FieldVisitor& v) {
@@ -282,6 +284,8 @@ RunConfig load_run_config(const std::vector<std::string>& files,
                           const std::vector<std::string>& overrides) {
   RunConfig run;
   config::load(config::describer(run), {files, overrides});
+  if (run.name == "." || run.name == ".." || run.name.find('/') != std::string::npos)
+    throw config::ConfigError(fmt::format("name '{}' must be a folder name inside runs_dir (no '/', not . or ..)", run.name));
   try {
     run.search.params.validate();
   } catch (const std::invalid_argument& e) {

@@ -76,6 +76,7 @@ struct WorldModelConfig {
   double lr = 3e-4;
   double validation_fraction = 0.1;  // share of demos held out
   int64_t eval_every = 5000;
+  int64_t checkpoint_every = 5000;  // train-wm steps between training checkpoints (0: at the end)
   void describe(config::FieldVisitor& v);
 };
 

@@ -1,11 +1,13 @@
 #include "qwm/run_folder.h"
 
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 #include <torch/torch.h>
 
 #include <cmath>
 #include <filesystem>
 
+#include "models/atomic_file.h"
 #include "qwm/learning_curves.h"  // read_metrics
 
 namespace fs = std::filesystem;
@@ -32,6 +34,24 @@ std::string format_duration(double seconds) {
   return fmt::format("{}s", s);
 }
 
+// A resumed run keeps what its checkpoint's shapes follow from: an override may change how long it
+// runs or how it searches, not the task, the agent, the observation or the networks.
+void reject_changed_structure(const RunConfig& saved, const RunConfig& resumed, const std::string& run_dir) {
+  auto check = [&](const char* key, const auto& before, const auto& after) {
+    if (before != after)
+      throw std::runtime_error(fmt::format("--resume {}: an override changes '{}', which a run keeps from its start "
+                                           "(its checkpoint was made with it); start a new run instead",
+                                           run_dir, key));
+  };
+  check("task", saved.task, resumed.task);
+  check("agent", saved.agent, resumed.agent);
+  check("replay.obs_keys", saved.replay.obs_keys, resumed.replay.obs_keys);
+  check("critic", nlohmann::json(saved.critic), nlohmann::json(resumed.critic));
+  check("actor", nlohmann::json(saved.actor), nlohmann::json(resumed.actor));
+  check("flow", nlohmann::json(saved.flow), nlohmann::json(resumed.flow));
+  check("edit", nlohmann::json(saved.edit), nlohmann::json(resumed.edit));
+}
+
 }  // namespace
 
 void start_run_folder(const std::string& run_dir, RunConfig config) {
@@ -41,17 +61,23 @@ void start_run_folder(const std::string& run_dir, RunConfig config) {
                                          "or choose another name=",
                                          run_dir, run_dir));
   fs::create_directories(dir);
-  std::ofstream(dir / "config.yaml") << dump_run_config(config, true);
-  std::ofstream(dir / "metrics.csv", std::ios::trunc) << "env_steps,metric,value\n";
+  write_file_atomically((dir / "config.yaml").string(), dump_run_config(config, true));
+  write_file_atomically((dir / "metrics.csv").string(), "env_steps,metric,value\n");
+}
+
+UnstartedRunCleanup::~UnstartedRunCleanup() {
+  if (fs::exists(run_checkpoint_path(run_dir_))) return;
+  std::error_code ec;
+  for (const char* name : {"config.yaml", "metrics.csv"}) fs::remove(fs::path(run_dir_) / name, ec);
+  fs::remove(fs::path(run_dir_) / "checkpoints", ec);  // only when empty
+  fs::remove(run_dir_, ec);
 }
 
 void truncate_metrics_after(const std::string& run_dir, int64_t env_steps) {
-  std::vector<MetricRow> kept;
+  std::string text = "env_steps,metric,value\n";
   for (const auto& row : read_metrics(run_dir))
-    if (row.env_steps <= env_steps) kept.push_back(row);
-  std::ofstream out(fs::path(run_dir) / "metrics.csv", std::ios::trunc);
-  out << "env_steps,metric,value\n";
-  for (const auto& row : kept) out << fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
+    if (row.env_steps <= env_steps) text += fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
+  write_file_atomically((fs::path(run_dir) / "metrics.csv").string(), text);  // a kill here loses no row
 }
 
 RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides) {
@@ -61,12 +87,30 @@ RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vect
     throw std::runtime_error(fmt::format("'{}' is not a run folder: it has no config.yaml", run_dir));
   if (!fs::exists(run_checkpoint_path(run_dir)))
     throw std::runtime_error(fmt::format("run '{}' has no checkpoints/latest.pt to resume from", run_dir));
-  std::vector<std::string> all = overrides;
   auto absolute = fs::absolute(dir).lexically_normal();
   if (absolute.filename().empty()) absolute = absolute.parent_path();
-  all.push_back("name=" + absolute.filename().string());
-  all.push_back("runs_dir=" + absolute.parent_path().string());
-  return load_run_config({config_path.string()}, all);
+  const std::vector<std::string> location{"name=" + absolute.filename().string(),
+                                          "runs_dir=" + absolute.parent_path().string()};
+  std::vector<std::string> all = overrides;
+  all.insert(all.end(), location.begin(), location.end());
+  RunConfig resumed = load_run_config({config_path.string()}, all);
+  if (!overrides.empty()) reject_changed_structure(load_run_config({config_path.string()}, location), resumed, run_dir);
+  return resumed;
+}
+
+ModelTrainingFolder open_model_training_folder(const std::string& out, bool resume, const std::string& command,
+                                               const std::vector<std::string>& config_files) {
+  ModelTrainingFolder folder;
+  folder.checkpoint = (fs::path(out) / "checkpoint.pt").string();
+  folder.saved_config = (fs::path(out) / "config.yaml").string();
+  if (!resume && fs::exists(folder.checkpoint))
+    throw std::runtime_error(
+        fmt::format("'{}' already holds a {} run: pass --resume to continue it, or choose another --out", out, command));
+  if (resume && !fs::exists(folder.checkpoint))
+    throw std::runtime_error(fmt::format("--resume: '{}' holds no {} checkpoint", folder.checkpoint, command));
+  if (resume) folder.config_files.push_back(folder.saved_config);
+  folder.config_files.insert(folder.config_files.end(), config_files.begin(), config_files.end());
+  return folder;
 }
 
 std::string run_checkpoint_path(const std::string& run_dir) {
@@ -85,9 +129,7 @@ void save_run_checkpoint(const std::string& run_dir, RunKind kind, const RunCoun
   write_body(archive);
   const fs::path path = run_checkpoint_path(run_dir);
   fs::create_directories(path.parent_path());
-  const auto temp = path.string() + ".tmp";
-  archive.save_to(temp);
-  fs::rename(temp, path);
+  save_archive_atomically(archive, path.string());
 }
 
 RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
@@ -131,16 +173,27 @@ RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
   } catch (const c10::Error& e) {
     throw std::runtime_error(
         fmt::format("checkpoint '{}' does not match this run's config: {}", path, e.what_without_backtrace()));
+  } catch (const std::exception& e) {
+    throw std::runtime_error(fmt::format("checkpoint '{}': {}", path, e.what()));
   }
   return out;
 }
 
-RunMetrics::RunMetrics(const std::string& run_dir) : out_(fs::path(run_dir) / "metrics.csv", std::ios::app) {
-  if (!out_) throw std::runtime_error(fmt::format("cannot append to '{}/metrics.csv'", run_dir));
+RunMetrics::RunMetrics(const std::string& run_dir)
+    : path_((fs::path(run_dir) / "metrics.csv").string()), out_(path_, std::ios::app) {
+  if (!out_) throw std::runtime_error(fmt::format("cannot append to '{}'", path_));
 }
 
 void RunMetrics::write(int64_t env_steps, const std::string& metric, double value) {
   out_ << fmt::format("{},{},{}\n", env_steps, metric, value);
+}
+
+void RunMetrics::flush() {
+  out_.flush();
+  if (!out_)
+    throw std::runtime_error(fmt::format("cannot write '{}' (disk full?); the run stops here, resume it from its "
+                                         "last checkpoint with --resume",
+                                         path_));
 }
 
 void RunMetrics::episode_ended(bool success) {
@@ -161,7 +214,7 @@ void RunMetrics::write_training(int64_t env_steps, int64_t episodes, int64_t upd
   write(env_steps, "wall_seconds", progress.seconds());
   write(env_steps, "updates_per_second", progress.updates_per_second(updates));
   write(env_steps, "env_steps_per_second", progress.steps_per_second(env_steps));
-  out_.flush();
+  flush();
 }
 
 void RunMetrics::write_eval(int64_t env_steps, const EvalResult& result) {
@@ -169,7 +222,7 @@ void RunMetrics::write_eval(int64_t env_steps, const EvalResult& result) {
   write(env_steps, "eval_wilson_low", result.wilson_low);
   write(env_steps, "eval_wilson_high", result.wilson_high);
   write(env_steps, "eval_mean_length", result.mean_length);
-  out_.flush();
+  flush();
 }
 
 ProgressLine::ProgressLine(bool enabled, int64_t total_steps, int64_t steps_at_start, int64_t updates_at_start)

@@ -3,9 +3,10 @@
 // tasks; docs/training.md "Run folders"): <runs_dir>/<name>/ holds config.yaml (the resolved
 // config), metrics.csv (long format: env_steps,metric,value) and checkpoints/latest.pt.
 //
-// A checkpoint is written atomically (temp file, then rename) and starts with a header: a magic
-// number naming the kind of run, the counters and the recent-success window. Every load checks the
-// magic, so a pixel checkpoint is never read as a state one (or a stray .pt as either).
+// Files are replaced atomically (models/atomic_file.h); metrics.csv rows are appended and flushed
+// before each checkpoint. A checkpoint starts with a header: a magic number naming the kind of run,
+// the counters and the recent-success window. Every load checks the magic, so a pixel checkpoint is
+// never read as a state one (or a stray .pt as either).
 #include <torch/serialize.h>
 
 #include <chrono>
@@ -25,11 +26,33 @@ namespace qwm {
 // Creates the run folder with its resolved config.yaml and a fresh metrics.csv; throws when the
 // folder already holds a run (resume it instead).
 void start_run_folder(const std::string& run_dir, RunConfig config);
+// Made right after start_run_folder: if the run stops (an exception) before its first checkpoint,
+// the files start_run_folder wrote are removed again, and the folder too if that empties it, so a
+// run that failed to start leaves nothing that a rerun would trip over.
+class UnstartedRunCleanup {
+ public:
+  explicit UnstartedRunCleanup(std::string run_dir) : run_dir_(std::move(run_dir)) {}
+  UnstartedRunCleanup(const UnstartedRunCleanup&) = delete;
+  UnstartedRunCleanup& operator=(const UnstartedRunCleanup&) = delete;
+  ~UnstartedRunCleanup();
+
+ private:
+  std::string run_dir_;
+};
 // Drops metrics.csv rows written after `env_steps` (a resumed run writes them again).
 void truncate_metrics_after(const std::string& run_dir, int64_t env_steps);
 // The config of an existing run folder (its config.yaml) with `overrides` applied on top; the run
 // name and runs_dir are taken from the folder. Throws a clear error for a missing/broken folder.
 RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides);
+
+// The output folder of `qwm train-wm` and `qwm train-vwm`: DIR/checkpoint.pt and DIR/config.yaml.
+// Refuses a folder that holds a checkpoint unless resuming, and a resume without one.
+struct ModelTrainingFolder {
+  std::string checkpoint, saved_config;
+  std::vector<std::string> config_files;  // to load: with resume, the saved config.yaml first
+};
+ModelTrainingFolder open_model_training_folder(const std::string& out, bool resume, const std::string& command,
+                                               const std::vector<std::string>& config_files);
 
 // What kind of run a checkpoint belongs to (its magic number).
 enum class RunKind : int64_t {
@@ -61,6 +84,7 @@ class RunMetrics {
  public:
   explicit RunMetrics(const std::string& run_dir);  // appends
   void write(int64_t env_steps, const std::string& metric, double value);
+  void flush();  // throws when a row could not be written (a full disk)
   void episode_ended(bool success);  // the last 20 outcomes make train_success_recent
   // episodes, updates, train_success_recent, the last update's metrics, wall_seconds,
   // updates_per_second, env_steps_per_second.
@@ -71,6 +95,7 @@ class RunMetrics {
   void set_recent_success(const std::vector<double>& outcomes);
 
  private:
+  std::string path_;
   std::ofstream out_;
   std::deque<double> recent_;
 };

@@ -1,5 +1,6 @@
 #include "qwm/runtime.h"
 
+#include <fmt/format.h>
 #include <torch/torch.h>
 
 #include <malloc.h>
@@ -7,6 +8,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <new>
+#include <regex>
 #include <string>
 
 namespace qwm {
@@ -65,6 +68,25 @@ std::string loaded_blas_library() {
     }
   }
   return "unknown";
+}
+
+void rethrow_naming_out_of_memory(std::exception_ptr error, const char* what_sets_the_size) {
+  auto fail = [&](const std::string& asked) {
+    throw std::runtime_error(fmt::format("not enough memory{}: lower {}", asked, what_sets_the_size));
+  };
+  try {
+    std::rethrow_exception(error);
+  } catch (const std::bad_alloc&) {
+    fail("");
+  } catch (const c10::Error& e) {
+    const std::string message = e.what_without_backtrace();
+    if (message.find("can't allocate memory") == std::string::npos) throw;
+    std::smatch bytes;
+    if (std::regex_search(message, bytes, std::regex("allocate (\\d+) bytes")))
+      fail(fmt::format(" ({:.1f} GB asked for)", std::stod(bytes[1].str()) / 1e9));
+    fail("");
+  }
+  std::abort();  // not reached: every branch throws
 }
 
 }  // namespace qwm

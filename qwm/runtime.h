@@ -1,6 +1,7 @@
 #pragma once
 // Process-wide runtime settings: LibTorch's thread count (set once, on purpose), the device,
 // and which BLAS library the process actually loaded (for benchmark reports).
+#include <exception>
 #include <string>
 
 namespace qwm {
@@ -19,6 +20,19 @@ int thread_count();
 // calls it at start-up unless `--default-malloc` is given. Returns whether glibc accepted it.
 bool keep_freed_memory(bool keep);
 bool keeps_freed_memory();
+
+// Returns allocate(); a failed allocation inside it (LibTorch's "can't allocate memory", or
+// std::bad_alloc) becomes one std::runtime_error naming `what_sets_the_size`, the config keys that
+// asked for that much memory, and the size asked for. Other exceptions pass unchanged.
+[[noreturn]] void rethrow_naming_out_of_memory(std::exception_ptr error, const char* what_sets_the_size);
+template <class Allocate>
+auto naming_out_of_memory(const char* what_sets_the_size, Allocate&& allocate) {
+  try {
+    return allocate();
+  } catch (...) {
+    rethrow_naming_out_of_memory(std::current_exception(), what_sets_the_size);
+  }
+}
 
 // The resolved path of the BLAS shared library mapped into this process (e.g.
 // ".../openblas-openmp/libblas.so.3"), or "unknown".

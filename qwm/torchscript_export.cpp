@@ -4,9 +4,11 @@
 #include <torch/torch.h>
 
 #include <filesystem>
+#include <sstream>
 #include <stdexcept>
 
 #include "envs/pixel_tasks.h"
+#include "models/atomic_file.h"
 #include "qwm/pixel_trainer.h"
 #include "qwm/trainer.h"
 
@@ -194,13 +196,10 @@ void TorchScriptWriter::save(const std::string& path, const ExportMetadata& meta
     throw std::logic_error(fmt::format("export: the generated TorchScript does not compile: {}", error.what_without_backtrace()));
   }
   module_.eval();
-  const std::string temp = path + ".tmp";
-  try {
-    module_.save(temp);
-  } catch (const c10::Error&) {
-    throw std::runtime_error(fmt::format("cannot write '{}': check that its folder exists and is writable", path));
-  }
-  std::filesystem::rename(temp, path);
+  if (std::filesystem::is_directory(path)) throw std::runtime_error(fmt::format("--out '{}' is a folder: name the .pt file to write", path));
+  std::ostringstream bytes;
+  module_.save(bytes);
+  write_file_atomically(path, bytes.str());
 }
 
 void export_run(const std::string& run_dir, const std::string& out) {

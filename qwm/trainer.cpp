@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 #include <utility>
 
@@ -15,6 +16,7 @@
 #include "qwm/background_worker.h"
 #include "qwm/collector.h"
 #include "qwm/qwm_policy.h"
+#include "qwm/runtime.h"
 
 namespace fs = std::filesystem;
 
@@ -57,6 +59,9 @@ class ThreadCountScope {
 // The multiples of `every` in (before, after]: a step of several env steps can cross one.
 bool crossed_multiple(int64_t before, int64_t after, int64_t every) { return every > 0 && before / every != after / every; }
 
+// The config keys that size the agent's networks, for an allocation that fails.
+constexpr const char* kNetworkSizes = "the network sizes (critic.hidden_sizes, critic.ensemble_size, actor.*, flow.*, edit.*)";
+
 }  // namespace
 
 TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
@@ -72,7 +77,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   Collector collector(make_env, static_cast<int>(tc.num_envs), config.replay.obs_keys, seed_base, episodes);
   const int64_t state_dim = collector.state_dim(), action_dim = collector.action_dim();
 
-  auto agent = make_agent(config, state_dim, action_dim);
+  auto agent = naming_out_of_memory(kNetworkSizes, [&] { return make_agent(config, state_dim, action_dim); });
   // train.overlap: an acting copy of the agent, refreshed from the learning one after every step.
   // Each side runs on one LibTorch thread: a learner on two OpenMP threads beside the acting thread
   // oversubscribes the two cores (docs/performance.md, "Training loop").
@@ -80,14 +85,16 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   std::unique_ptr<BackgroundWorker> learner;
   std::optional<ThreadCountScope> acting_threads;
   if (tc.overlap) {
-    acting_agent = make_agent(config, state_dim, action_dim);
+    acting_agent = naming_out_of_memory(kNetworkSizes, [&] { return make_agent(config, state_dim, action_dim); });
     acting_agent->generator().set_current_seed(static_cast<uint64_t>(config.seed) * 7919 + 1'000'003);
     learner = std::make_unique<BackgroundWorker>(1);
     acting_threads.emplace(1);
   }
   Agent& actor = acting_agent ? *acting_agent : *agent;
   auto policy = make_policy(config, actor, state_dim, action_dim);
-  ReplayBuffer replay(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio);
+  ReplayBuffer replay = naming_out_of_memory("replay.capacity", [&] {
+    return ReplayBuffer(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio);
+  });
   if (options.demos) {
     replay.set_offline(*options.demos);
   } else if (!config.replay.offline_data.empty()) {
@@ -111,6 +118,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
                         });
   };
 
+  std::optional<UnstartedRunCleanup> cleanup;  // a new run that fails to start leaves nothing
   if (options.resume) {
     const auto counters = load_run_checkpoint(run_dir.string(), RunKind::State, [&](torch::serialize::InputArchive& archive) {
       agent->load(archive);
@@ -131,6 +139,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     collector.restart_seeds_at(episodes);
   } else {
     start_run_folder(run_dir.string(), config);
+    cleanup.emplace(run_dir.string());
   }
   if (acting_agent) copy_networks(*agent, *acting_agent);
   metrics = std::make_unique<RunMetrics>(run_dir.string());
@@ -153,7 +162,9 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   auto learn = [&](int64_t env_step_count) {
     if (replay.online().size() + replay.offline().size() == 0) return;
     for (int64_t i = 0; i < env_step_count; ++i) {
-      last_update = agent->update(replay.sample(tc.batch, tc.utd, agent->generator()), tc.utd);
+      last_update = naming_out_of_memory("train.batch (x train.utd) or the network sizes", [&] {
+        return agent->update(replay.sample(tc.batch, tc.utd, agent->generator()), tc.utd);
+      });
       updates += tc.utd;
     }
   };

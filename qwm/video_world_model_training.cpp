@@ -11,6 +11,8 @@
 #include <filesystem>
 #include <numeric>
 
+#include "models/atomic_file.h"
+
 namespace fs = std::filesystem;
 
 namespace qwm {
@@ -164,9 +166,7 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
     archive.write("autoencoder_optimizer", ae_archive);
     archive.write("optimizer", dynamics_archive);
     fs::create_directories(fs::path(checkpoint_path).parent_path());
-    const auto temp = checkpoint_path + ".tmp";
-    archive.save_to(temp);
-    fs::rename(temp, checkpoint_path);
+    save_archive_atomically(archive, checkpoint_path);
   };
   if (resume) {
     torch::serialize::InputArchive archive, model_archive, ae_archive, dynamics_archive;

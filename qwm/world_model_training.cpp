@@ -2,14 +2,20 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <fmt/format.h>
+#include <torch/serialize.h>
 #include <torch/torch.h>
 
 #include <algorithm>
 #include <numeric>
 #include <random>
 
+#include "models/atomic_file.h"
+#include "qwm/runtime.h"
+
 namespace qwm {
 namespace {
+
+constexpr int64_t kCheckpointMagic = 0x51574D574D4331;  // "QWMWMC1"
 
 // Rows of the listed demos.
 torch::Tensor episode_rows(const DemoData& demos, const std::vector<int64_t>& episodes) {
@@ -58,7 +64,8 @@ std::vector<HorizonError> open_loop_errors(models::DynamicsModel& model, const D
 }
 
 models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelTrainingOptions& options,
-                                        WorldModelReport& report, const WorldModelProgress& progress) {
+                                        WorldModelReport& report, const WorldModelProgress& progress,
+                                        const WorldModelCheckpoint& checkpoint) {
   const int64_t n_demos = static_cast<int64_t>(demos.episode_starts.size());
   if (n_demos == 0) throw std::runtime_error("train-wm: the data holds no demos");
   std::vector<int64_t> order(n_demos);
@@ -88,7 +95,8 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
   model_options.state_dim = demos.state_dim();
   model_options.action_dim = demos.action_dim();
   model_options.validate();
-  models::DynamicsModel model(model_options);
+  auto model = naming_out_of_memory("world_model.model.hidden_sizes or world_model.model.ensemble_size",
+                                    [&] { return models::DynamicsModel(model_options); });
   model->set_normalization_from_transitions(s, a, s_next);
   torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(options.lr));
   auto generator = at::make_generator<at::CPUGeneratorImpl>(options.seed + 1);
@@ -106,15 +114,67 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
     return train_errors;
   };
 
-  torch::Tensor loss_sum = torch::zeros({});
+  int64_t step = 0;
+  torch::Tensor loss_sum = torch::zeros({});  // since the last report
   int64_t loss_count = 0;
-  for (int64_t step = 1; step <= options.steps; ++step) {
-    const auto index = torch::randint(train_rows.numel(), {options.batch}, generator,
-                                      torch::TensorOptions().dtype(torch::kLong));
-    const auto loss = model->loss(s.index_select(0, index), a.index_select(0, index), s_next.index_select(0, index));
-    optimizer.zero_grad();
-    loss.backward();
-    optimizer.step();
+  auto save = [&] {
+    if (checkpoint.path.empty()) return;
+    torch::serialize::OutputArchive archive, model_archive, optimizer_archive;
+    archive.write("magic", torch::tensor(kCheckpointMagic));
+    archive.write("counters", torch::tensor({step, loss_count, report.train_transitions}, torch::kLong));
+    archive.write("losses", torch::tensor({loss_sum.item<double>(), report.final_loss}, torch::kFloat64));
+    archive.write("generator", generator.get_state());
+    model->save(model_archive);
+    optimizer.save(optimizer_archive);
+    archive.write("model", model_archive);
+    archive.write("optimizer", optimizer_archive);
+    save_archive_atomically(archive, checkpoint.path);
+  };
+  if (checkpoint.resume) {
+    torch::serialize::InputArchive archive, model_archive, optimizer_archive;
+    torch::Tensor magic, counters, losses, state;
+    try {
+      archive.load_from(checkpoint.path);
+      archive.read("magic", magic);
+      archive.read("counters", counters);
+      archive.read("losses", losses);
+      archive.read("generator", state);
+      archive.read("model", model_archive);
+      archive.read("optimizer", optimizer_archive);
+    } catch (const c10::Error&) {
+      throw std::runtime_error(fmt::format("'{}' is missing, corrupt or not a train-wm checkpoint", checkpoint.path));
+    }
+    if (magic.numel() != 1 || magic.item<int64_t>() != kCheckpointMagic || counters.numel() != 3 || losses.numel() != 2)
+      throw std::runtime_error(fmt::format("'{}' is not a train-wm checkpoint", checkpoint.path));
+    if (counters[2].item<int64_t>() != report.train_transitions)
+      throw std::runtime_error(fmt::format("train-wm checkpoint '{}' was trained on {} transitions, this data and seed "
+                                           "give {}: resume with the same --data and seed",
+                                           checkpoint.path, counters[2].item<int64_t>(), report.train_transitions));
+    try {
+      model->load(model_archive);
+      optimizer.load(optimizer_archive);
+      generator.set_state(state);
+    } catch (const c10::Error& e) {
+      throw std::runtime_error(fmt::format("train-wm checkpoint '{}' does not match these options: {}", checkpoint.path,
+                                           e.what_without_backtrace()));
+    }
+    step = counters[0].item<int64_t>();
+    loss_count = counters[1].item<int64_t>();
+    loss_sum.fill_(losses[0].item<double>());
+    report.final_loss = losses[1].item<double>();
+  }
+
+  while (step < options.steps) {
+    ++step;
+    const auto loss = naming_out_of_memory("world_model.batch or the model sizes", [&] {
+      const auto index = torch::randint(train_rows.numel(), {options.batch}, generator,
+                                        torch::TensorOptions().dtype(torch::kLong));
+      auto batch_loss = model->loss(s.index_select(0, index), a.index_select(0, index), s_next.index_select(0, index));
+      optimizer.zero_grad();
+      batch_loss.backward();
+      optimizer.step();
+      return batch_loss;
+    });
     loss_sum += loss.detach();
     ++loss_count;
     if (step % options.eval_every == 0 || step == options.steps) {
@@ -126,7 +186,10 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
       report.errors = errors_now();
       if (progress) progress(step, report.final_loss, report.errors);
     }
+    if (options.checkpoint_every > 0 && step % options.checkpoint_every == 0 && step < options.steps) save();
   }
+  save();
+  if (report.errors.empty()) report.errors = errors_now();  // resumed at its last step
   model->eval();
   return model;
 }

@@ -4,6 +4,7 @@
 // holds out whole demos; reports 1-step and open-loop multi-step errors on both splits.
 #include <cstdint>
 #include <functional>
+#include <string>
 #include <vector>
 
 #include "models/dynamics_model.h"
@@ -18,6 +19,7 @@ struct WorldModelTrainingOptions {
   double lr = 3e-4;
   double validation_fraction = 0.1;     // of the demos (at least one demo when there are two)
   int64_t eval_every = 5000;
+  int64_t checkpoint_every = 5000;      // steps between training checkpoints (0: at the end only)
   std::vector<int64_t> horizons{1, 2, 4};
   uint64_t seed = 0;
 };
@@ -41,10 +43,19 @@ struct WorldModelReport {
 
 using WorldModelProgress = std::function<void(int64_t step, double loss, const std::vector<HorizonError>& errors)>;
 
-// Trains a fresh model (normalisation from the training split). `progress` (may be empty) is called
-// every eval_every steps and at the end.
+// Where a training stands: the model, the optimiser and the sampling generator, atomically
+// rewritten at `path` every checkpoint_every steps and at the end ("" = no checkpoints). With
+// `resume`, the training continues from `path` exactly as if it had not stopped.
+struct WorldModelCheckpoint {
+  std::string path;
+  bool resume = false;
+};
+
+// Trains a fresh model (normalisation from the training split), or continues a checkpointed one.
+// `progress` (may be empty) is called every eval_every steps and at the end.
 models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelTrainingOptions& options,
-                                        WorldModelReport& report, const WorldModelProgress& progress = {});
+                                        WorldModelReport& report, const WorldModelProgress& progress = {},
+                                        const WorldModelCheckpoint& checkpoint = {});
 
 // The errors of `model` over the demos listed in `episodes` (indices into demos.episode_starts).
 // Returns one entry per horizon with the train fields filled (the caller names the split).

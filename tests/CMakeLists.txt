@@ -14,6 +14,7 @@ function(qwm_add_test_suite folder)
   target_compile_definitions(test_${folder} PRIVATE
     QWM_SOURCE_DIR="${PROJECT_SOURCE_DIR}" QWM_BINARY_DIR="${PROJECT_BINARY_DIR}")
   qwm_use_torch_pch(test_${folder})
+  qwm_sanitizer_runtime(test_${folder})
   gtest_discover_tests(test_${folder} DISCOVERY_TIMEOUT 120
     PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1")
 endfunction()
@@ -25,11 +26,15 @@ qwm_add_test_suite(qwm qwm_core)
 qwm_add_test_suite(tools qwm_core)
 
 # cmake --install, then find_package(qwm) from a downstream project (compiles one torch file).
-add_test(NAME install.find_package
-         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.sh ${PROJECT_BINARY_DIR}
-                 ${PROJECT_SOURCE_DIR})
-set_tests_properties(install.find_package PROPERTIES PASS_REGULAR_EXPRESSION "downstream ok"
-                     TIMEOUT 600)
+# Not in the sanitizer build: its instrumented libraries need the sanitizer runtime, which the
+# downstream project (plain g++) does not link.
+if(NOT QWM_SANITIZE)
+  add_test(NAME install.find_package
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.sh ${PROJECT_BINARY_DIR}
+                   ${PROJECT_SOURCE_DIR})
+  set_tests_properties(install.find_package PROPERTIES PASS_REGULAR_EXPRESSION "downstream ok"
+                       TIMEOUT 600)
+endif()
 
 # The qwm program's error contract: one line on stderr, non-zero exit.
 add_test(NAME tools.cli_errors COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_errors.sh $<TARGET_FILE:qwm>)
@@ -40,3 +45,18 @@ add_test(NAME envs.libero_info
 # qwm collect -> qwm info round trip through the program, and its input errors.
 add_test(NAME tools.collect_info
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/collect_info.sh $<TARGET_FILE:qwm>)
+# Bad inputs through the qwm program (configs, arguments, demos, checkpoints, world models):
+# short "qwm: error:" messages naming the input, no trace, nothing half-written.
+add_test(NAME tools.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/bad_input.sh $<TARGET_FILE:qwm>)
+set_tests_properties(tools.bad_input PROPERTIES LABELS bad_input TIMEOUT 600
+                     ENVIRONMENT "QWM_TEST_PYTHON=${QWM_TEST_PYTHON}")
+# Crash safety (docs/reliability.md): train, train-wm and train-vwm killed with SIGKILL and resumed
+# equal uninterrupted runs; full disks, file-size limits and read-only folders give one-line errors.
+add_test(NAME tools.crash_safety COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/crash_safety.sh $<TARGET_FILE:qwm> 3)
+add_test(NAME tools.full_disk COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/full_disk.sh $<TARGET_FILE:qwm>)
+set_tests_properties(tools.crash_safety tools.full_disk PROPERTIES LABELS reliability TIMEOUT 600)
+
+# The sanitizer build's libFuzzer targets (label fuzz).
+if(QWM_SANITIZE)
+  add_subdirectory(fuzz)
+endif()

@@ -6,3 +6,4 @@ target_link_libraries(qwm PRIVATE qwm_core CLI11::CLI11 qwm_warnings)
 target_compile_definitions(qwm PRIVATE QWM_VERSION="${PROJECT_VERSION}"
   $<$<BOOL:${QWM_BUILD_BENCH}>:QWM_BUILD_BENCH=1>)
 qwm_use_torch_pch(qwm)
+qwm_sanitizer_runtime(qwm)

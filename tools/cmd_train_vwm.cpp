@@ -7,7 +7,6 @@
 
 #include <chrono>
 #include <filesystem>
-#include <fstream>
 #include <memory>
 #include <string>
 #include <vector>
@@ -15,9 +14,11 @@
 #include "envs/dataset/libero_dataset.h"
 #include "envs/pixel_tasks.h"
 #include "envs/tasks/libero_language.h"
+#include "models/atomic_file.h"
 #include "models/checkpoint.h"
 #include "qwm/pixel_trainer.h"
 #include "qwm/run_config.h"
+#include "qwm/run_folder.h"
 #include "qwm/video_world_model_report.h"
 #include "qwm/video_world_model_training.h"
 #include "tools/command_registry.h"
@@ -89,15 +90,8 @@ qwm::cli::Command train_vwm_command("train-vwm",
       cmd.add_option("overrides", args->overrides, "key=value overrides");
       cmd.callback([args] {
         const fs::path out(args->out);
-        const fs::path checkpoint = out / "checkpoint.pt", saved_config = out / "config.yaml";
-        if (!args->resume && fs::exists(checkpoint))
-          throw std::runtime_error(fmt::format("'{}' already holds a train-vwm run: pass --resume to continue it, or "
-                                               "choose another --out", args->out));
-        if (args->resume && !fs::exists(checkpoint))
-          throw std::runtime_error(fmt::format("--resume: '{}' holds no train-vwm checkpoint", checkpoint.string()));
-        auto files = args->files;
-        if (args->resume) files.insert(files.begin(), saved_config.string());
-        auto config = qwm::load_run_config(files, args->overrides);
+        const auto folder = qwm::open_model_training_folder(args->out, args->resume, "train-vwm", args->files);
+        auto config = qwm::load_run_config(folder.config_files, args->overrides);
         if (args->steps > 0) config.video_world_model.training.steps = args->steps;
         config.task = task_of(args->data);
         const auto demos = qwm::load_libero_pixel_demos(args->data, config.task, config.pixel);
@@ -109,17 +103,18 @@ qwm::cli::Command train_vwm_command("train-vwm",
             config.pixel.instruction ? static_cast<int64_t>(qwm::envs::tasks::instruction_vocabulary().size()) + 1 : 0;
         options.seed = static_cast<uint64_t>(config.seed);
         fs::create_directories(out);
-        if (!args->resume) std::ofstream(saved_config) << qwm::dump_run_config(config, true);
+        if (!args->resume) qwm::write_file_atomically(folder.saved_config, qwm::dump_run_config(config, true));
         fmt::print("{}: {} demos, {} frames of {} px, {} cameras; {} autoencoder + {} denoiser steps\n", config.task,
                    frames.demo_starts.size(), frames.frames(), config.pixel.image_size, frames.images.size(),
                    options.autoencoder_steps, options.steps);
         qwm::VideoTrainingReport report;
         VwmProgress progress;
-        auto model = qwm::train_video_world_model(frames, options, checkpoint.string(), args->resume, report,
+        auto model = qwm::train_video_world_model(frames, options, folder.checkpoint, args->resume, report,
                                                   std::ref(progress));
         const auto model_path = (out / "video_world_model.pt").string();
         qwm::models::save_model(model, model_path);
-        std::ofstream(out / "report.json") << qwm::video_report_json(report, options.model.cameras).dump(2) << "\n";
+        qwm::write_file_atomically((out / "report.json").string(),
+                                   qwm::video_report_json(report, options.model.cameras).dump(2) + "\n");
         const auto latents = qwm::encode_frames(model, frames);
         std::vector<int64_t> shown;  // six held-out frames spread over the scored windows
         for (size_t i = 0; i < 6 && i < report.validation_starts.size(); ++i)

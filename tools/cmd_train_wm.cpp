@@ -5,22 +5,26 @@
 #include <torch/torch.h>
 
 #include <filesystem>
-#include <fstream>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "models/atomic_file.h"
 #include "models/checkpoint.h"
 #include "qwm/replay.h"
 #include "qwm/run_config.h"
+#include "qwm/run_folder.h"
 #include "qwm/world_model_training.h"
 #include "tools/command_registry.h"
 
 namespace {
 
+namespace fs = std::filesystem;
+
 struct TrainWmArgs {
   std::string data, out;
   int64_t steps = -1;
+  bool resume = false;
   std::vector<std::string> files, overrides;
 };
 
@@ -34,16 +38,19 @@ void print_errors(int64_t step, double loss, const std::vector<qwm::HorizonError
 }
 
 qwm::cli::Command train_wm_command("train-wm",
-    "pretrain the world model: qwm train-wm --data F.hdf5 --out DIR [--steps N] [--config F] [key=value]",
+    "pretrain the world model: qwm train-wm --data F.hdf5 --out DIR [--steps N] [--resume] [--config F] [key=value]",
     [](CLI::App& cmd) {
       auto args = std::make_shared<TrainWmArgs>();
       cmd.add_option("--data", args->data, "Robomimic HDF5 demonstrations")->required();
-      cmd.add_option("--out", args->out, "output folder (world_model.pt, report.json)")->required();
+      cmd.add_option("--out", args->out, "output folder (world_model.pt, report.json, config.yaml, checkpoint.pt)")->required();
       cmd.add_option("--steps", args->steps, "gradient steps (default world_model.steps)")->check(CLI::Range(int64_t{1}, int64_t{100000000}));
+      cmd.add_flag("--resume", args->resume, "continue the training checkpointed in --out (its config.yaml)");
       cmd.add_option("--config", args->files, "YAML config file, repeatable (world_model.*, replay.obs_keys, replay.filter_key, seed)")->allow_extra_args(false);
       cmd.add_option("overrides", args->overrides, "key=value overrides");
       cmd.callback([args] {
-        auto config = qwm::load_run_config(args->files, args->overrides);
+        const fs::path out(args->out);
+        const auto folder = qwm::open_model_training_folder(args->out, args->resume, "train-wm", args->files);
+        auto config = qwm::load_run_config(folder.config_files, args->overrides);
         const auto demos = qwm::load_robomimic_demos(args->data, config.replay.filter_key, config.replay.obs_keys);
         qwm::WorldModelTrainingOptions options;
         options.model = config.world_model.model;
@@ -52,15 +59,17 @@ qwm::cli::Command train_wm_command("train-wm",
         options.lr = config.world_model.lr;
         options.validation_fraction = config.world_model.validation_fraction;
         options.eval_every = config.world_model.eval_every;
+        options.checkpoint_every = config.world_model.checkpoint_every;
         options.seed = static_cast<uint64_t>(config.seed);
+        fs::create_directories(out);
+        if (!args->resume) qwm::write_file_atomically(folder.saved_config, qwm::dump_run_config(config, true));
         fmt::print("{} demos, {} transitions, state {} action {}; {} steps; errors are MSE per dim in units of the "
                    "state std, open loop over h steps (copy = predicting no motion)\n",
                    demos.episode_starts.size(), demos.transitions.size(), demos.state_dim(), demos.action_dim(),
                    options.steps);
         qwm::WorldModelReport report;
-        auto model = qwm::train_world_model(demos, options, report, print_errors);
-        std::filesystem::create_directories(args->out);
-        const auto model_path = (std::filesystem::path(args->out) / "world_model.pt").string();
+        auto model = qwm::train_world_model(demos, options, report, print_errors, {folder.checkpoint, args->resume});
+        const auto model_path = (out / "world_model.pt").string();
         qwm::models::save_model(model, model_path);
         nlohmann::json json;
         json["data"] = args->data;
@@ -77,7 +86,7 @@ qwm::cli::Command train_wm_command("train-wm",
                                     {"train_copy_mse", e.train_copy_mse},
                                     {"validation_copy_mse", e.validation_copy_mse},
                                     {"validation_windows", e.validation_windows}});
-        std::ofstream(std::filesystem::path(args->out) / "report.json") << json.dump(2) << "\n";
+        qwm::write_file_atomically((out / "report.json").string(), json.dump(2) + "\n");
         fmt::print("saved {} (set world_model.path={} to search with it)\n", model_path, model_path);
       });
     });

@@ -1,6 +1,7 @@
 // The qwm program: one binary, subcommands registered by the files beside this one.
 #include <torch/torch.h>
 
+#include <csignal>
 #include <cstdlib>
 #include <iostream>
 
@@ -40,6 +41,9 @@ void check_command_words(CLI::App& app, int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Past a file-size limit (ulimit -f) a write then fails with EFBIG, which the writers report
+  // with the file's name, instead of the signal killing the process mid-write.
+  std::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{"QWM: Q-learning with world models (train, evaluate, benchmark, deploy)", "qwm"};
   app.set_version_flag("--version", std::string(QWM_VERSION));
   app.require_subcommand(1);

@@ -6,6 +6,7 @@
 #include <functional>
 #include <numeric>
 #include <random>
+#include <sstream>
 #include <stdexcept>
 
 #include "envs/dataset/hdf5_util.h"
@@ -178,6 +179,18 @@ void DatasetWriter::commit() {
 }
 
 // ---- DatasetReader -------------------------------------------------------------------------
+//
+// HDF5's C++ API throws H5::Exception, which is not a std::exception: every public function
+// turns it into a std::runtime_error naming the file (the function-try-blocks below, or a try
+// around its HDF5 calls).
+
+namespace {
+
+[[noreturn]] void corrupt(const std::string& what, const std::string& path, const H5::Exception& e) {
+  throw std::runtime_error("cannot read " + what + " of '" + path + "' (corrupt?): " + e.getDetailMsg());
+}
+
+}  // namespace
 
 struct DatasetReader::Impl {
   H5::H5File file;
@@ -200,13 +213,15 @@ void DatasetReader::require_demo(const std::string& name) const {
   detail::require_demo(demo_names_, name, path_);
 }
 
-std::size_t DatasetReader::total() const {
+std::size_t DatasetReader::total() const try {
   if (impl_->data.attrExists("total")) {
     return static_cast<size_t>(read_int_attr(impl_->data, "total"));
   }
   size_t total = 0;
   for (const auto& name : demo_names_) total += demo_info(name).num_samples;
   return total;
+} catch (const H5::Exception& e) {
+  corrupt("data.attrs['total']", path_, e);
 }
 
 std::string DatasetReader::env_args_json() const { return data_string_attr("env_args"); }
@@ -217,19 +232,25 @@ std::string DatasetReader::data_string_attr(const std::string& name) const {
     return read_string_attr(impl_->data, name);
   } catch (const std::runtime_error& e) {
     throw std::runtime_error("'" + path_ + "': data " + e.what());
+  } catch (const H5::Exception& e) {
+    corrupt("data.attrs['" + name + "']", path_, e);
   }
 }
 
-bool DatasetReader::has_data_attr(const std::string& name) const {
+bool DatasetReader::has_data_attr(const std::string& name) const try {
   return impl_->data.attrExists(name);
+} catch (const H5::Exception& e) {
+  corrupt("the attributes of data", path_, e);
 }
 
-std::vector<std::string> DatasetReader::filter_keys() const {
+std::vector<std::string> DatasetReader::filter_keys() const try {
   H5::Group root = impl_->file.openGroup("/");
   if (!link_exists(root, "mask")) return {};
   std::vector<std::string> keys = child_names(impl_->file.openGroup("mask"));
   std::sort(keys.begin(), keys.end());
   return keys;
+} catch (const H5::Exception& e) {
+  corrupt("the filter keys (mask)", path_, e);
 }
 
 std::vector<std::string> DatasetReader::filter(const std::string& key) const {
@@ -239,7 +260,7 @@ std::vector<std::string> DatasetReader::filter(const std::string& key) const {
                                 "'; its filter keys are: " + join(keys));
   }
   try {
-    return read_string_dataset(impl_->file.openDataSet("mask/" + key), "mask/" + key);
+    return read_string_dataset(impl_->file.openDataSet("mask/" + key), "mask/" + key + " of '" + path_ + "'");
   } catch (const H5::Exception& e) {
     throw std::runtime_error("cannot read mask/" + key + " of '" + path_ + "': " + e.getDetailMsg());
   }
@@ -254,7 +275,7 @@ Array DatasetReader::read_array(const std::string& demo, const std::string& data
   require_demo(demo);
   try {
     return read_dataset(open_demo_dataset(impl_->data.openGroup(demo), demo, dataset, path_),
-                        demo + "/" + dataset);
+                        demo + "/" + dataset + " of '" + path_ + "'");
   } catch (const H5::Exception& e) {
     throw std::runtime_error("cannot read " + demo + "/" + dataset + " of '" + path_ +
                              "' (corrupt?): " + e.getDetailMsg());
@@ -273,7 +294,7 @@ Array DatasetReader::read_rows(const std::string& demo, const std::string& datas
   }
 }
 
-Demo DatasetReader::read_demo(const std::string& name, const ReadOptions& options) const {
+Demo DatasetReader::read_demo(const std::string& name, const ReadOptions& options) const try {
   require_demo(name);
   Demo demo;
   demo.name = name;
@@ -302,7 +323,15 @@ Demo DatasetReader::read_demo(const std::string& name, const ReadOptions& option
     demo.rewards.assign(n, 0.0);  // Robomimic's raw demo.hdf5 files have no rewards
   }
   if (link_exists(g, "dones")) {
-    for (double d : read_f64("dones")) demo.dones.push_back(static_cast<int64_t>(d));
+    for (double d : read_f64("dones")) {
+      if (!(d >= -1e18 && d <= 1e18)) {  // NaN or beyond int64: a cast would be undefined
+        std::ostringstream value;
+        value << d;
+        throw std::runtime_error(name + "/dones of '" + path_ + "' holds " + value.str() +
+                                 ", not a done flag");
+      }
+      demo.dones.push_back(static_cast<int64_t>(d));
+    }
   } else {
     demo.dones.assign(n, 0);
     if (n) demo.dones.back() = 1;
@@ -338,6 +367,8 @@ Demo DatasetReader::read_demo(const std::string& name, const ReadOptions& option
     throw std::runtime_error("cannot read the attributes of " + name + ": " + e.getDetailMsg());
   }
   return demo;
+} catch (const H5::Exception& e) {
+  corrupt(name, path_, e);
 }
 
 // ---- filter keys ---------------------------------------------------------------------------

@@ -49,7 +49,8 @@ bool is_group(const H5::Group& parent, const std::string& name) {
 
 std::vector<std::string> sorted_demo_names(std::vector<std::string> names) {
   auto index = [](const std::string& name) -> long long {
-    if (name.rfind("demo_", 0) != 0 || name.size() == 5) return -1;
+    // More than 18 digits would overflow stoll: such a name sorts by name, after the others.
+    if (name.rfind("demo_", 0) != 0 || name.size() == 5 || name.size() > 5 + 18) return -1;
     for (size_t i = 5; i < name.size(); ++i) {
       if (name[i] < '0' || name[i] > '9') return -1;
     }
@@ -117,11 +118,19 @@ H5::H5File open_dataset_file(const std::string& path) {
     throw std::runtime_error("cannot open HDF5 file '" + path + "' (corrupt or truncated?): " +
                              e.getDetailMsg());
   }
-  const H5::Group root = file.openGroup("/");
-  if (!link_exists(root, "data") || !is_group(root, "data")) {
+  bool has_data = false;
+  std::string entries;
+  try {
+    const H5::Group root = file.openGroup("/");
+    has_data = link_exists(root, "data") && is_group(root, "data");
+    if (!has_data) entries = join(child_names(root));
+  } catch (const H5::Exception& e) {
+    throw std::runtime_error("cannot read the top-level group of '" + path + "' (corrupt?): " +
+                             e.getDetailMsg());
+  }
+  if (!has_data) {
     throw std::runtime_error("'" + path + "' has no 'data' group: not a Robomimic- or "
-                             "LIBERO-layout dataset (top-level entries: " +
-                             join(child_names(root)) + ")");
+                             "LIBERO-layout dataset (top-level entries: " + entries + ")");
   }
   return file;
 }

@@ -87,6 +87,19 @@ TEST(Config, FilesMergeDeeplyLeftToRight) {
   std::remove(over.c_str());
 }
 
+TEST(Config, AKeyGivenTwiceInOneMapIsAnError) {
+  ToyConfig config;
+  const auto message = error_of([&] { load_yaml_text(describer(config), "critic:\n  ensemble: 3\n  ensemble: 4\n"); });
+  EXPECT_NE(message.find("key 'critic.ensemble' appears twice"), std::string::npos) << message;
+}
+
+TEST(Config, AFolderGivenAsAConfigFileIsAnError) {
+  ToyConfig config;
+  const auto folder = ::testing::TempDir();
+  const auto message = error_of([&] { load(describer(config), {{folder}, {}}); });
+  EXPECT_NE(message.find("is a directory"), std::string::npos) << message;
+}
+
 TEST(Config, UnknownKeyNamesTheNearestValidKey) {
   ToyConfig config;
   const auto message = error_of([&] { load_yaml_text(describer(config), "", {"critic.ensembel=3"}); });

@@ -23,6 +23,45 @@ std::string fresh_dir(const std::string& name) {
 
 using qwm::test_util::error_of;
 
+TEST(RunFolder, AResumeMayNotChangeWhatTheCheckpointWasMadeWith) {
+  const auto dir = fresh_dir("resume_overrides");
+  RunConfig config;
+  start_run_folder(dir, config);
+  save_run_checkpoint(dir, RunKind::State, {}, config, [](torch::serialize::OutputArchive&) {});
+  EXPECT_EQ(load_run_config_for_resume(dir, {"train.env_steps=5", "search.at=eval"}).train.env_steps, 5);
+  EXPECT_EQ(load_run_config_for_resume(dir, {"task=lift"}).task, "lift");  // unchanged: fine
+  for (const char* key : {"task", "agent", "replay.obs_keys", "critic"}) {
+    const std::string override = std::string(key) + (std::string(key) == "task"              ? "=can"
+                                                     : std::string(key) == "agent"           ? "=expo"
+                                                     : std::string(key) == "replay.obs_keys" ? "=[object]"
+                                                                                             : ".hidden_sizes=[8]");
+    const auto error = error_of([&] { load_run_config_for_resume(dir, {override}); });
+    EXPECT_NE(error.find("changes '" + std::string(key) + "'"), std::string::npos) << override << ": " << error;
+  }
+}
+
+TEST(RunFolder, ARunThatFailsBeforeItsFirstCheckpointLeavesNothing) {
+  const auto dir = fresh_dir("unstarted");
+  {
+    start_run_folder(dir, RunConfig{});
+    UnstartedRunCleanup cleanup(dir);
+  }
+  EXPECT_FALSE(fs::exists(dir));
+  {
+    start_run_folder(dir, RunConfig{});
+    UnstartedRunCleanup cleanup(dir);
+    save_run_checkpoint(dir, RunKind::State, {}, RunConfig{}, [](torch::serialize::OutputArchive&) {});
+  }
+  EXPECT_TRUE(fs::exists(fs::path(dir) / "config.yaml"));  // a started run keeps everything
+}
+
+TEST(RunFolder, ARunNameMustBeAFolderName) {
+  for (const char* name : {"name=../elsewhere", "name=a/b", "name=.."}) {
+    const auto error = error_of([&] { load_run_config({}, {name}); });
+    EXPECT_NE(error.find("must be a folder name"), std::string::npos) << name << ": " << error;
+  }
+}
+
 TEST(RunCheckpoint, HeaderAndBodyRoundTrip) {
   const auto dir = fresh_dir("round_trip");
   save_run_checkpoint(dir, RunKind::Pixel, {120, 40, 3, {1.0, 0.0}}, RunConfig{},

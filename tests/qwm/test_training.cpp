@@ -236,8 +236,13 @@ TEST(Training, BrokenCheckpointsAndConfigsGiveClearErrors) {
   const auto summary = train(config, options);
   // Starting again under the same name is refused.
   EXPECT_NE(error_of([&] { train(config, options); }).find("--resume"), std::string::npos);
-  // A resume with other network sizes names the problem.
-  auto wider = load_run_config_for_resume(summary.run_dir, {"critic.hidden_sizes=[8]"});
+  // A resume with other network sizes names the problem: refused as an override, and caught by
+  // the checkpoint's own check when the config was changed some other way.
+  EXPECT_NE(error_of([&] { load_run_config_for_resume(summary.run_dir, {"critic.hidden_sizes=[8]"}); })
+                .find("changes 'critic'"),
+            std::string::npos);
+  auto wider = load_run_config_for_resume(summary.run_dir, {});
+  wider.critic.hidden_sizes = {8};
   TrainOptions resume = options;
   resume.resume = true;
   EXPECT_NE(error_of([&] { train(wider, resume); }).find("other network sizes"), std::string::npos);

@@ -1,0 +1,1 @@
+{train: {utd: 4, batch: 8, overlap: true}, critic: {hidden_sizes: [8, 8], activi naot:silu}, search: {n: 4, depth: , batch: 8, overlap: true}, critic: {hidden_sizes 8 8:,[], activi naot:silu}, search: {n: 4, depth: 2, critic: lcb(1.5), select: so2, critic: lcb(1.5), select: softmax(0.5)}}
