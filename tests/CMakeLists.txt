@@ -56,7 +56,9 @@ add_test(NAME tools.crash_safety COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/crash
 add_test(NAME tools.full_disk COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/full_disk.sh $<TARGET_FILE:qwm>)
 set_tests_properties(tools.crash_safety tools.full_disk PROPERTIES LABELS reliability TIMEOUT 600)
 
-# The sanitizer build's libFuzzer targets (label fuzz).
+# The sanitizer build's libFuzzer targets (label fuzz). tools.bad_input does not run there: its
+# `ulimit -v` memory cap cannot hold ASan's shadow memory (terabytes of reserved address space).
 if(QWM_SANITIZE)
+  set_tests_properties(tools.bad_input PROPERTIES DISABLED TRUE)
   add_subdirectory(fuzz)
 endif()

@@ -14,6 +14,10 @@ const char* __asan_default_options() { return "check_initialization_order=1:stri
 
 const char* __ubsan_default_options() { return "print_stacktrace=1:report_error_type=1"; }
 
-const char* __lsan_default_options() { return "suppressions=" QWM_LSAN_SUPPRESSIONS; }
+// print_suppressions=0: no table of the suppressions used at exit, so that a program's stderr is
+// what it wrote (tests/tools/ check one-line errors).
+const char* __lsan_default_options() {
+  return "suppressions=" QWM_LSAN_SUPPRESSIONS ":print_suppressions=0";
+}
 
 }  // extern "C"
