@@ -141,7 +141,7 @@ RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
   torch::serialize::InputArchive archive;
   try {
     archive.load_from(path);
-  } catch (const c10::Error&) {
+  } catch (const std::exception&) {  // c10::Error, and torch::jit::ErrorReport from a damaged code/ record
     throw std::runtime_error(fmt::format(
         "checkpoint '{}' is corrupt or not a qwm run checkpoint (delete it and start a new run, or restore a backup)", path));
   }

@@ -7,8 +7,9 @@
 #   fuzz_checkpoint   the models/checkpoint.h loaders and qwm::load_run_checkpoint (byte 0 selects;
 #                     the ctest run leaves out the run checkpoints, see below)
 #
-# Seeds: corpus/<target>/ (fuzz_run_config also starts from configs/ and has a dictionary). New inputs go to
-# <build>/tests/fuzz/work/<target>/corpus, crashes to <build>/tests/fuzz/work/<target>/artifacts.
+# Seeds: corpus/<target>/ (fuzz_run_config also starts from configs/ and has a dictionary).
+# New inputs go to <build>/tests/fuzz/work/<target>/corpus, crashes to .../work/<target>/artifacts.
+# Findings that still fail (in libtorch, libhdf5, qwm/run_folder.cpp): crashes/README.md.
 # Each target is a ctest test with label fuzz that fuzzes for QWM_FUZZ_SECONDS.
 set(QWM_FUZZ_SECONDS 60 CACHE STRING "Seconds each fuzz test (ctest label fuzz) runs")
 
@@ -40,6 +41,6 @@ qwm_add_fuzz_target(fuzz_run_config LIBS qwm_core SEEDS ${PROJECT_SOURCE_DIR}/co
 qwm_add_fuzz_target(fuzz_robomimic LIBS qwm_core OPTIONS -detect_leaks=0)
 # Not the run checkpoints: libtorch's TorchScript importer crashes on damaged ones (a libtorch bug
 # that load_run_checkpoint can avoid by checking the zip's CRC-32s first; tests/fuzz/crashes/).
-# By hand: QWM_FUZZ_READERS= (every reader) and QWM_FUZZ_REPAIR=1 (see fuzz_checkpoint.cpp).
+# Started by hand the target reads every kind; QWM_FUZZ_REPAIR=1 goes deeper (fuzz_checkpoint.cpp).
 qwm_add_fuzz_target(fuzz_checkpoint LIBS qwm_core
   ENVIRONMENT "QWM_FUZZ_READERS=header,mlp,stacked_mlp,critic_ensemble,gaussian_actor,flow_policy,edit_policy,value_net,dynamics,video_world_model")
