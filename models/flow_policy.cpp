@@ -129,14 +129,17 @@ torch::Tensor FlowPolicyImpl::velocity(const torch::Tensor& s, const torch::Tens
 }
 
 torch::Tensor FlowPolicyImpl::bc_loss(const torch::Tensor& s, const torch::Tensor& a,
-                                      const OptionalGenerator& generator) {
+                                      const OptionalGenerator& generator, const torch::Tensor& weights) {
   detail::require(a.dim() == 2 && s.dim() == 2 && a.size(0) == s.size(0),
                   "FlowPolicy::bc_loss: expected s [B, S] and a [B, A], got " +
                       detail::shape_string(s) + " and " + detail::shape_string(a));
   const torch::Tensor x0 = standard_normal(a.sizes(), a.options(), generator);
   const torch::Tensor t = standard_uniform({a.size(0), 1}, a.options(), generator);
   const torch::Tensor x_t = (1.0 - t) * x0 + t * a;
-  return torch::mse_loss(velocity(s, x_t, t), a - x0);
+  if (!weights.defined()) return torch::mse_loss(velocity(s, x_t, t), a - x0);
+  detail::require(weights.dim() == 1 && weights.size(0) == a.size(0),
+                  "FlowPolicy::bc_loss: expected weights [B], got " + detail::shape_string(weights));
+  return ((velocity(s, x_t, t) - (a - x0)).pow(2).mean(1) * weights.detach()).mean();
 }
 
 torch::Tensor FlowPolicyImpl::sample(const torch::Tensor& s, int64_t n,

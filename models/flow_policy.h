@@ -51,9 +51,12 @@ class FlowPolicyImpl : public torch::nn::Cloneable<FlowPolicyImpl> {
 
   // The velocity field: s [N, S], x_t [N, A], t [N] or [N, 1] -> v [N, A].
   torch::Tensor velocity(const torch::Tensor& s, const torch::Tensor& x_t, const torch::Tensor& t);
-  // Flow-matching behaviour-cloning loss on a batch (s [B, S], a [B, A]): a scalar.
+  // Flow-matching behaviour-cloning loss on a batch (s [B, S], a [B, A]): a scalar, the mean
+  // squared velocity error. With `weights` [B] (no gradient) each row's mean error is weighted:
+  // mean_i w_i |v_i - (a_i - x0_i)|^2 / A (advantage-weighted regression; weights 1 = plain BC).
   torch::Tensor bc_loss(const torch::Tensor& s, const torch::Tensor& a,
-                        const OptionalGenerator& generator = c10::nullopt);
+                        const OptionalGenerator& generator = c10::nullopt,
+                        const torch::Tensor& weights = {});
   // n samples per state: s [B, S] -> actions [B, n, A] in [-action_clip, action_clip].
   torch::Tensor sample(const torch::Tensor& s, int64_t n,
                        const OptionalGenerator& generator = c10::nullopt);

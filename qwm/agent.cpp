@@ -1,6 +1,7 @@
 #include "qwm/agent.h"
 
 #include <ATen/CPUGeneratorImpl.h>
+#include <algorithm>
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
@@ -10,11 +11,18 @@ namespace qwm {
 
 std::unique_ptr<Agent> make_rlpd(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 std::unique_ptr<Agent> make_expo(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+std::unique_ptr<Agent> make_idql(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+std::unique_ptr<Agent> make_fql(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+std::unique_ptr<Agent> make_awr(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 
 std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, int64_t action_dim) {
   if (config.agent == "rlpd") return make_rlpd(config, state_dim, action_dim);
   if (config.agent == "expo") return make_expo(config, state_dim, action_dim);
-  throw std::invalid_argument(fmt::format("agent = '{}' is not known: use rlpd or expo", config.agent));
+  if (config.agent == "idql") return make_idql(config, state_dim, action_dim);
+  if (config.agent == "fql") return make_fql(config, state_dim, action_dim);
+  if (config.agent == "awr") return make_awr(config, state_dim, action_dim);
+  throw std::invalid_argument(fmt::format("agent = '{}' is not known: use one of {}", config.agent,
+                                          fmt::join(detail::agent_kinds(), ", ")));
 }
 
 void copy_networks(Agent& from, Agent& to) {
@@ -44,7 +52,12 @@ torch::Device parse_device(const std::string& name) {
   throw std::invalid_argument(fmt::format("device = '{}': use cpu or cuda", name));
 }
 
-AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim)
+const std::vector<std::string>& agent_kinds() {
+  static const std::vector<std::string> kinds{"rlpd", "expo", "idql", "fql", "awr"};
+  return kinds;
+}
+
+AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim, bool with_q_critic)
     : train_(config.train),
       state_dim_(state_dim),
       action_dim_(action_dim),
@@ -53,6 +66,12 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
       target_entropy_(-config.train.target_entropy_scale * static_cast<double>(action_dim)) {
   // Module initialisation draws from torch's global generator: seed it for reproducible weights.
   torch::manual_seed(static_cast<uint64_t>(config.seed));
+  log_temperature_ = torch::full({1}, std::log(config.train.init_temperature),
+                                 torch::TensorOptions().device(device_))
+                         .set_requires_grad(true);
+  temperature_optimizer_ = std::make_unique<torch::optim::Adam>(
+      std::vector<torch::Tensor>{log_temperature_}, torch::optim::AdamOptions(config.train.lr));
+  if (!with_q_critic) return;
   auto critic_options = config.critic;
   critic_options.state_dim = state_dim;
   critic_options.action_dim = action_dim;
@@ -62,13 +81,8 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
   target_critic_ = critic_->clone_target();
   search_critic_ = std::make_unique<search::EnsembleCritic>(critic_, config.search.critic, &generator_);
   target_critic_->to(device_);
-  log_temperature_ = torch::full({1}, std::log(config.train.init_temperature),
-                                 torch::TensorOptions().device(device_))
-                         .set_requires_grad(true);
   critic_optimizer_ = std::make_unique<torch::optim::Adam>(critic_->parameters(),
                                                            torch::optim::AdamOptions(config.train.lr));
-  temperature_optimizer_ = std::make_unique<torch::optim::Adam>(
-      std::vector<torch::Tensor>{log_temperature_}, torch::optim::AdamOptions(config.train.lr));
 }
 
 std::vector<torch::Tensor> AgentBase::network_tensors() {
@@ -77,8 +91,10 @@ std::vector<torch::Tensor> AgentBase::network_tensors() {
     for (const auto& p : module.parameters(true)) tensors.push_back(p);
     for (const auto& b : module.buffers(true)) tensors.push_back(b);
   };
-  add(*critic_);
-  add(*target_critic_);
+  if (critic_) {
+    add(*critic_);
+    add(*target_critic_);
+  }
   for (const auto* module : own_networks()) add(*module);
   return tensors;
 }
@@ -118,9 +134,7 @@ Metrics AgentBase::update(const Batch& batch, int64_t utd) {
   torch::Tensor loss_sum, q_sum;
   Metrics critic_metrics;
   for (int64_t i = 0; i < utd; ++i) {
-    const Batch minibatch = all.slice(i * rows, rows);
-    const auto target = td_target(minibatch);
-    auto [loss, q] = critic_step(minibatch, target);
+    auto [loss, q] = value_step(all.slice(i * rows, rows));
     loss_sum = i == 0 ? loss : loss_sum + loss;
     q_sum = i == 0 ? q : q_sum + q;
   }
@@ -130,12 +144,16 @@ Metrics AgentBase::update(const Batch& batch, int64_t utd) {
 }
 
 void AgentBase::save_common(torch::serialize::OutputArchive& archive) const {
-  archive.write("agent/kind", torch::tensor(static_cast<int64_t>(kind() == "rlpd" ? 1 : 2)));
+  const auto& kinds = agent_kinds();
+  const auto code = std::find(kinds.begin(), kinds.end(), kind()) - kinds.begin() + 1;
+  archive.write("agent/kind", torch::tensor(static_cast<int64_t>(code)));
   archive.write("agent/dims", torch::tensor({state_dim_, action_dim_}, torch::kLong));
-  write_module(archive, "agent/critic", *critic_);
-  write_module(archive, "agent/target_critic", *target_critic_);
+  if (critic_) {
+    write_module(archive, "agent/critic", *critic_);
+    write_module(archive, "agent/target_critic", *target_critic_);
+    write_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
+  }
   archive.write("agent/log_temperature", log_temperature_.detach().cpu());
-  write_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
   write_optimizer(archive, "agent/temperature_optimizer", *temperature_optimizer_);
   archive.write("agent/generator", generator_.get_state());
 }
@@ -144,21 +162,27 @@ void AgentBase::load_common(torch::serialize::InputArchive& archive) {
   torch::Tensor kind_tensor, dims;
   archive.read("agent/kind", kind_tensor);
   archive.read("agent/dims", dims);
-  const std::string saved_kind = kind_tensor.item<int64_t>() == 1 ? "rlpd" : "expo";
+  const auto& kinds = agent_kinds();
+  const int64_t code = kind_tensor.item<int64_t>();
+  const std::string saved_kind = code >= 1 && code <= static_cast<int64_t>(kinds.size())
+                                     ? kinds[static_cast<size_t>(code - 1)]
+                                     : fmt::format("unknown (code {})", code);
   if (saved_kind != kind())
     throw std::runtime_error(fmt::format("checkpoint holds a {} agent but the config says agent = {}", saved_kind, kind()));
   if (dims[0].item<int64_t>() != state_dim_ || dims[1].item<int64_t>() != action_dim_)
     throw std::runtime_error(fmt::format("checkpoint agent has state/action dims {}/{} but this task has {}/{}",
                                          dims[0].item<int64_t>(), dims[1].item<int64_t>(), state_dim_, action_dim_));
-  read_module(archive, "agent/critic", *critic_);
-  read_module(archive, "agent/target_critic", *target_critic_);
+  if (critic_) {
+    read_module(archive, "agent/critic", *critic_);
+    read_module(archive, "agent/target_critic", *target_critic_);
+    read_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
+  }
   torch::Tensor log_temperature;
   archive.read("agent/log_temperature", log_temperature);
   {
     torch::NoGradGuard no_grad;
     log_temperature_.copy_(log_temperature);
   }
-  read_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
   read_optimizer(archive, "agent/temperature_optimizer", *temperature_optimizer_);
   torch::Tensor state;
   archive.read("agent/generator", state);

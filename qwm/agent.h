@@ -38,14 +38,14 @@ using Metrics = std::vector<std::pair<std::string, double>>;
 class Agent {
  public:
   virtual ~Agent() = default;
-  virtual std::string kind() const = 0;  // "rlpd" | "expo"
+  virtual std::string kind() const = 0;  // the config's agent: "rlpd", "expo", "idql", "fql", "awr"
 
   // obs [B, S] (any device/dtype) -> actions [B, A] in [-1, 1] on the agent's device.
   virtual torch::Tensor act(const torch::Tensor& obs, ActMode mode) = 0;
 
   // The learning of one env step: `batch` holds `utd` consecutive minibatches of equal size; one
-  // critic update (with a Polyak target update) on each, then one policy / temperature update on
-  // the last minibatch.
+  // critic update (with a Polyak target update; idql also steps V, awr only V) on each, then one
+  // policy / temperature update on the last minibatch.
   virtual Metrics update(const Batch& batch, int64_t utd) = 0;
   // The two halves, for tests and benchmarks.
   virtual Metrics update_critic(const Batch& minibatch) = 0;
@@ -54,7 +54,7 @@ class Agent {
   virtual torch::Tensor td_target(const Batch& minibatch) = 0;
 
   // The critic ensemble's mean and std (over members) at obs [B, S], actions [B, A]: both [B]
-  // (diagnostics; `qwm diagnose`).
+  // (diagnostics; `qwm diagnose`). awr, which has no Q: V(obs) and a zero std.
   virtual search::Critic::Estimate q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) = 0;
 
   // Policy proposals and Q for the search (valid for the agent's lifetime).

@@ -5,6 +5,7 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "models/critic_ensemble.h"
 #include "qwm/agent.h"
@@ -15,9 +16,14 @@ namespace qwm::detail {
 
 torch::Device parse_device(const std::string& name);
 
+// The kinds a checkpoint can name, in the order of their archive codes (1, 2, ...).
+const std::vector<std::string>& agent_kinds();
+
 class AgentBase : public Agent {
  public:
-  AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+  // with_q_critic = false: an agent without Q (awr); critic_, its target, its optimiser and
+  // search_critic_ stay empty and the agent supplies its own update, q_estimate and search critic.
+  AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim, bool with_q_critic = true);
 
   const torch::Device& device() const override { return device_; }
   at::Generator& generator() override { return generator_; }
@@ -25,10 +31,9 @@ class AgentBase : public Agent {
   std::vector<torch::Tensor> network_tensors() override;
   search::Critic::Estimate q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) override;
   Metrics update(const Batch& batch, int64_t utd) override;
-  // One critic step towards the agent's own td_target; the same for every agent.
+  // One step of the agent's value learning (value_step): the Q ensemble towards td_target.
   Metrics update_critic(const Batch& minibatch) override {
-    const Batch b = on_device(minibatch);
-    auto [loss, q] = critic_step(b, td_target(b));
+    auto [loss, q] = value_step(on_device(minibatch));
     return {{"critic_loss", loss.item<double>()}, {"q_mean", q.item<double>()}};
   }
   // For tests and diagnostics.
@@ -37,6 +42,11 @@ class AgentBase : public Agent {
   double temperature_value() const { return log_temperature_.exp().item<double>(); }
 
  protected:
+  // What one of the `utd` updates of an env step learns, on a minibatch on the device: by default
+  // one critic step towards td_target. Returns the loss and the mean value (detached scalars).
+  virtual std::pair<torch::Tensor, torch::Tensor> value_step(const Batch& minibatch) {
+    return critic_step(minibatch, td_target(minibatch));
+  }
   // One critic step towards `target` ([B], no gradient) on `minibatch`, then the Polyak update.
   // Returns the loss and the mean Q (undetached scalars are avoided: both detached tensors).
   std::pair<torch::Tensor, torch::Tensor> critic_step(const Batch& minibatch, const torch::Tensor& target);

@@ -129,7 +129,7 @@ class EXPO : public detail::AgentBase {
     TorchScriptWriter writer("ExpoPolicy");
     writer.add_flow_sampler("flow", *flow_ema_);
     writer.add_mlp("edit", edit_->trunk());
-    writer.add_critic_mean("critic", *critic_);
+    writer.add_critic("critic", *critic_, TorchScriptWriter::CriticReduction::Mean);
     const auto& edit = edit_->options();
     const std::string edited = fmt::format("base + {:.17g} * torch.tanh(self.edit(torch.cat([s, base], -1)).narrow(-1, 0, {}))",
                                            edit.beta, action_dim_);

@@ -30,6 +30,9 @@ models::MultiCameraEncoderOptions pixel_encoder_options(const RunConfig& config,
 }
 
 PixelAgent::PixelAgent(const RunConfig& config, int64_t proprio_dim, int64_t action_dim) {
+  // The encoder is trained by the critic's loss and wired into RLPD's and EXPO's updates only.
+  if (config.agent != "rlpd" && config.agent != "expo")
+    throw std::invalid_argument(fmt::format("agent = {} learns from states only: the pixel tasks take rlpd or expo", config.agent));
   const auto options = pixel_encoder_options(config, proprio_dim);
   feature_dim_ = options.feature_dim();
   inner_ = make_agent(config, feature_dim_, action_dim);  // seeds torch's generator for its weights

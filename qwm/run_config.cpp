@@ -89,6 +89,36 @@ void ExpoConfig::describe(config::FieldVisitor& v) {
          "otf (n OTF picks)");
 }
 
+void IdqlConfig::describe(config::FieldVisitor& v) {
+  v.field("samples", samples, "flow samples ranked by the critics' min when acting (best-of-N)", between(1, 4096));
+  v.field("expectile", expectile, "expectile of V's regression on the min-pair target Q of data actions",
+          between(0.5, 0.999));
+}
+
+// FQL's one-step policy as in its code: 4 x 512, GELU, no LayerNorm.
+FqlConfig::FqlConfig() {
+  policy.hidden_sizes = {512, 512, 512, 512};
+  policy.activation = models::Activation::GELU;
+}
+
+void FqlConfig::describe(config::FieldVisitor& v) {
+  v.field("alpha", alpha, "weight of the distillation term |mu(s, z) - flow(s, z)|^2 (FQL tunes 0.03..1000)",
+          at_least(0));
+  v.field("normalize_q", normalize_q, "divide the policy's Q term by mean |Q| (no gradient)");
+  v.section("policy", "the one-step policy mu([s, z])", [this](config::FieldVisitor& s) {
+    s.field("hidden_sizes", policy.hidden_sizes, "hidden widths", at_least(1));
+    s.field("layer_norm", policy.layer_norm, "LayerNorm after every hidden Linear");
+    s.text("activation", activation_codec(policy.activation), "relu | silu | gelu | tanh");
+  });
+}
+
+void AwrConfig::describe(config::FieldVisitor& v) {
+  v.field("expectile", expectile, "expectile of V's regression on r + gamma V_target(s') (0.5: plain TD)",
+          between(0.5, 0.999));
+  v.field("beta", beta, "advantage temperature: weight = min(exp(A / beta), max_weight)", at_least(1e-6));
+  v.field("max_weight", max_weight, "cap of the advantage weights", at_least(1e-6));
+}
+
 void WorldModelConfig::describe(config::FieldVisitor& v) {
   v.field("path", path, "DynamicsModel checkpoint from `qwm train-wm` (empty: no world model)");
   v.section("model", "dynamics model architecture (train-wm)",
@@ -127,7 +157,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.field("task", task,
           "environment: lift | can | square | tool_hang | reach1d (toy) | libero_2 | libero_28 | libero_29 | "
           "libero_60 | libero_79 (pixels)");
-  v.field("agent", agent, "base algorithm", std::vector<std::string>{"rlpd", "expo"});
+  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr"});
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
   v.field("device", device, "torch device", std::vector<std::string>{"cpu", "cuda"});
   v.field("threads", threads, "LibTorch threads (0: keep the program's --threads)", at_least(0));
@@ -141,6 +171,10 @@ void RunConfig::describe(config::FieldVisitor& v) {
             [this](config::FieldVisitor& s) { qwm::describe(s, flow); });
   v.section("edit", "EXPO edit policy", [this](config::FieldVisitor& s) { qwm::describe(s, edit); });
   v.section("expo", expo, "EXPO on-the-fly policy");
+  v.section("value", "state value V(s) of idql and awr", [this](config::FieldVisitor& s) { qwm::describe(s, value); });
+  v.section("idql", idql, "IDQL (flow variant): expectile V, best-of-N acting");
+  v.section("fql", fql, "FQL: one-step policy distilled from the flow");
+  v.section("awr", awr, "search with V: TD-expectile V and an advantage-weighted flow policy");
   v.section("world_model", world_model, "frozen world model used by the search");
   v.section("search", search, "world-model tree search (docs/search.md)");
   v.section("pixel", pixel, "pixel tasks: cameras, proprioception and the image encoder");
@@ -222,6 +256,12 @@ void describe(config::FieldVisitor& v, models::EditPolicyOptions& o) {
   v.field("log_std_min", o.log_std_min, "lower clamp of log std", any_value());
   v.field("log_std_max", o.log_std_max, "upper clamp of log std", any_value());
   v.field("clip_to_bounds", o.clip_to_bounds, "clip the edited action to [-1, 1]");
+}
+
+void describe(config::FieldVisitor& v, models::ValueNetOptions& o) {
+  v.field("hidden_sizes", o.hidden_sizes, "hidden widths", at_least(1));
+  v.field("layer_norm", o.layer_norm, "LayerNorm after every hidden Linear");
+  v.text("activation", activation_codec(o.activation), "relu | silu | gelu | tanh");
 }
 
 void describe(config::FieldVisitor& v, models::DynamicsModelOptions& o) {

@@ -15,6 +15,8 @@
 #include "models/edit_policy.h"
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
+#include "models/mlp.h"
+#include "models/value_net.h"
 #include "qwm/config.h"
 #include "qwm/video_world_model_training.h"
 #include "search/params.h"
@@ -68,6 +70,28 @@ struct ExpoConfig {
   void describe(config::FieldVisitor& v);
 };
 
+// The model-free baselines on the same learner core (docs/training.md "Baselines").
+struct IdqlConfig {
+  int64_t samples = 32;             // flow samples ranked by min Q when acting (best-of-N)
+  double expectile = 0.7;           // of V's regression on min-pair Q_target(s, a) (0.9: sparse, long tasks)
+  void describe(config::FieldVisitor& v);
+};
+
+struct FqlConfig {
+  double alpha = 10.0;              // weight of the distillation term |mu(s, z) - flow(s, z)|^2
+  bool normalize_q = false;         // divide the Q term by mean |Q| (no gradient)
+  models::MLPOptions policy;        // the one-step policy mu([s, z]) (dims come from the task)
+  FqlConfig();
+  void describe(config::FieldVisitor& v);
+};
+
+struct AwrConfig {
+  double expectile = 0.9;           // of V's regression on r + gamma V'(s') (0.5: plain TD)
+  double beta = 1.0;                // advantage temperature: weight = min(exp(A / beta), max_weight)
+  double max_weight = 20.0;
+  void describe(config::FieldVisitor& v);
+};
+
 struct WorldModelConfig {
   std::string path;                 // a DynamicsModel checkpoint from `qwm train-wm` ("" = none)
   models::DynamicsModelOptions model;  // architecture for `qwm train-wm` (dims come from the data)
@@ -117,7 +141,7 @@ struct VideoWorldModelConfig {
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
-  std::string agent = "rlpd";       // rlpd | expo
+  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr
   int64_t seed = 0;
   std::string device = "cpu";       // cpu | cuda
   int64_t threads = 0;              // LibTorch threads (0 = keep the program's --threads)
@@ -129,6 +153,10 @@ struct RunConfig {
   models::FlowPolicyOptions flow;
   models::EditPolicyOptions edit;
   ExpoConfig expo;
+  models::ValueNetOptions value;    // V(s) of idql and awr
+  IdqlConfig idql;
+  FqlConfig fql;
+  AwrConfig awr;
   WorldModelConfig world_model;
   SearchConfig search;
   PixelConfig pixel;
@@ -145,6 +173,7 @@ void describe(config::FieldVisitor& v, models::CriticEnsembleOptions& options);
 void describe(config::FieldVisitor& v, models::GaussianActorOptions& options);
 void describe(config::FieldVisitor& v, models::FlowPolicyOptions& options);
 void describe(config::FieldVisitor& v, models::EditPolicyOptions& options);
+void describe(config::FieldVisitor& v, models::ValueNetOptions& options);
 void describe(config::FieldVisitor& v, models::DynamicsModelOptions& options);
 void describe(config::FieldVisitor& v, models::VideoWorldModelOptions& options);
 void describe(config::FieldVisitor& v, search::SearchParams& params);

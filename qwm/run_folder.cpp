@@ -50,6 +50,8 @@ void reject_changed_structure(const RunConfig& saved, const RunConfig& resumed, 
   check("actor", nlohmann::json(saved.actor), nlohmann::json(resumed.actor));
   check("flow", nlohmann::json(saved.flow), nlohmann::json(resumed.flow));
   check("edit", nlohmann::json(saved.edit), nlohmann::json(resumed.edit));
+  check("value", nlohmann::json(saved.value), nlohmann::json(resumed.value));
+  check("fql.policy", nlohmann::json(saved.fql.policy), nlohmann::json(resumed.fql.policy));
 }
 
 }  // namespace

@@ -72,7 +72,8 @@ void TorchScriptWriter::add_mlp(const std::string& name, models::MLPImpl& mlp) {
   add_method(fmt::format("def {}(self, x: Tensor) -> Tensor:\n{}    return x\n", name, body));
 }
 
-void TorchScriptWriter::add_critic_mean(const std::string& name, models::CriticEnsembleImpl& critic) {
+void TorchScriptWriter::add_critic(const std::string& name, models::CriticEnsembleImpl& critic,
+                                   CriticReduction reduction) {
   auto& network = *critic.network();
   const auto& options = critic.options();
   const int64_t members = options.ensemble_size;
@@ -91,7 +92,8 @@ void TorchScriptWriter::add_critic_mean(const std::string& name, models::CriticE
     }
     body += fmt::format("    h = {}\n", activation_source(options.activation, "h"));
   }
-  add_method(fmt::format("def {}(self, s: Tensor, a: Tensor) -> Tensor:\n{}    return h.squeeze(-1).mean(0)\n", name, body));
+  const char* reduce = reduction == CriticReduction::Mean ? "h.squeeze(-1).mean(0)" : "torch.amin(h.squeeze(-1), 0)";
+  add_method(fmt::format("def {}(self, s: Tensor, a: Tensor) -> Tensor:\n{}    return {}\n", name, body, reduce));
 }
 
 void TorchScriptWriter::add_flow_sampler(const std::string& name, models::FlowPolicyImpl& flow) {

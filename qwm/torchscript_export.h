@@ -38,8 +38,10 @@ class TorchScriptWriter {
   std::string add_tensor(const std::string& name, const torch::Tensor& value);
   // def <name>(self, x: Tensor) -> Tensor: the MLP on [..., in].
   void add_mlp(const std::string& name, models::MLPImpl& mlp);
-  // def <name>(self, s: Tensor, a: Tensor) -> Tensor: the ensemble-mean Q of s [B, S], a [B, A] -> [B].
-  void add_critic_mean(const std::string& name, models::CriticEnsembleImpl& critic);
+  // def <name>(self, s: Tensor, a: Tensor) -> Tensor: the ensemble's mean (or min) Q of s [B, S],
+  // a [B, A] -> [B].
+  enum class CriticReduction { Mean, Min };
+  void add_critic(const std::string& name, models::CriticEnsembleImpl& critic, CriticReduction reduction);
   // def <name>(self, s: Tensor, noise: Tensor) -> Tensor: Euler sampling of the flow policy from
   // noise [B, n, A] -> actions [B, n, A] (as FlowPolicy::sample_from_noise).
   void add_flow_sampler(const std::string& name, models::FlowPolicyImpl& flow);

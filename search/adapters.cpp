@@ -72,6 +72,32 @@ torch::Tensor ExpoSampler::sample(const State& states, int64_t n, at::Generator&
   throw std::logic_error("ExpoSampler: invalid proposal");
 }
 
+torch::Tensor FlowSampler::sample(const State& states, int64_t n, at::Generator& generator) {
+  return flow_->sample(state_vector(states, "FlowSampler"), n, generator);
+}
+
+OneStepPolicySampler::OneStepPolicySampler(models::MLP policy)
+    : policy_(std::move(policy)), action_dim_(policy_->options().output_dim) {
+  if (policy_->options().input_dim <= action_dim_)
+    throw std::invalid_argument("OneStepPolicySampler: the policy's input must be [state, noise of the action size]");
+}
+
+torch::Tensor OneStepPolicySampler::sample(const State& states, int64_t n, at::Generator& generator) {
+  const auto& s = state_vector(states, "OneStepPolicySampler");
+  const int64_t batch = s.size(0);
+  const auto noise = models::standard_normal({batch, n, action_dim_}, s.options(), generator);
+  const auto input = torch::cat({s.unsqueeze(1).expand({batch, n, s.size(1)}), noise}, 2);
+  return policy_->forward(input).clamp(-1.0, 1.0);
+}
+
+torch::Tensor ValueCritic::q(const State& states, const torch::Tensor& actions) {
+  const auto& s = state_vector(states, "ValueCritic");
+  if (actions.dim() != 2 || actions.size(0) != s.size(0))
+    throw std::invalid_argument(fmt::format("ValueCritic: expected actions [{}, A], got {} rows", s.size(0),
+                                            actions.dim() > 0 ? actions.size(0) : 0));
+  return value_->forward(s);
+}
+
 State DynamicsWorldModel::step(const State& states, const torch::Tensor& actions, int64_t k,
                                at::Generator& generator) {
   return State(model_->sample(state_vector(states, "DynamicsWorldModel"), actions, k, generator));

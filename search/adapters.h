@@ -11,6 +11,8 @@
 #include "models/edit_policy.h"
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
+#include "models/mlp.h"
+#include "models/value_net.h"
 #include "search/interfaces.h"
 #include "search/params.h"
 
@@ -44,6 +46,27 @@ class ExpoSampler : public ActionSampler {
   int64_t otf_draws_;
 };
 
+// n draws of a flow policy (IDQL, AWR): Euler integration of n noise draws.
+class FlowSampler : public ActionSampler {
+ public:
+  explicit FlowSampler(models::FlowPolicy flow) : flow_(std::move(flow)) {}
+  torch::Tensor sample(const State& states, int64_t n, at::Generator& generator) override;
+
+ private:
+  models::FlowPolicy flow_;
+};
+
+// n draws of FQL's one-step policy: clip(mu([s, z]), -1, 1) with z ~ N(0, I) of the action's size.
+class OneStepPolicySampler : public ActionSampler {
+ public:
+  explicit OneStepPolicySampler(models::MLP policy);
+  torch::Tensor sample(const State& states, int64_t n, at::Generator& generator) override;
+
+ private:
+  models::MLP policy_;
+  int64_t action_dim_;
+};
+
 // The residual-MLP world model (deterministic, Gaussian head or ensemble).
 class DynamicsWorldModel : public WorldModel {
  public:
@@ -73,6 +96,18 @@ class EnsembleCritic : public Critic {
   models::CriticEnsemble ensemble_;
   CriticReduction reduction_;
   at::Generator* generator_;
+};
+
+// A state value V(s) as the search's critic (the `awr` baseline, docs/search.md "Search with V"):
+// q(s, a) = V(s) for every action, so the root's own term ties and the ranking comes from the
+// predicted states below it (depth >= 1); no spread.
+class ValueCritic : public Critic {
+ public:
+  explicit ValueCritic(models::ValueNet value) : value_(std::move(value)) {}
+  torch::Tensor q(const State& states, const torch::Tensor& actions) override;
+
+ private:
+  models::ValueNet value_;
 };
 
 }  // namespace qwm::search

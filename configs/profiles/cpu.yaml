@@ -20,6 +20,11 @@ flow:
   time_embedding_dim: 64
 edit:
   hidden_sizes: [128, 128]
+value:
+  hidden_sizes: [128, 128]  # idql and awr's V: as the critic
+fql:
+  policy:
+    hidden_sizes: [128, 128]  # FQL's one-step policy 4 x 512 -> 2 x 128, as the actor
 expo:
   otf_samples: 4          # 8 + 8 -> 4 + 4 candidates (2x on the TD target)
   proposal: base_and_edited  # search candidates: base samples and their edits, the kind of set EXPO's OTF policy ranks; the only one that never lost to search off (docs/search.md, "When the search hurts")

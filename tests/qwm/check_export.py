@@ -10,7 +10,8 @@ fixture = torch.jit.load(sys.argv[2])
 pixel = len(sys.argv) > 3 and sys.argv[3] == "pixel"
 inputs = [fixture.agentview_rgb, fixture.eye_in_hand_rgb, fixture.proprio, fixture.tokens] if pixel else [fixture.obs]
 expected = fixture.expected
-got = policy.act_from_noise(*inputs, fixture.noise) if policy.kind == "expo" else policy(*inputs)
+# Stochastic policies are compared given the noise the native act() drew (an empty noise: rlpd).
+got = policy.act_from_noise(*inputs, fixture.noise) if fixture.noise.dim() > 1 else policy(*inputs)
 if got.shape != expected.shape:
     sys.exit(f"shape {tuple(got.shape)} != native {tuple(expected.shape)}")
 error = (got - expected).abs().max().item()

@@ -1,5 +1,6 @@
-// RLPD and EXPO: TD targets on a hand-built batch (terminal vs truncated), losses that fall on a
-// fixed batch, checkpoint round trips and mismatch errors.
+// Every agent (rlpd, expo and the baselines idql, fql, awr): TD targets on a hand-built batch
+// (terminal vs truncated), losses that fall on a fixed batch, checkpoint round trips and mismatch
+// errors.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -23,6 +24,9 @@ RunConfig small_config(const std::string& agent) {
   config.flow.sampling_steps = 3;
   config.edit.hidden_sizes = {32, 32};
   config.expo.otf_samples = 4;
+  config.value.hidden_sizes = {32, 32};
+  config.fql.policy.hidden_sizes = {32, 32};
+  config.idql.samples = 4;
   config.train.backup_entropy = false;
   config.train.lr = 1e-3;
   return config;
@@ -31,6 +35,7 @@ RunConfig small_config(const std::string& agent) {
 // Makes every target critic output the constant c (output layer weight 0, bias c).
 void make_target_constant(Agent& agent, float c) {
   auto& base = dynamic_cast<detail::AgentBase&>(agent);
+  ASSERT_TRUE(base.target_critic_network());
   torch::NoGradGuard no_grad;
   const auto params = base.target_critic_network()->parameters();
   // The output layer is the last weight [E, in, 1] and bias [E, 1, 1] registered.
@@ -42,10 +47,14 @@ void make_target_constant(Agent& agent, float c) {
 }
 
 Batch hand_batch() {
-  // Rows: running transition (r 0), success terminal (r 1), horizon truncation (r 0.5, bootstraps).
-  return {torch::randn({3, 3}), torch::rand({3, 2}) * 2 - 1, torch::tensor({0.f, 1.f, 0.5f}), torch::randn({3, 3}),
-          torch::tensor({0.f, 1.f, 0.f})};
+  // Rows: running transition (r 0), success terminal (r 1), horizon truncation (r 0.5, bootstraps),
+  // all with the same next state.
+  return {torch::randn({3, 3}), torch::rand({3, 2}) * 2 - 1, torch::tensor({0.f, 1.f, 0.5f}),
+          torch::randn({1, 3}).expand({3, 3}).contiguous(), torch::tensor({0.f, 1.f, 0.f})};
 }
+
+// idql and awr bootstrap from V(s'), the others from the target critics at a policy action.
+bool bootstraps_from_q(const std::string& kind) { return kind != "idql" && kind != "awr"; }
 
 Batch fixed_batch(int64_t n) {
   torch::manual_seed(0);
@@ -58,12 +67,12 @@ class Agents : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Agents, TdTargetStopsAtTerminalsAndBootstrapsThroughTruncation) {
   auto agent = make_agent(small_config(GetParam()), 3, 2);
-  make_target_constant(*agent, 2.f);
+  if (bootstraps_from_q(GetParam())) make_target_constant(*agent, 2.f);
   const auto target = agent->td_target(hand_batch());
   const double gamma = 0.99;
-  EXPECT_NEAR(target[0].item<double>(), gamma * 2.0, 1e-5);
+  if (bootstraps_from_q(GetParam())) EXPECT_NEAR(target[0].item<double>(), gamma * 2.0, 1e-5);
   EXPECT_NEAR(target[1].item<double>(), 1.0, 1e-5);
-  EXPECT_NEAR(target[2].item<double>(), 0.5 + gamma * 2.0, 1e-5);
+  EXPECT_NEAR((target[2] - target[0]).item<double>(), 0.5, 1e-5);
 }
 
 TEST_P(Agents, CriticLossFallsOnAFixedBatch) {
@@ -83,7 +92,8 @@ TEST_P(Agents, PolicyLossFallsOnAFixedBatch) {
   auto agent = make_agent(config, 3, 2);
   const auto batch = fixed_batch(128);
   for (int i = 0; i < 30; ++i) agent->update_critic(batch);
-  // RLPD: actor_loss; EXPO: flow_loss then edit_loss. Average 10 steps at the start and the end.
+  // RLPD: actor_loss; the others: flow_loss (then EXPO's edit_loss, FQL's distillation). Average 10
+  // steps at the start and the end.
   const auto name = GetParam() == "rlpd" ? "actor_loss" : "flow_loss";
   auto loss_of = [&](const Metrics& m) {
     for (const auto& [key, value] : m)
@@ -131,6 +141,7 @@ TEST_P(Agents, CheckpointRoundTripAndMismatch) {
 
   auto wider = config;
   wider.critic.hidden_sizes = {48, 32};
+  wider.value.hidden_sizes = {48, 32};  // awr has no critic
   auto mismatched = make_agent(wider, 3, 2);
   torch::serialize::InputArchive again;
   again.load_from(path);
@@ -158,7 +169,7 @@ TEST_P(Agents, CopiedNetworksActAndScoreAsTheSource) {
   auto copy = make_agent(other_seed, 3, 2);
   const auto obs = torch::randn({4, 3});
   const auto actions = torch::rand({4, 2}) * 2 - 1;
-  // EXPO's evaluation policy samples its flow too: both draw from generators in one state.
+  // The flow agents' evaluation policies sample too: both draw from generators in one state.
   auto act_alike = [&] {
     copy->generator().set_state(learner->generator().get_state());
     return torch::equal(learner->act(obs, ActMode::Eval), copy->act(obs, ActMode::Eval));
@@ -169,6 +180,7 @@ TEST_P(Agents, CopiedNetworksActAndScoreAsTheSource) {
   EXPECT_TRUE(torch::equal(learner->q_estimate(obs, actions).q, copy->q_estimate(obs, actions).q));
   auto wider = config;
   wider.critic.hidden_sizes = {48, 32};
+  wider.value.hidden_sizes = {48, 32};
   auto mismatched = make_agent(wider, 3, 2);
   EXPECT_THROW(copy_networks(*learner, *mismatched), std::invalid_argument);
   auto other_kind = config;
@@ -177,7 +189,7 @@ TEST_P(Agents, CopiedNetworksActAndScoreAsTheSource) {
   EXPECT_THROW(copy_networks(*learner, *other), std::invalid_argument);
 }
 
-INSTANTIATE_TEST_SUITE_P(RlpdAndExpo, Agents, ::testing::Values("rlpd", "expo"));
+INSTANTIATE_TEST_SUITE_P(EveryAgent, Agents, ::testing::Values("rlpd", "expo", "idql", "fql", "awr"));
 
 TEST(Rlpd, BackupEntropyLowersTheTarget) {
   auto config = small_config("rlpd");

@@ -1,5 +1,6 @@
 // `qwm export`: the TorchScript policy written by Agent::export_policy gives the native act(obs,
-// Eval) outputs in C++ (torch::jit::load) and in Python (torch.jit.load, Debian's python3-torch).
+// Eval) outputs in C++ (torch::jit::load) and in Python (torch.jit.load, Debian's python3-torch),
+// for every agent.
 #include <gtest/gtest.h>
 #include <torch/script.h>
 #include <torch/torch.h>
@@ -37,6 +38,9 @@ RunConfig export_config(const std::string& agent) {
   config.edit.hidden_sizes = {16};
   config.edit.beta = 0.3;  // large enough that edits, and so the argmax, matter
   config.expo.otf_samples = 4;
+  config.idql.samples = 5;
+  config.value.hidden_sizes = {16};
+  config.fql.policy.hidden_sizes = {16, 16};
   return config;
 }
 
@@ -77,11 +81,15 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   EXPECT_EQ(loaded.attr("obs_keys").toListRef().size(), 1u);
 
   torch::Tensor expected, got, noise = torch::zeros({1});
-  if (kind == "expo") {
-    // act(Eval) draws the flow's noise [B, n, A] from the agent's generator first: replay it.
+  if (kind != "rlpd") {
+    // act(Eval) draws its noise from the agent's generator first (EXPO and IDQL: the flow's
+    // [B, n, A]; FQL and awr: one [B, A]): replay it.
+    const int64_t draws = kind == "expo" ? 4 : kind == "idql" ? 5 : 0;
     auto replay = agent->generator().clone();
     expected = agent->act(obs, ActMode::Eval);
-    noise = models::standard_normal({kBatch, 4, kActionDim}, obs.options(), replay);
+    noise = models::standard_normal(draws > 0 ? std::vector<int64_t>{kBatch, draws, kActionDim}
+                                              : std::vector<int64_t>{kBatch, kActionDim},
+                                    obs.options(), replay);
     got = loaded.run_method("act_from_noise", obs, noise).toTensor();
     const auto sampled = loaded.forward({obs}).toTensor();
     EXPECT_EQ(sampled.sizes(), expected.sizes());
@@ -102,7 +110,7 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   expect_python_matches(policy_path, fixture, dir, "");
 }
 
-INSTANTIATE_TEST_SUITE_P(BothAgents, Export, ::testing::Values("rlpd", "expo"));
+INSTANTIATE_TEST_SUITE_P(EveryAgent, Export, ::testing::Values("rlpd", "expo", "idql", "fql", "awr"));
 
 // From pixels: the encoder (both cameras, proprio, instruction) in front of the inner policy.
 class PixelExport : public ::testing::TestWithParam<std::string> {};

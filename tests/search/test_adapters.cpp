@@ -4,6 +4,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
 
+#include "models/random.h"
 #include "search/adapters.h"
 #include "search/tree_search.h"
 
@@ -95,6 +96,46 @@ TEST(SearchAdapters, ExpoProposals) {
   EXPECT_EQ(parse_expo_proposal("base_and_edited"), ExpoProposal::BaseAndEdited);
   EXPECT_EQ(to_string(parse_expo_proposal("OTF")), "otf");
   EXPECT_THROW(parse_expo_proposal("best"), std::invalid_argument);
+}
+
+// The baselines' samplers: n flow draws (idql, awr) and n draws of FQL's one-step policy, clipped.
+TEST(SearchAdapters, FlowAndOneStepSamplers) {
+  Nets nets;
+  const auto s = torch::randn({4, S});
+  auto g1 = generator(2), g2 = generator(2);
+  FlowSampler flow(nets.flow);
+  EXPECT_TRUE(torch::equal(flow.sample(State(s), 5, g1), nets.flow->sample(s, 5, g2)));
+  models::MLPOptions o;
+  o.input_dim = S + A, o.output_dim = A, o.hidden_sizes = {16};
+  models::MLP policy(o);
+  {
+    torch::NoGradGuard no_grad;
+    policy->linears().back()->bias.fill_(3.0);  // pushes most outputs past the bounds
+  }
+  OneStepPolicySampler one_step(policy);
+  auto g3 = generator(3), g4 = generator(3);
+  const auto a = one_step.sample(State(s), 6, g3);
+  ASSERT_EQ(a.sizes(), (std::vector<int64_t>{4, 6, A}));
+  EXPECT_LE(a.max().item<float>(), 1.f);
+  const auto noise = models::standard_normal({4, 6, A}, s.options(), g4);
+  EXPECT_TRUE(torch::allclose(a, policy->forward(torch::cat({s.unsqueeze(1).expand({4, 6, S}), noise}, 2)).clamp(-1, 1)));
+  models::MLPOptions wrong = o;
+  wrong.input_dim = A;
+  EXPECT_THROW(OneStepPolicySampler{models::MLP(wrong)}, std::invalid_argument);
+}
+
+// Search with V: every action of a state scores V(s).
+TEST(SearchAdapters, ValueCriticScoresTheStateForEveryAction) {
+  models::ValueNetOptions o;
+  o.state_dim = S, o.hidden_sizes = {16};
+  models::ValueNet value(o);
+  ValueCritic critic(value);
+  const auto s = torch::randn({3, S});
+  const auto q1 = critic.q(State(s), torch::ones({3, A})), q2 = critic.q(State(s), -torch::ones({3, A}));
+  EXPECT_TRUE(torch::equal(q1, q2));
+  EXPECT_TRUE(torch::equal(q1, value->forward(s)));
+  EXPECT_FALSE(critic.q_with_spread(State(s), torch::ones({3, A})).spread.defined());
+  EXPECT_THROW(critic.q(State(s), torch::ones({2, A})), std::invalid_argument);
 }
 
 TEST(SearchAdapters, WorldModelAndCritic) {

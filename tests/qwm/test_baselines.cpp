@@ -1,0 +1,153 @@
+// The model-free baselines (idql, fql, awr): their defining losses against values worked out by
+// hand on two-row fixtures, awr's V-only critic, their config errors, and a short training on the
+// reach toy for each (tests/qwm/test_agents.cpp runs the checks every agent shares).
+#include <ATen/CPUGeneratorImpl.h>
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <filesystem>
+
+#include "qwm/agent.h"
+#include "qwm/baseline_losses.h"
+#include "qwm/qwm_policy.h"
+#include "qwm/reach_demos.h"
+#include "qwm/run_config.h"
+#include "qwm/trainer.h"
+#include "error_of.h"
+
+namespace fs = std::filesystem;
+
+namespace qwm {
+namespace {
+
+// d = target - prediction = [1, -2], tau = 0.9: (0.9 * 1 + 0.1 * 4) / 2 = 0.65. The gradient on
+// the predictions is -2 w d / 2 = [-0.9, +0.2]: the prediction below its target rises nine times
+// faster than the one above falls.
+TEST(BaselineLosses, ExpectileLossByHand) {
+  const auto prediction = torch::zeros({2}, torch::requires_grad());
+  const auto target = torch::tensor({1.f, -2.f});
+  const auto loss = expectile_loss(target - prediction, 0.9);
+  EXPECT_NEAR(loss.item<double>(), 0.65, 1e-6);
+  loss.backward();
+  EXPECT_NEAR(prediction.grad()[0].item<double>(), -0.9, 1e-6);
+  EXPECT_NEAR(prediction.grad()[1].item<double>(), 0.2, 1e-6);
+  // tau = 0.5 is half the mean squared error (plain TD regression).
+  EXPECT_NEAR(expectile_loss(target, 0.5).item<double>(), 0.5 * (1 + 4) / 2, 1e-6);
+}
+
+// mu = [0.5, -0.2], flow = [0.3, 0.0], Q = c * mu with c = [2, 1], alpha = 10:
+// distill = (0.2^2 + 0.2^2) / 2 = 0.04, mean Q = (1.0 - 0.2) / 2 = 0.4, total = 0.4 - 0.4 = 0.
+// d total / d mu = alpha (mu - flow) - c / 2 = [2 - 1, -2 - 0.5] = [1, -2.5].
+TEST(BaselineLosses, FqlPolicyLossByHand) {
+  const auto mu = torch::tensor({{0.5f}, {-0.2f}}, torch::requires_grad());
+  const auto flow = torch::tensor({{0.3f}, {0.0f}});
+  const auto c = torch::tensor({2.f, 1.f});
+  const auto loss = fql_policy_loss(mu, flow, c * mu.squeeze(1), 10.0, false);
+  EXPECT_NEAR(loss.distill.item<double>(), 0.04, 1e-6);
+  EXPECT_NEAR(loss.q_term.item<double>(), -0.4, 1e-6);
+  EXPECT_NEAR(loss.total.item<double>(), 0.0, 1e-6);
+  loss.total.backward();
+  EXPECT_NEAR(mu.grad()[0][0].item<double>(), 1.0, 1e-5);
+  EXPECT_NEAR(mu.grad()[1][0].item<double>(), -2.5, 1e-5);
+  // Normalised: the Q term is divided by mean |Q| = (1.0 + 0.2) / 2 = 0.6 (without gradient).
+  const auto normalized = fql_policy_loss(mu, flow, c * mu.squeeze(1), 10.0, true);
+  EXPECT_NEAR(normalized.q_term.item<double>(), -0.4 / 0.6, 1e-5);
+}
+
+TEST(BaselineLosses, AdvantageWeightsByHand) {
+  const auto advantage = torch::tensor({0.f, 1.f, 10.f}, torch::requires_grad());
+  const auto weights = advantage_weights(advantage, 1.0, 20.0);
+  EXPECT_FALSE(weights.requires_grad());
+  EXPECT_NEAR(weights[0].item<double>(), 1.0, 1e-6);
+  EXPECT_NEAR(weights[1].item<double>(), std::exp(1.0), 1e-5);
+  EXPECT_NEAR(weights[2].item<double>(), 20.0, 1e-6);  // e^10 capped
+  EXPECT_NEAR(advantage_weights(advantage, 0.5, 100.0)[1].item<double>(), std::exp(2.0), 1e-4);
+}
+
+// The weighted flow-matching loss is linear in the weights: w = [1, 1] is plain BC, and the loss
+// of [1, 0] plus that of [0, 1] (same noise) is the loss of [1, 1].
+TEST(BaselineLosses, WeightedFlowRegressionIsLinearInTheWeights) {
+  models::FlowPolicyOptions options;
+  options.state_dim = 2;
+  options.action_dim = 1;
+  options.width = 16;
+  options.blocks = 1;
+  options.time_embedding_dim = 8;
+  torch::manual_seed(1);
+  models::FlowPolicy flow(options);
+  const auto s = torch::tensor({{0.1f, -0.3f}, {0.7f, 0.2f}});
+  const auto a = torch::tensor({{0.5f}, {-0.8f}});
+  auto loss_with = [&](const torch::Tensor& weights) {
+    at::Generator generator = at::detail::createCPUGenerator(11);
+    return flow->bc_loss(s, a, generator, weights).item<double>();
+  };
+  at::Generator generator = at::detail::createCPUGenerator(11);
+  const double plain = flow->bc_loss(s, a, generator).item<double>();
+  EXPECT_NEAR(loss_with(torch::ones({2})), plain, 1e-6);
+  EXPECT_NEAR(loss_with(torch::tensor({1.f, 0.f})) + loss_with(torch::tensor({0.f, 1.f})), plain, 1e-6);
+  EXPECT_NEAR(loss_with(torch::tensor({2.f, 0.f})), 2 * loss_with(torch::tensor({1.f, 0.f})), 1e-6);
+  EXPECT_THROW(loss_with(torch::ones({3})), std::invalid_argument);
+}
+
+RunConfig small_config(const std::string& agent) {
+  auto config = load_run_config({std::string(QWM_SOURCE_DIR) + "/configs/reach1d/" + agent + ".yaml"}, {});
+  config.train.progress = false;
+  return config;
+}
+
+// awr has no Q: q_estimate is V(s) whatever the action, with no spread.
+TEST(Baselines, AwrScoresStatesNotActions) {
+  auto agent = make_agent(small_config("awr"), 2, 1);
+  const auto obs = torch::randn({4, 2});
+  const auto a = agent->q_estimate(obs, torch::full({4, 1}, -1.f));
+  const auto b = agent->q_estimate(obs, torch::full({4, 1}, 1.f));
+  EXPECT_TRUE(torch::equal(a.q, b.q));
+  EXPECT_TRUE(torch::equal(a.spread, torch::zeros({4})));
+  const search::State states(obs);
+  EXPECT_TRUE(torch::equal(agent->search_critic().q(states, torch::zeros({4, 1})), a.q));
+}
+
+// Every new key's bad value is a one-line error that names it.
+TEST(Baselines, BadValuesOfTheirKeysNameTheKey) {
+  for (const std::string override :
+       {"idql.samples=0", "idql.expectile=1.5", "fql.alpha=-1", "fql.normalize_q=maybe", "fql.policy.hidden_sizes=[0]",
+        "fql.policy.activation=softplus", "awr.beta=0", "awr.max_weight=-2", "awr.expectile=0.2",
+        "value.hidden_sizes=[-4]", "value.layer_norm=3", "agent=iql"}) {
+    const auto message = test_util::error_of<config::ConfigError>([&] { load_run_config({}, {override}); });
+    const auto key = override.substr(0, override.find('='));
+    EXPECT_NE(message.find(key), std::string::npos) << override << ": " << message;
+    EXPECT_EQ(message.find('\n'), std::string::npos) << override << ": " << message;
+  }
+}
+
+// A short training with 20 expert demos of the reach toy: each method ends at >= 70 % success and
+// >= 30 points above its untrained policy (measured: idql 0.17 -> 1.0, fql 0.33 -> 0.9,
+// awr 0.5 -> 1.0; random actions often reach the goal of this toy).
+class BaselineTraining : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(BaselineTraining, LearnsTheReachToy) {
+  auto config = small_config(GetParam());
+  double before = 0;
+  {
+    auto agent = make_agent(config, 2, 1);
+    auto untrained = make_policy(config, *agent, 2, 1);
+    EvalOptions eval;
+    eval.episodes = 30;
+    before = evaluate(*untrained, [] { return make_task_env("reach1d", 30); }, {}, eval).success_rate;
+  }
+  config.name = "baseline_" + GetParam();
+  config.runs_dir = ::testing::TempDir() + "qwm_runs";
+  fs::remove_all(fs::path(config.runs_dir) / config.name);
+  TrainOptions options;
+  options.demos = reach_expert_demos(20, 100).transitions;
+  const auto summary = train(config, options);
+  ASSERT_TRUE(summary.last_eval.has_value());
+  EXPECT_GE(summary.last_eval->success_rate, std::max(0.7, before + 0.3))
+      << GetParam() << ": success " << before << " untrained";
+}
+
+INSTANTIATE_TEST_SUITE_P(IdqlFqlAwr, BaselineTraining, ::testing::Values("idql", "fql", "awr"));
+
+}  // namespace
+}  // namespace qwm
