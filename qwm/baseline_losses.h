@@ -1,7 +1,11 @@
 #pragma once
 // The defining losses of the model-free baselines (docs/training.md "Baselines"), as plain tensor
 // functions so that tests can check them against values worked out by hand.
+#include <ATen/core/Generator.h>
 #include <torch/types.h>
+
+#include <cstdint>
+#include <functional>
 
 namespace qwm {
 
@@ -21,5 +25,20 @@ FqlPolicyLoss fql_policy_loss(const torch::Tensor& actions, const torch::Tensor&
 
 // AWR's regression weights: min(exp(advantage / beta), max_weight), without gradient.
 torch::Tensor advantage_weights(const torch::Tensor& advantage, double beta, double max_weight);
+
+// QAM's adjoint matching on states s [B, S] with K = steps, h = 1 / K, t_i = i h,
+// sigma_i = sqrt(2 (1 - t_i + h) / (t_i + h)) (qwm/qam.cpp has the steps in full):
+//   x_{i+1} = x_i + h (2 fine(x_i, t_i) - x_i / (t_i + h)) + sqrt(h) sigma_i eps_i, i < K - 1,
+//   x_K = x_{K-1} + h base(x_{K-1}, t_{K-1});
+//   adj_K = -beta grad_a q(s, x_K),  adj_i = adj_{i+1} + h J_i^T adj_{i+1},
+//   J_i = d/dx [2 base(x, t_i + h) - x / (t_i + h)] at x_i;
+//   loss = mean_B sum_i |2 (fine - base)(x_i, t_i) / sigma_i + sigma_i adj_i|^2.
+// Only `fine`'s parameters receive gradient. A velocity maps (s [N, S], x [N, A], t [N, 1]) to
+// [N, A]; q maps (s [B, S], a [B, A]) to [B].
+using VelocityField = std::function<torch::Tensor(const torch::Tensor& s, const torch::Tensor& x, const torch::Tensor& t)>;
+using ActionValue = std::function<torch::Tensor(const torch::Tensor& s, const torch::Tensor& a)>;
+torch::Tensor adjoint_matching_loss(const VelocityField& fine, const VelocityField& base, const ActionValue& q,
+                                    const torch::Tensor& s, int64_t action_dim, int64_t steps, double beta,
+                                    at::Generator& generator);
 
 }  // namespace qwm

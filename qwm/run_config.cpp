@@ -119,6 +119,16 @@ void AwrConfig::describe(config::FieldVisitor& v) {
   v.field("max_weight", max_weight, "cap of the advantage weights", at_least(1e-6));
 }
 
+void DsrlConfig::describe(config::FieldVisitor& v) {
+  v.field("noise_scale", noise_scale, "bound of the noise the actor picks for the frozen-map flow (DSRL: 1.5)",
+          at_least(1e-6));
+}
+
+void QamConfig::describe(config::FieldVisitor& v) {
+  v.field("beta", beta, "inverse temperature of the target policy base(a|s) exp(beta Q) (qam: 0.3)", at_least(0));
+  v.field("grad_clip", grad_clip, "global gradient-norm clip of the flow updates (0: off)", at_least(0));
+}
+
 void WorldModelConfig::describe(config::FieldVisitor& v) {
   v.field("path", path, "DynamicsModel checkpoint from `qwm train-wm` (empty: no world model)");
   v.section("model", "dynamics model architecture (train-wm)",
@@ -157,7 +167,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.field("task", task,
           "environment: lift | can | square | tool_hang | reach1d (toy) | libero_2 | libero_28 | libero_29 | "
           "libero_60 | libero_79 (pixels)");
-  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr"});
+  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam"});
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
   v.field("device", device, "torch device", std::vector<std::string>{"cpu", "cuda"});
   v.field("threads", threads, "LibTorch threads (0: keep the program's --threads)", at_least(0));
@@ -175,6 +185,8 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.section("idql", idql, "IDQL (flow variant): expectile V, best-of-N acting");
   v.section("fql", fql, "FQL: one-step policy distilled from the flow");
   v.section("awr", awr, "search with V: TD-expectile V and an advantage-weighted flow policy");
+  v.section("dsrl", dsrl, "DSRL: a SAC actor (actor.*) in the noise space of the flow");
+  v.section("qam", qam, "QAM: a flow fine-tuned by adjoint matching towards base exp(beta Q)");
   v.section("world_model", world_model, "frozen world model used by the search");
   v.section("search", search, "world-model tree search (docs/search.md)");
   v.section("pixel", pixel, "pixel tasks: cameras, proprioception and the image encoder");

@@ -92,6 +92,17 @@ struct AwrConfig {
   void describe(config::FieldVisitor& v);
 };
 
+struct DsrlConfig {
+  double noise_scale = 1.5;         // the noise actor's tanh output times this is the flow's input noise
+  void describe(config::FieldVisitor& v);
+};
+
+struct QamConfig {
+  double beta = 0.3;                // inverse temperature: target policy ~ base(a|s) exp(beta Q(s, a))
+  double grad_clip = 1.0;           // global gradient-norm clip of the policy updates (0: off)
+  void describe(config::FieldVisitor& v);
+};
+
 struct WorldModelConfig {
   std::string path;                 // a DynamicsModel checkpoint from `qwm train-wm` ("" = none)
   models::DynamicsModelOptions model;  // architecture for `qwm train-wm` (dims come from the data)
@@ -141,7 +152,7 @@ struct VideoWorldModelConfig {
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
-  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr
+  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr | dsrl | qam
   int64_t seed = 0;
   std::string device = "cpu";       // cpu | cuda
   int64_t threads = 0;              // LibTorch threads (0 = keep the program's --threads)
@@ -157,6 +168,8 @@ struct RunConfig {
   IdqlConfig idql;
   FqlConfig fql;
   AwrConfig awr;
+  DsrlConfig dsrl;
+  QamConfig qam;
   WorldModelConfig world_model;
   SearchConfig search;
   PixelConfig pixel;

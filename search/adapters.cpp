@@ -76,6 +76,11 @@ torch::Tensor FlowSampler::sample(const State& states, int64_t n, at::Generator&
   return flow_->sample(state_vector(states, "FlowSampler"), n, generator);
 }
 
+torch::Tensor NoiseSpaceSampler::sample(const State& states, int64_t n, at::Generator& generator) {
+  const auto& s = state_vector(states, "NoiseSpaceSampler");
+  return decoder_->sample_from_noise(s, noise_actor_->sample(s, n, generator).actions * noise_scale_);
+}
+
 OneStepPolicySampler::OneStepPolicySampler(models::MLP policy)
     : policy_(std::move(policy)), action_dim_(policy_->options().output_dim) {
   if (policy_->options().input_dim <= action_dim_)

@@ -56,6 +56,20 @@ class FlowSampler : public ActionSampler {
   models::FlowPolicy flow_;
 };
 
+// DSRL's policy: n noise draws w of a tanh-Gaussian actor, scaled by noise_scale, decoded by the
+// flow's Euler integration from w.
+class NoiseSpaceSampler : public ActionSampler {
+ public:
+  NoiseSpaceSampler(models::GaussianActor noise_actor, models::FlowPolicy decoder, double noise_scale)
+      : noise_actor_(std::move(noise_actor)), decoder_(std::move(decoder)), noise_scale_(noise_scale) {}
+  torch::Tensor sample(const State& states, int64_t n, at::Generator& generator) override;
+
+ private:
+  models::GaussianActor noise_actor_;
+  models::FlowPolicy decoder_;
+  double noise_scale_;
+};
+
 // n draws of FQL's one-step policy: clip(mu([s, z]), -1, 1) with z ~ N(0, I) of the action's size.
 class OneStepPolicySampler : public ActionSampler {
  public:

@@ -81,9 +81,9 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   EXPECT_EQ(loaded.attr("obs_keys").toListRef().size(), 1u);
 
   torch::Tensor expected, got, noise = torch::zeros({1});
-  if (kind != "rlpd") {
+  if (kind != "rlpd" && kind != "dsrl") {  // those two evaluate deterministically
     // act(Eval) draws its noise from the agent's generator first (EXPO and IDQL: the flow's
-    // [B, n, A]; FQL and awr: one [B, A]): replay it.
+    // [B, n, A]; FQL, awr and QAM: one [B, A]): replay it.
     const int64_t draws = kind == "expo" ? 4 : kind == "idql" ? 5 : 0;
     auto replay = agent->generator().clone();
     expected = agent->act(obs, ActMode::Eval);
@@ -110,7 +110,7 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   expect_python_matches(policy_path, fixture, dir, "");
 }
 
-INSTANTIATE_TEST_SUITE_P(EveryAgent, Export, ::testing::Values("rlpd", "expo", "idql", "fql", "awr"));
+INSTANTIATE_TEST_SUITE_P(EveryAgent, Export, ::testing::Values("rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam"));
 
 // From pixels: the encoder (both cameras, proprio, instruction) in front of the inner policy.
 class PixelExport : public ::testing::TestWithParam<std::string> {};

@@ -124,6 +124,18 @@ TEST(SearchAdapters, FlowAndOneStepSamplers) {
   EXPECT_THROW(OneStepPolicySampler{models::MLP(wrong)}, std::invalid_argument);
 }
 
+// DSRL's sampler: the actor's noise draws, scaled, through the flow's integration.
+TEST(SearchAdapters, NoiseSpaceSamplerDecodesTheActorsNoise) {
+  Nets nets;
+  const auto s = torch::randn({3, S});
+  NoiseSpaceSampler sampler(nets.actor, nets.flow, 1.5);
+  auto g1 = generator(4), g2 = generator(4);
+  const auto a = sampler.sample(State(s), 5, g1);
+  ASSERT_EQ(a.sizes(), (std::vector<int64_t>{3, 5, A}));
+  const auto noise = nets.actor->sample(s, 5, g2).actions * 1.5;
+  EXPECT_TRUE(torch::allclose(a, nets.flow->sample_from_noise(s, noise)));
+}
+
 // Search with V: every action of a state scores V(s).
 TEST(SearchAdapters, ValueCriticScoresTheStateForEveryAction) {
   models::ValueNetOptions o;

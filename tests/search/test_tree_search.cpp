@@ -198,6 +198,22 @@ TEST(TreeSearch, LambdaZeroIsBestOfNByQ) {
   }
 }
 
+// Search with V (the awr baseline): the root's own V(s_0) ties every candidate, so with D = 1 and
+// s_1 = s_0 + a the search picks the action whose predicted state is worth most: the argmin of
+// |s_0 + a - g|.
+TEST(TreeSearch, SearchWithVRanksRootActionsByTheirPredictedStates) {
+  Toys toys;
+  toy::GoalValue value;
+  const State root(toy::root_states(4));
+  SearchParams p;
+  p.n = 6, p.k = 1, p.depth = 1, p.beam = 1, p.n_leaf = 2, p.lambda = 0.5;
+  const auto result = run_batched(p, {&toys.sampler, &toys.world, &value, nullptr}, root);
+  EXPECT_TRUE(torch::allclose(result.q, result.q.select(1, 0).unsqueeze(1).expand_as(result.q)));
+  // The goal Q at the root is -|s_0 + a - g|^2 for the same candidates.
+  const auto by_q = run_batched(p, toys.models(false, false), root);
+  EXPECT_TRUE(torch::equal(result.index, by_q.q.argmax(1)));
+}
+
 TEST(TreeSearch, BatchOfEnvsEqualsSeparateCalls) {
   Toys toys;
   toys.world.deterministic = false;

@@ -123,6 +123,14 @@ struct GoalCritic : Critic {
   }
 };
 
+// A state value as the critic (search with V): V(s) = -|s - g|^2, whatever the action.
+struct GoalValue : Critic {
+  std::vector<double> goal{0.7, -0.4};
+  torch::Tensor q(const State& states, const torch::Tensor&) override {
+    return -(effective(states) - torch::tensor(goal, options())).pow(2).sum(1);
+  }
+};
+
 // A Q that is not a function of s + a.
 struct WavyCritic : Critic {
   int calls = 0;
