@@ -43,14 +43,16 @@ void to_json(nlohmann::json& json, const FlowPolicyOptions& o) {
           {"layer_norm", o.layer_norm},
           {"activation", o.activation},
           {"sampling_steps", o.sampling_steps},
-          {"action_clip", o.action_clip}};
+          {"action_clip", o.action_clip},
+          {"clip_each_step", o.clip_each_step}};
 }
 
 void from_json(const nlohmann::json& json, FlowPolicyOptions& o) {
   const std::string what = "FlowPolicyOptions";
   detail::check_known_keys(json, {"state_dim", "action_dim", "time_embedding_dim",
                                   "fourier_init_std", "blocks", "width", "block_expansion",
-                                  "layer_norm", "activation", "sampling_steps", "action_clip"},
+                                  "layer_norm", "activation", "sampling_steps", "action_clip",
+                                  "clip_each_step"},
                            what);
   detail::read_key(json, "state_dim", o.state_dim, what);
   detail::read_key(json, "action_dim", o.action_dim, what);
@@ -63,6 +65,7 @@ void from_json(const nlohmann::json& json, FlowPolicyOptions& o) {
   detail::read_key(json, "activation", o.activation, what);
   detail::read_key(json, "sampling_steps", o.sampling_steps, what);
   detail::read_key(json, "action_clip", o.action_clip, what);
+  detail::read_key(json, "clip_each_step", o.clip_each_step, what);
   o.validate();
 }
 
@@ -176,6 +179,7 @@ torch::Tensor FlowPolicyImpl::sample_from_noise(const torch::Tensor& s, const to
     const torch::Tensor time_part = torch::mm(time_embedding(t), w_time.t());   // [1, width]
     const torch::Tensor h = torch::addmm(state_part + time_part, x, w_action.t());
     x = x + dt * residual_trunk(h);
+    if (options_.clip_each_step) x = x.clamp(-options_.action_clip, options_.action_clip);
   }
   return x.clamp(-options_.action_clip, options_.action_clip).reshape({batch, n, A});
 }

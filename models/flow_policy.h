@@ -3,7 +3,8 @@
 // and x1 a data action, velocity target x1 - x0, t ~ U(0, 1). The velocity field v(s, x_t, t) is a
 // residual MLP on [s, x_t, time embedding]; the time embedding is learnable Fourier features
 // [cos(2 pi t w), sin(2 pi t w)] followed by a small swish MLP. Sampling integrates dx/dt = v with
-// `sampling_steps` Euler steps from noise at t = 0 to t = 1, then clips to [-1, 1].
+// `sampling_steps` Euler steps from noise at t = 0 to t = 1, then clips to [-1, 1] (or after every
+// step with clip_each_step).
 #include <nlohmann/json_fwd.hpp>
 #include <torch/nn/cloneable.h>
 #include <torch/nn/modules/linear.h>
@@ -34,6 +35,7 @@ struct FlowPolicyOptions {
   Activation activation = Activation::SiLU;   // swish
   int64_t sampling_steps = 10;                // Euler steps
   double action_clip = 1.0;                   // samples are clipped to [-action_clip, action_clip]
+  bool clip_each_step = false;                // clip after every Euler step, not only the last (QSM)
 
   void validate() const;
 };

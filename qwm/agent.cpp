@@ -15,6 +15,7 @@ std::unique_ptr<Agent> make_idql(const RunConfig& config, int64_t state_dim, int
 std::unique_ptr<Agent> make_fql(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 std::unique_ptr<Agent> make_awr(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 std::unique_ptr<Agent> make_dsrl(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+std::unique_ptr<Agent> make_qsm(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 std::unique_ptr<Agent> make_qam(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 
 std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, int64_t action_dim) {
@@ -24,6 +25,7 @@ std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, in
   if (config.agent == "fql") return make_fql(config, state_dim, action_dim);
   if (config.agent == "awr") return make_awr(config, state_dim, action_dim);
   if (config.agent == "dsrl") return make_dsrl(config, state_dim, action_dim);
+  if (config.agent == "qsm") return make_qsm(config, state_dim, action_dim);
   if (config.agent == "qam") return make_qam(config, state_dim, action_dim);
   throw std::invalid_argument(fmt::format("agent = '{}' is not known: use one of {}", config.agent,
                                           fmt::join(detail::agent_kinds(), ", ")));
@@ -57,7 +59,7 @@ torch::Device parse_device(const std::string& name) {
 }
 
 const std::vector<std::string>& agent_kinds() {
-  static const std::vector<std::string> kinds{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam"};
+  static const std::vector<std::string> kinds{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam", "qsm"};
   return kinds;
 }
 

@@ -38,7 +38,7 @@ using Metrics = std::vector<std::pair<std::string, double>>;
 class Agent {
  public:
   virtual ~Agent() = default;
-  virtual std::string kind() const = 0;  // the config's agent: "rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam"
+  virtual std::string kind() const = 0;  // the config's agent: "rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"
 
   // obs [B, S] (any device/dtype) -> actions [B, A] in [-1, 1] on the agent's device.
   virtual torch::Tensor act(const torch::Tensor& obs, ActMode mode) = 0;

@@ -107,16 +107,7 @@ class AWR : public detail::AgentBase {
   // act() as TorchScript: act_from_noise(obs [B, S], noise [B, A]) integrates the flow from that
   // noise; forward(obs) draws it with torch.randn.
   void export_policy(const std::string& path, const ExportMetadata& metadata) override {
-    TorchScriptWriter writer("AwrPolicy");
-    writer.add_flow_sampler("flow", *flow_);
-    writer.add_method(fmt::format(R"(def act_from_noise(self, obs: Tensor, noise: Tensor) -> Tensor:
-    return self.flow(obs, noise.unsqueeze(1)).squeeze(1)
-
-def forward(self, obs: Tensor) -> Tensor:
-    noise = torch.randn([obs.size(0), {}], dtype=obs.dtype, device=obs.device)
-    return self.act_from_noise(obs, noise)
-)", action_dim_));
-    writer.save(path, metadata);
+    export_flow_policy("AwrPolicy", *flow_, path, metadata);
   }
 
  private:

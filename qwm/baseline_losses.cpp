@@ -28,6 +28,16 @@ torch::Tensor advantage_weights(const torch::Tensor& advantage, double beta, dou
   return (advantage.detach() / beta).exp().clamp_max(max_weight);
 }
 
+QsmLoss qsm_loss(const torch::Tensor& velocity, const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& x0,
+                 const torch::Tensor& dq, double beta, double bc_weight) {
+  const auto eps_hat = x_t.detach() - t.detach() * velocity;
+  QsmLoss loss;
+  loss.bc = (eps_hat - x0.detach()).pow(2).mean();
+  loss.score = (eps_hat + beta * dq.detach()).pow(2).mean();
+  loss.total = bc_weight * loss.bc + loss.score;
+  return loss;
+}
+
 torch::Tensor adjoint_matching_loss(const VelocityField& fine, const VelocityField& base, const ActionValue& q,
                                     const torch::Tensor& s, int64_t action_dim, int64_t steps, double beta,
                                     at::Generator& generator) {

@@ -26,6 +26,18 @@ FqlPolicyLoss fql_policy_loss(const torch::Tensor& actions, const torch::Tensor&
 // AWR's regression weights: min(exp(advantage / beta), max_weight), without gradient.
 torch::Tensor advantage_weights(const torch::Tensor& advantage, double beta, double max_weight);
 
+// QSM on a flow-matching policy. On the path x_t = (1 - t) x0 + t a the velocity v(s, x_t, t)
+// implies the noise prediction eps_hat = x_t - t v (exact for this path), and QSM's loss (qam's
+// agents/dcgql.py, which writes it on a DDPM's noise prediction) applies to it:
+//   total = bc_weight * bc + score,  bc = mean (eps_hat - x0)^2 (= t^2 |v - (a - x0)|^2),
+//   score = mean (eps_hat + beta grad_a Q(s, x_t))^2,
+// on v, x_t, x0 and the critic's action gradient dq, all [B, A], t [B, 1]; gradient through v only.
+struct QsmLoss {
+  torch::Tensor total, bc, score;
+};
+QsmLoss qsm_loss(const torch::Tensor& velocity, const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& x0,
+                 const torch::Tensor& dq, double beta, double bc_weight);
+
 // QAM's adjoint matching on states s [B, S] with K = steps, h = 1 / K, t_i = i h,
 // sigma_i = sqrt(2 (1 - t_i + h) / (t_i + h)) (qwm/qam.cpp has the steps in full):
 //   x_{i+1} = x_i + h (2 fine(x_i, t_i) - x_i / (t_i + h)) + sqrt(h) sigma_i eps_i, i < K - 1,

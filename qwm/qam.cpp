@@ -93,16 +93,7 @@ class QAM : public detail::AgentBase {
   // act() as TorchScript: the fine-tuned flow's integration from noise [B, A] (act_from_noise);
   // forward(obs) draws the noise with torch.randn.
   void export_policy(const std::string& path, const ExportMetadata& metadata) override {
-    TorchScriptWriter writer("QamPolicy");
-    writer.add_flow_sampler("flow", *fine_);
-    writer.add_method(fmt::format(R"(def act_from_noise(self, obs: Tensor, noise: Tensor) -> Tensor:
-    return self.flow(obs, noise.unsqueeze(1)).squeeze(1)
-
-def forward(self, obs: Tensor) -> Tensor:
-    noise = torch.randn([obs.size(0), {}], dtype=obs.dtype, device=obs.device)
-    return self.act_from_noise(obs, noise)
-)", action_dim_));
-    writer.save(path, metadata);
+    export_flow_policy("QamPolicy", *fine_, path, metadata);
   }
 
  private:

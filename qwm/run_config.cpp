@@ -124,6 +124,11 @@ void DsrlConfig::describe(config::FieldVisitor& v) {
           at_least(1e-6));
 }
 
+void QsmConfig::describe(config::FieldVisitor& v) {
+  v.field("beta", beta, "the policy's score matches beta grad_a Q at noisy actions", at_least(0));
+  v.field("bc_weight", bc_weight, "weight of the behaviour-cloning term", at_least(0));
+}
+
 void QamConfig::describe(config::FieldVisitor& v) {
   v.field("beta", beta, "inverse temperature of the target policy base(a|s) exp(beta Q) (qam: 0.3)", at_least(0));
   v.field("grad_clip", grad_clip, "global gradient-norm clip of the flow updates (0: off)", at_least(0));
@@ -167,7 +172,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.field("task", task,
           "environment: lift | can | square | tool_hang | reach1d (toy) | libero_2 | libero_28 | libero_29 | "
           "libero_60 | libero_79 (pixels)");
-  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam"});
+  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"});
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
   v.field("device", device, "torch device", std::vector<std::string>{"cpu", "cuda"});
   v.field("threads", threads, "LibTorch threads (0: keep the program's --threads)", at_least(0));
@@ -186,6 +191,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.section("fql", fql, "FQL: one-step policy distilled from the flow");
   v.section("awr", awr, "search with V: TD-expectile V and an advantage-weighted flow policy");
   v.section("dsrl", dsrl, "DSRL: a SAC actor (actor.*) in the noise space of the flow");
+  v.section("qsm", qsm, "QSM: the flow's implied score matched to beta grad_a Q");
   v.section("qam", qam, "QAM: a flow fine-tuned by adjoint matching towards base exp(beta Q)");
   v.section("world_model", world_model, "frozen world model used by the search");
   v.section("search", search, "world-model tree search (docs/search.md)");
@@ -258,6 +264,7 @@ void describe(config::FieldVisitor& v, models::FlowPolicyOptions& o) {
   v.text("activation", activation_codec(o.activation), "relu | silu | gelu | tanh");
   v.field("sampling_steps", o.sampling_steps, "Euler steps from noise to action", at_least(1));
   v.field("action_clip", o.action_clip, "samples are clipped to [-clip, clip]", at_least(0));
+  v.field("clip_each_step", o.clip_each_step, "clip after every Euler step, not only the last (QSM's sampler)");
 }
 
 void describe(config::FieldVisitor& v, models::EditPolicyOptions& o) {

@@ -97,6 +97,12 @@ struct DsrlConfig {
   void describe(config::FieldVisitor& v);
 };
 
+struct QsmConfig {
+  double beta = 3.0;                // the score matches beta grad_a Q (QSM: 1, 3 or 10)
+  double bc_weight = 10.0;          // weight of the BC term (QSM: 1, 10 or 30; qam's default 0 = none)
+  void describe(config::FieldVisitor& v);
+};
+
 struct QamConfig {
   double beta = 0.3;                // inverse temperature: target policy ~ base(a|s) exp(beta Q(s, a))
   double grad_clip = 1.0;           // global gradient-norm clip of the policy updates (0: off)
@@ -152,7 +158,7 @@ struct VideoWorldModelConfig {
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
-  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr | dsrl | qam
+  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr | dsrl | qsm | qam
   int64_t seed = 0;
   std::string device = "cpu";       // cpu | cuda
   int64_t threads = 0;              // LibTorch threads (0 = keep the program's --threads)
@@ -169,6 +175,7 @@ struct RunConfig {
   FqlConfig fql;
   AwrConfig awr;
   DsrlConfig dsrl;
+  QsmConfig qsm;
   QamConfig qam;
   WorldModelConfig world_model;
   SearchConfig search;

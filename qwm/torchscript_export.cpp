@@ -135,11 +135,26 @@ void TorchScriptWriter::add_flow_sampler(const std::string& name, models::FlowPo
         t = torch.full([1], step * dt, dtype=s.dtype, device=s.device)
         time_part = torch.matmul(self.{name}_time_embedding(t), {w_time})
         h = state_part + time_part + torch.matmul(x, {w_action})
-        x = x + dt * self.{name}_trunk(h)
+        x = x + dt * self.{name}_trunk(h){step_clip}
     return torch.clamp(x, -{clip}, {clip}).reshape([batch, n, {A}])
 )", fmt::arg("name", name), fmt::arg("w_state", w_state), fmt::arg("bias", input_bias), fmt::arg("width", o.width),
       fmt::arg("A", o.action_dim), fmt::arg("steps", o.sampling_steps), fmt::arg("w_time", w_time),
-      fmt::arg("w_action", w_action), fmt::arg("clip", fmt::format("{:.17g}", o.action_clip))));
+      fmt::arg("w_action", w_action), fmt::arg("clip", fmt::format("{:.17g}", o.action_clip)),
+      fmt::arg("step_clip", o.clip_each_step ? fmt::format("\n        x = torch.clamp(x, -{0:.17g}, {0:.17g})", o.action_clip) : std::string())));
+}
+
+void export_flow_policy(const std::string& class_name, models::FlowPolicyImpl& flow, const std::string& path,
+                        const ExportMetadata& metadata) {
+  TorchScriptWriter writer(class_name);
+  writer.add_flow_sampler("flow", flow);
+  writer.add_method(fmt::format(R"(def act_from_noise(self, obs: Tensor, noise: Tensor) -> Tensor:
+    return self.flow(obs, noise.unsqueeze(1)).squeeze(1)
+
+def forward(self, obs: Tensor) -> Tensor:
+    noise = torch.randn([obs.size(0), {}], dtype=obs.dtype, device=obs.device)
+    return self.act_from_noise(obs, noise)
+)", flow.options().action_dim));
+  writer.save(path, metadata);
 }
 
 void TorchScriptWriter::add_pixel_encoder(const std::string& name, models::MultiCameraEncoderImpl& encoder) {

@@ -65,6 +65,11 @@ class TorchScriptWriter {
   std::string source_;
 };
 
+// The policy "one flow sample": act_from_noise(obs [B, S], noise [B, A]) integrates `flow` from that
+// noise, forward(obs) draws it with torch.randn (awr, qsm, qam).
+void export_flow_policy(const std::string& class_name, models::FlowPolicyImpl& flow, const std::string& path,
+                        const ExportMetadata& metadata);
+
 // `qwm export`: the acting policy of a run's latest checkpoint, written to `out`.
 void export_run(const std::string& run_dir, const std::string& out);
 

@@ -64,6 +64,29 @@ TEST(FlowPolicy, FastSamplerEqualsPlainEulerIntegrationOfTheVelocity) {
   EXPECT_LE(clipped->sample_from_noise(s, noise * 50).abs().max().item<double>(), 1.0);
 }
 
+// clip_each_step (QSM's sampler): every Euler step is clamped, which differs from one clamp at the
+// end once an intermediate step leaves the box.
+TEST(FlowPolicy, ClipEachStepClampsEveryEulerStep) {
+  torch::manual_seed(13);
+  FlowPolicyOptions o = small_flow();
+  o.sampling_steps = 4;
+  o.action_clip = 0.3;
+  o.clip_each_step = true;
+  FlowPolicy policy(o);
+  torch::NoGradGuard no_grad;
+  const torch::Tensor s = torch::randn({3, 2});
+  const torch::Tensor noise = torch::randn({3, 1, 2});
+  torch::Tensor x = noise.reshape({3, 2});
+  for (int step = 0; step < 4; ++step)
+    x = (x + 0.25 * policy->velocity(s, x, torch::full({3}, step * 0.25))).clamp(-0.3, 0.3);
+  const torch::Tensor each = policy->sample_from_noise(s, noise);
+  EXPECT_TRUE(torch::allclose(each, x.view({3, 1, 2}), 1e-4, 1e-5));
+  o.clip_each_step = false;
+  FlowPolicy at_end(o);
+  polyak_update(*at_end, *policy, 1.0);  // the same weights
+  EXPECT_FALSE(torch::allclose(at_end->sample_from_noise(s, noise), each, 1e-4, 1e-5));
+}
+
 TEST(FlowPolicy, EmaCopyIsDeepAndMovesByTheRate) {
   torch::manual_seed(13);
   FlowPolicy online(small_flow());

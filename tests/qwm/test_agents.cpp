@@ -1,4 +1,4 @@
-// Every agent (rlpd, expo and the baselines idql, fql, awr, dsrl, qam): TD targets on a hand-built batch
+// Every agent (rlpd, expo and the baselines idql, fql, awr, dsrl, qsm, qam): TD targets on a hand-built batch
 // (terminal vs truncated), losses that fall on a fixed batch, checkpoint round trips and mismatch
 // errors.
 #include <gtest/gtest.h>
@@ -189,7 +189,7 @@ TEST_P(Agents, CopiedNetworksActAndScoreAsTheSource) {
   EXPECT_THROW(copy_networks(*learner, *other), std::invalid_argument);
 }
 
-INSTANTIATE_TEST_SUITE_P(EveryAgent, Agents, ::testing::Values("rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam"));
+INSTANTIATE_TEST_SUITE_P(EveryAgent, Agents, ::testing::Values("rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"));
 
 TEST(Rlpd, BackupEntropyLowersTheTarget) {
   auto config = small_config("rlpd");

@@ -1,4 +1,4 @@
-// The model-free baselines (idql, fql, awr, dsrl, qam): their defining losses against values worked out by
+// The model-free baselines (idql, fql, awr, dsrl, qsm, qam): their defining losses against values worked out by
 // hand on two-row fixtures, awr's V-only critic, their config errors, and a short training on the
 // reach toy for each (tests/qwm/test_agents.cpp runs the checks every agent shares).
 #include <ATen/CPUGeneratorImpl.h>
@@ -90,6 +90,24 @@ TEST(BaselineLosses, WeightedFlowRegressionIsLinearInTheWeights) {
   EXPECT_THROW(loss_with(torch::ones({3})), std::invalid_argument);
 }
 
+// QSM through the flow's implied noise prediction eps_hat = x_t - t v. Row 1: x_t 0.5, t 0.5,
+// v 0.4, x0 0.1, dQ 0.2: eps_hat = 0.3, bc = 0.2^2, score = (0.3 + 3 * 0.2)^2 = 0.81. Row 2: x_t -0.2,
+// t 1, v 0, x0 0.3, dQ -0.1: eps_hat = -0.2, bc = 0.5^2, score = (-0.2 - 0.3)^2 = 0.25. With
+// beta 3, bc_weight 10: bc = 0.145, score = 0.53, total = 1.98. d total / d v_i = -t_i (2 bc_weight
+// (eps_hat - x0) + 2 (eps_hat + beta dQ)) / 2 = [-0.5 (4 + 1.8) / 2, -(-10 - 1) / 2] = [-1.45, 5.5].
+TEST(BaselineLosses, QsmLossByHand) {
+  const auto v = torch::tensor({{0.4f}, {0.0f}}, torch::requires_grad());
+  const auto x_t = torch::tensor({{0.5f}, {-0.2f}}), t = torch::tensor({{0.5f}, {1.0f}});
+  const auto x0 = torch::tensor({{0.1f}, {0.3f}}), dq = torch::tensor({{0.2f}, {-0.1f}});
+  const auto loss = qsm_loss(v, x_t, t, x0, dq, 3.0, 10.0);
+  EXPECT_NEAR(loss.bc.item<double>(), 0.145, 1e-6);
+  EXPECT_NEAR(loss.score.item<double>(), 0.53, 1e-6);
+  EXPECT_NEAR(loss.total.item<double>(), 1.98, 1e-5);
+  loss.total.backward();
+  EXPECT_NEAR(v.grad()[0][0].item<double>(), -1.45, 1e-5);
+  EXPECT_NEAR(v.grad()[1][0].item<double>(), 5.5, 1e-5);
+}
+
 // QAM's adjoint matching with a zero base velocity, fine = base and Q(s, a) = c . a: the base's
 // drift is -x / (t + h), so adj_i = adj_{i+1} (1 - h / (t_i + h)) = adj_{i+1} i / (i + 1) and
 // adj_i = -beta c i / K whatever the rollout; the loss is sum_i sigma_i^2 beta^2 |c|^2 (i / K)^2
@@ -144,7 +162,7 @@ TEST(Baselines, BadValuesOfTheirKeysNameTheKey) {
   for (const std::string override :
        {"idql.samples=0", "idql.expectile=1.5", "fql.alpha=-1", "fql.normalize_q=maybe", "fql.policy.hidden_sizes=[0]",
         "fql.policy.activation=softplus", "awr.beta=0", "awr.max_weight=-2", "awr.expectile=0.2",
-        "value.hidden_sizes=[-4]", "value.layer_norm=3", "dsrl.noise_scale=0", "qam.beta=-1", "qam.grad_clip=-0.5",
+        "value.hidden_sizes=[-4]", "value.layer_norm=3", "dsrl.noise_scale=0", "qsm.beta=-3", "qsm.bc_weight=x", "qam.beta=-1", "qam.grad_clip=-0.5",
         "agent=iql"}) {
     const auto message = test_util::error_of<config::ConfigError>([&] { load_run_config({}, {override}); });
     const auto key = override.substr(0, override.find('='));
@@ -180,7 +198,7 @@ TEST_P(BaselineTraining, LearnsTheReachToy) {
       << GetParam() << ": success " << before << " untrained";
 }
 
-INSTANTIATE_TEST_SUITE_P(EveryBaseline, BaselineTraining, ::testing::Values("idql", "fql", "awr", "dsrl", "qam"));
+INSTANTIATE_TEST_SUITE_P(EveryBaseline, BaselineTraining, ::testing::Values("idql", "fql", "awr", "dsrl", "qsm", "qam"));
 
 }  // namespace
 }  // namespace qwm

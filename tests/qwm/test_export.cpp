@@ -67,7 +67,9 @@ class Export : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   const std::string kind = GetParam();
-  auto agent = make_agent(export_config(kind), kStateDim, kActionDim);
+  auto config = export_config(kind);
+  config.flow.clip_each_step = kind == "qsm";  // both samplers of the flow: clipped at the end or every step
+  auto agent = make_agent(config, kStateDim, kActionDim);
   const fs::path dir = fs::temp_directory_path() / ("qwm_export_" + kind);
   fs::create_directories(dir);
   const std::string policy_path = (dir / "policy.pt").string();
@@ -83,7 +85,7 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   torch::Tensor expected, got, noise = torch::zeros({1});
   if (kind != "rlpd" && kind != "dsrl") {  // those two evaluate deterministically
     // act(Eval) draws its noise from the agent's generator first (EXPO and IDQL: the flow's
-    // [B, n, A]; FQL, awr and QAM: one [B, A]): replay it.
+    // [B, n, A]; FQL, awr, QSM and QAM: one [B, A]): replay it.
     const int64_t draws = kind == "expo" ? 4 : kind == "idql" ? 5 : 0;
     auto replay = agent->generator().clone();
     expected = agent->act(obs, ActMode::Eval);
@@ -110,7 +112,7 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   expect_python_matches(policy_path, fixture, dir, "");
 }
 
-INSTANTIATE_TEST_SUITE_P(EveryAgent, Export, ::testing::Values("rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam"));
+INSTANTIATE_TEST_SUITE_P(EveryAgent, Export, ::testing::Values("rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"));
 
 // From pixels: the encoder (both cameras, proprio, instruction) in front of the inner policy.
 class PixelExport : public ::testing::TestWithParam<std::string> {};

@@ -1,0 +1,34 @@
+# qsm on square (QSM): the shared protocol with EXPO's critic and flow, and the
+# method's own defaults (docs/training.md "Baselines"). Layer
+# configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/qsm/square.yaml --config configs/profiles/cpu.yaml
+name: qsm-square
+task: square
+agent: qsm
+replay:
+  offline_data: data/square_ph.hdf5   # qwm collect square --quality ph (200 demos)
+  offline_ratio: 0.5
+train:
+  start_steps: 5000
+  utd: 20
+  batch: 256
+  gamma: 0.99
+  tau: 0.005
+  lr: 0.0003
+  env_steps: 1000000
+  eval_every: 10000
+  eval_episodes: 50
+  backup_entropy: false
+critic:
+  ensemble_size: 10
+  hidden_sizes: [256, 256, 256]
+  layer_norm: true
+flow:
+  blocks: 3
+  width: 256
+  sampling_steps: 10
+  clip_each_step: true    # QSM's sampler clips after every step
+qsm:
+  beta: 3.0               # the middle of QSM's 1, 3, 10
+  bc_weight: 10.0         # the middle of 1, 10, 30 (qam's default 0 turns BC off)
+search:
+  at: none
