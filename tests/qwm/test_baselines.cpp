@@ -13,6 +13,7 @@
 #include "qwm/qwm_policy.h"
 #include "qwm/reach_demos.h"
 #include "qwm/run_config.h"
+#include "search/adapters.h"
 #include "qwm/trainer.h"
 #include "error_of.h"
 
@@ -155,6 +156,24 @@ TEST(Baselines, AwrScoresStatesNotActions) {
   EXPECT_TRUE(torch::equal(a.spread, torch::zeros({4})));
   const search::State states(obs);
   EXPECT_TRUE(torch::equal(agent->search_critic().q(states, torch::zeros({4, 1})), a.q));
+}
+
+// QWM on top of each baseline: the search draws from the agent's own sampler, scores with its
+// search critic (V for awr) and returns actions in bounds.
+TEST(Baselines, TheSearchRunsOnTopOfEachBaseline) {
+  models::DynamicsModelOptions world_options;
+  world_options.state_dim = 2, world_options.action_dim = 1, world_options.hidden_sizes = {16};
+  auto world = std::make_shared<search::DynamicsWorldModel>(models::DynamicsModel(world_options));
+  search::SearchParams params;
+  params.n = 4, params.k = 1, params.depth = 2, params.beam = 1, params.n_leaf = 2;
+  for (const std::string kind : {"idql", "fql", "awr", "dsrl", "qsm", "qam"}) {
+    auto agent = make_agent(small_config(kind), 2, 1);
+    QwmPolicy policy(*agent, params, SearchAt::Both, world);
+    const auto actions = policy.act(torch::randn({3, 2}), ActMode::Sample);
+    EXPECT_EQ(actions.sizes(), (torch::IntArrayRef{3, 1})) << kind;
+    EXPECT_LE(actions.abs().max().item<float>(), 1.f) << kind;
+    EXPECT_EQ(policy.search_calls(), 1) << kind;
+  }
 }
 
 // Every new key's bad value is a one-line error that names it.
