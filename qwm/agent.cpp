@@ -91,6 +91,23 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
                                                            torch::optim::AdamOptions(config.train.lr));
 }
 
+models::FlowPolicy AgentBase::make_flow(models::FlowPolicyOptions options) const {
+  options.state_dim = state_dim_;
+  options.action_dim = action_dim_;
+  options.validate();
+  models::FlowPolicy flow(options);
+  flow->to(device_);
+  return flow;
+}
+
+models::ValueNet AgentBase::make_value_net(models::ValueNetOptions options) const {
+  options.state_dim = state_dim_;
+  options.validate();
+  models::ValueNet value(options);
+  value->to(device_);
+  return value;
+}
+
 std::vector<torch::Tensor> AgentBase::network_tensors() {
   std::vector<torch::Tensor> tensors{log_temperature_};
   auto add = [&](const torch::nn::Module& module) {
@@ -101,7 +118,7 @@ std::vector<torch::Tensor> AgentBase::network_tensors() {
     add(*critic_);
     add(*target_critic_);
   }
-  for (const auto* module : own_networks()) add(*module);
+  for (const auto& [key, module] : own_parts().networks) add(*module);
   return tensors;
 }
 
@@ -149,7 +166,7 @@ Metrics AgentBase::update(const Batch& batch, int64_t utd) {
   return metrics;
 }
 
-void AgentBase::save_common(torch::serialize::OutputArchive& archive) const {
+void AgentBase::save(torch::serialize::OutputArchive& archive) const {
   const auto& kinds = agent_kinds();
   const auto code = std::find(kinds.begin(), kinds.end(), kind()) - kinds.begin() + 1;
   archive.write("agent/kind", torch::tensor(static_cast<int64_t>(code)));
@@ -162,9 +179,12 @@ void AgentBase::save_common(torch::serialize::OutputArchive& archive) const {
   archive.write("agent/log_temperature", log_temperature_.detach().cpu());
   write_optimizer(archive, "agent/temperature_optimizer", *temperature_optimizer_);
   archive.write("agent/generator", generator_.get_state());
+  const auto parts = own_parts();
+  for (const auto& [key, module] : parts.networks) write_module(archive, key, *module);
+  for (const auto& [key, optimizer] : parts.optimizers) write_optimizer(archive, key, *optimizer);
 }
 
-void AgentBase::load_common(torch::serialize::InputArchive& archive) {
+void AgentBase::load(torch::serialize::InputArchive& archive) {
   torch::Tensor kind_tensor, dims;
   archive.read("agent/kind", kind_tensor);
   archive.read("agent/dims", dims);
@@ -193,6 +213,9 @@ void AgentBase::load_common(torch::serialize::InputArchive& archive) {
   torch::Tensor state;
   archive.read("agent/generator", state);
   generator_.set_state(state);
+  const auto parts = own_parts();
+  for (const auto& [key, module] : parts.networks) read_module(archive, key, *module);
+  for (const auto& [key, optimizer] : parts.optimizers) read_optimizer(archive, key, *optimizer);
 }
 
 namespace {

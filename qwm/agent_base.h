@@ -8,6 +8,8 @@
 #include <vector>
 
 #include "models/critic_ensemble.h"
+#include "models/flow_policy.h"
+#include "models/value_net.h"
 #include "qwm/agent.h"
 #include "qwm/run_config.h"
 #include "search/adapters.h"
@@ -29,6 +31,9 @@ class AgentBase : public Agent {
   at::Generator& generator() override { return generator_; }
   search::Critic& search_critic() override { return *search_critic_; }
   std::vector<torch::Tensor> network_tensors() override;
+  // The shared state (kind, dims, critics, temperature, generator), then own_parts().
+  void save(torch::serialize::OutputArchive& archive) const override;
+  void load(torch::serialize::InputArchive& archive) override;
   search::Critic::Estimate q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) override;
   Metrics update(const Batch& batch, int64_t utd) override;
   // One step of the agent's value learning (value_step): the Q ensemble towards td_target.
@@ -54,11 +59,16 @@ class AgentBase : public Agent {
   torch::Tensor temperature_step(const torch::Tensor& log_prob);
   torch::Tensor temperature() const { return log_temperature_.exp().detach(); }
   Batch on_device(const Batch& batch) const { return batch.to(device_); }
-  // The networks of the agent beyond the critic and its target (network_tensors()).
-  virtual std::vector<const torch::nn::Module*> own_networks() const = 0;
-
-  void save_common(torch::serialize::OutputArchive& archive) const;
-  void load_common(torch::serialize::InputArchive& archive);
+  // Networks of the configured sizes for this agent's dims, on its device (throw on bad options).
+  models::FlowPolicy make_flow(models::FlowPolicyOptions options) const;
+  models::ValueNet make_value_net(models::ValueNetOptions options) const;
+  // The agent's networks beyond the critic and its target, and its optimisers, each under its
+  // checkpoint key: network_tensors(), save() and load() walk these lists.
+  struct Parts {
+    std::vector<std::pair<std::string, torch::nn::Module*>> networks;
+    std::vector<std::pair<std::string, torch::optim::Optimizer*>> optimizers;
+  };
+  virtual Parts own_parts() const = 0;
 
   TrainConfig train_;
   int64_t state_dim_, action_dim_;

@@ -19,17 +19,8 @@ class AWR : public detail::AgentBase {
  public:
   AWR(const RunConfig& config, int64_t state_dim, int64_t action_dim)
       : AgentBase(config, state_dim, action_dim, /*with_q_critic=*/false), awr_(config.awr) {
-    auto flow_options = config.flow;
-    flow_options.state_dim = state_dim;
-    flow_options.action_dim = action_dim;
-    flow_options.validate();
-    flow_ = models::FlowPolicy(flow_options);
-    flow_->to(device_);
-    auto value_options = config.value;
-    value_options.state_dim = state_dim;
-    value_options.validate();
-    value_ = models::ValueNet(value_options);
-    value_->to(device_);
+    flow_ = make_flow(config.flow);
+    value_ = make_value_net(config.value);
     target_value_ = models::deep_copy(value_);
     for (auto& p : target_value_->parameters()) p.set_requires_grad(false);
     sampler_ = std::make_unique<search::FlowSampler>(flow_);
@@ -86,23 +77,6 @@ class AWR : public detail::AgentBase {
   search::ActionSampler& search_sampler() override { return *sampler_; }
   search::Critic& search_critic() override { return *value_critic_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "awr/flow", *flow_);
-    detail::write_module(archive, "awr/value", *value_);
-    detail::write_module(archive, "awr/target_value", *target_value_);
-    detail::write_optimizer(archive, "awr/flow_optimizer", *flow_optimizer_);
-    detail::write_optimizer(archive, "awr/value_optimizer", *value_optimizer_);
-  }
-
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "awr/flow", *flow_);
-    detail::read_module(archive, "awr/value", *value_);
-    detail::read_module(archive, "awr/target_value", *target_value_);
-    detail::read_optimizer(archive, "awr/flow_optimizer", *flow_optimizer_);
-    detail::read_optimizer(archive, "awr/value_optimizer", *value_optimizer_);
-  }
 
   // act() as TorchScript: act_from_noise(obs [B, S], noise [B, A]) integrates the flow from that
   // noise; forward(obs) draws it with torch.randn.
@@ -111,8 +85,12 @@ class AWR : public detail::AgentBase {
   }
 
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override {
-    return {flow_.get(), value_.get(), target_value_.get()};
+  Parts own_parts() const override {
+    return {{{"awr/flow", flow_.ptr().get()},
+             {"awr/value", value_.ptr().get()},
+             {"awr/target_value", target_value_.ptr().get()}},
+            {{"awr/flow_optimizer", flow_optimizer_.get()},
+             {"awr/value_optimizer", value_optimizer_.get()}}};
   }
 
   AwrConfig awr_;

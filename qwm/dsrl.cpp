@@ -20,12 +20,7 @@ class DSRL : public detail::AgentBase {
  public:
   DSRL(const RunConfig& config, int64_t state_dim, int64_t action_dim)
       : AgentBase(config, state_dim, action_dim), dsrl_(config.dsrl) {
-    auto flow_options = config.flow;
-    flow_options.state_dim = state_dim;
-    flow_options.action_dim = action_dim;
-    flow_options.validate();
-    flow_ = models::FlowPolicy(flow_options);
-    flow_->to(device_);
+    flow_ = make_flow(config.flow);
     decoder_ = flow_->clone_ema();
     decoder_->to(device_);
     auto actor_options = config.actor;
@@ -103,27 +98,6 @@ class DSRL : public detail::AgentBase {
 
   search::ActionSampler& search_sampler() override { return *sampler_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "dsrl/flow", *flow_);
-    detail::write_module(archive, "dsrl/decoder", *decoder_);
-    detail::write_module(archive, "dsrl/noise_actor", *noise_actor_);
-    detail::write_module(archive, "dsrl/noise_critic", *noise_critic_);
-    detail::write_optimizer(archive, "dsrl/flow_optimizer", *flow_optimizer_);
-    detail::write_optimizer(archive, "dsrl/actor_optimizer", *actor_optimizer_);
-    detail::write_optimizer(archive, "dsrl/noise_critic_optimizer", *noise_critic_optimizer_);
-  }
-
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "dsrl/flow", *flow_);
-    detail::read_module(archive, "dsrl/decoder", *decoder_);
-    detail::read_module(archive, "dsrl/noise_actor", *noise_actor_);
-    detail::read_module(archive, "dsrl/noise_critic", *noise_critic_);
-    detail::read_optimizer(archive, "dsrl/flow_optimizer", *flow_optimizer_);
-    detail::read_optimizer(archive, "dsrl/actor_optimizer", *actor_optimizer_);
-    detail::read_optimizer(archive, "dsrl/noise_critic_optimizer", *noise_critic_optimizer_);
-  }
 
   // act(obs, Eval) as TorchScript: the decoder's integration from the actor's scaled mode noise.
   void export_policy(const std::string& path, const ExportMetadata& metadata) override {
@@ -138,8 +112,14 @@ class DSRL : public detail::AgentBase {
   }
 
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override {
-    return {flow_.get(), decoder_.get(), noise_actor_.get(), noise_critic_.get()};
+  Parts own_parts() const override {
+    return {{{"dsrl/flow", flow_.ptr().get()},
+             {"dsrl/decoder", decoder_.ptr().get()},
+             {"dsrl/noise_actor", noise_actor_.ptr().get()},
+             {"dsrl/noise_critic", noise_critic_.ptr().get()}},
+            {{"dsrl/flow_optimizer", flow_optimizer_.get()},
+             {"dsrl/actor_optimizer", actor_optimizer_.get()},
+             {"dsrl/noise_critic_optimizer", noise_critic_optimizer_.get()}}};
   }
 
   // The action of noise w [B, A] at s [B, S]: [B, A].

@@ -15,12 +15,7 @@ class EXPO : public detail::AgentBase {
  public:
   EXPO(const RunConfig& config, int64_t state_dim, int64_t action_dim)
       : AgentBase(config, state_dim, action_dim), expo_(config.expo) {
-    auto flow_options = config.flow;
-    flow_options.state_dim = state_dim;
-    flow_options.action_dim = action_dim;
-    flow_options.validate();
-    flow_ = models::FlowPolicy(flow_options);
-    flow_->to(device_);
+    flow_ = make_flow(config.flow);
     flow_ema_ = flow_->clone_ema();
     flow_ema_->to(device_);
     auto edit_options = config.edit;
@@ -113,14 +108,6 @@ class EXPO : public detail::AgentBase {
 
   search::ActionSampler& search_sampler() override { return *sampler_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "expo/flow", *flow_);
-    detail::write_module(archive, "expo/flow_ema", *flow_ema_);
-    detail::write_module(archive, "expo/edit", *edit_);
-    detail::write_optimizer(archive, "expo/flow_optimizer", *flow_optimizer_);
-    detail::write_optimizer(archive, "expo/edit_optimizer", *edit_optimizer_);
-  }
 
   // act(obs, Eval) as TorchScript: act_from_noise(obs [B, S], noise [B, n, A]) is the OTF policy of
   // the EMA flow, deterministic edits and the mean critic given the flow's noise; forward(obs)
@@ -152,18 +139,13 @@ def forward(self, obs: Tensor) -> Tensor:
     writer.save(path, metadata);
   }
 
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "expo/flow", *flow_);
-    detail::read_module(archive, "expo/flow_ema", *flow_ema_);
-    detail::read_module(archive, "expo/edit", *edit_);
-    detail::read_optimizer(archive, "expo/flow_optimizer", *flow_optimizer_);
-    detail::read_optimizer(archive, "expo/edit_optimizer", *edit_optimizer_);
-  }
-
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override {
-    return {flow_.get(), flow_ema_.get(), edit_.get()};
+  Parts own_parts() const override {
+    return {{{"expo/flow", flow_.ptr().get()},
+             {"expo/flow_ema", flow_ema_.ptr().get()},
+             {"expo/edit", edit_.ptr().get()}},
+            {{"expo/flow_optimizer", flow_optimizer_.get()},
+             {"expo/edit_optimizer", edit_optimizer_.get()}}};
   }
 
   ExpoConfig expo_;

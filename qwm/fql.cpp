@@ -19,12 +19,7 @@ class FQL : public detail::AgentBase {
  public:
   FQL(const RunConfig& config, int64_t state_dim, int64_t action_dim)
       : AgentBase(config, state_dim, action_dim), fql_(config.fql) {
-    auto flow_options = config.flow;
-    flow_options.state_dim = state_dim;
-    flow_options.action_dim = action_dim;
-    flow_options.validate();
-    flow_ = models::FlowPolicy(flow_options);
-    flow_->to(device_);
+    flow_ = make_flow(config.flow);
     auto policy_options = config.fql.policy;
     policy_options.input_dim = state_dim + action_dim;
     policy_options.output_dim = action_dim;
@@ -78,21 +73,6 @@ class FQL : public detail::AgentBase {
 
   search::ActionSampler& search_sampler() override { return *sampler_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "fql/flow", *flow_);
-    detail::write_module(archive, "fql/policy", *policy_);
-    detail::write_optimizer(archive, "fql/flow_optimizer", *flow_optimizer_);
-    detail::write_optimizer(archive, "fql/policy_optimizer", *policy_optimizer_);
-  }
-
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "fql/flow", *flow_);
-    detail::read_module(archive, "fql/policy", *policy_);
-    detail::read_optimizer(archive, "fql/flow_optimizer", *flow_optimizer_);
-    detail::read_optimizer(archive, "fql/policy_optimizer", *policy_optimizer_);
-  }
 
   // act() as TorchScript: act_from_noise(obs [B, S], noise [B, A]) = clip(mu([obs, noise])),
   // forward(obs) draws the noise with torch.randn.
@@ -110,7 +90,12 @@ def forward(self, obs: Tensor) -> Tensor:
   }
 
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override { return {flow_.get(), policy_.get()}; }
+  Parts own_parts() const override {
+    return {{{"fql/flow", flow_.ptr().get()},
+             {"fql/policy", policy_.ptr().get()}},
+            {{"fql/flow_optimizer", flow_optimizer_.get()},
+             {"fql/policy_optimizer", policy_optimizer_.get()}}};
+  }
 
   torch::Tensor noise_like(int64_t rows) {
     return models::standard_normal({rows, action_dim_}, torch::TensorOptions().device(device_), generator_);

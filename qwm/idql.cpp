@@ -17,17 +17,8 @@ class IDQL : public detail::AgentBase {
  public:
   IDQL(const RunConfig& config, int64_t state_dim, int64_t action_dim)
       : AgentBase(config, state_dim, action_dim), idql_(config.idql) {
-    auto flow_options = config.flow;
-    flow_options.state_dim = state_dim;
-    flow_options.action_dim = action_dim;
-    flow_options.validate();
-    flow_ = models::FlowPolicy(flow_options);
-    flow_->to(device_);
-    auto value_options = config.value;
-    value_options.state_dim = state_dim;
-    value_options.validate();
-    value_ = models::ValueNet(value_options);
-    value_->to(device_);
+    flow_ = make_flow(config.flow);
+    value_ = make_value_net(config.value);
     sampler_ = std::make_unique<search::FlowSampler>(flow_);
     flow_optimizer_ = std::make_unique<torch::optim::Adam>(flow_->parameters(), torch::optim::AdamOptions(config.train.lr));
     value_optimizer_ = std::make_unique<torch::optim::Adam>(value_->parameters(), torch::optim::AdamOptions(config.train.lr));
@@ -85,21 +76,6 @@ class IDQL : public detail::AgentBase {
 
   search::ActionSampler& search_sampler() override { return *sampler_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "idql/flow", *flow_);
-    detail::write_module(archive, "idql/value", *value_);
-    detail::write_optimizer(archive, "idql/flow_optimizer", *flow_optimizer_);
-    detail::write_optimizer(archive, "idql/value_optimizer", *value_optimizer_);
-  }
-
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "idql/flow", *flow_);
-    detail::read_module(archive, "idql/value", *value_);
-    detail::read_optimizer(archive, "idql/flow_optimizer", *flow_optimizer_);
-    detail::read_optimizer(archive, "idql/value_optimizer", *value_optimizer_);
-  }
 
   // act() as TorchScript: act_from_noise(obs [B, S], noise [B, N, A]) ranks the flow's samples of
   // that noise by the ensemble's min; forward(obs) draws the noise with torch.randn.
@@ -123,7 +99,12 @@ def forward(self, obs: Tensor) -> Tensor:
   }
 
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override { return {flow_.get(), value_.get()}; }
+  Parts own_parts() const override {
+    return {{{"idql/flow", flow_.ptr().get()},
+             {"idql/value", value_.ptr().get()}},
+            {{"idql/flow_optimizer", flow_optimizer_.get()},
+             {"idql/value_optimizer", value_optimizer_.get()}}};
+  }
 
   IdqlConfig idql_;
   models::FlowPolicy flow_{nullptr};

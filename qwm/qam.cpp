@@ -20,16 +20,10 @@ class QAM : public detail::AgentBase {
  public:
   QAM(const RunConfig& config, int64_t state_dim, int64_t action_dim)
       : AgentBase(config, state_dim, action_dim), qam_(config.qam) {
-    auto flow_options = config.flow;
-    flow_options.state_dim = state_dim;
-    flow_options.action_dim = action_dim;
-    flow_options.validate();
-    base_ = models::FlowPolicy(flow_options);
-    base_->to(device_);
+    base_ = make_flow(config.flow);
     slow_base_ = base_->clone_ema();
     slow_base_->to(device_);
-    fine_ = models::FlowPolicy(flow_options);  // its own initialisation, as in the reference code
-    fine_->to(device_);
+    fine_ = make_flow(config.flow);  // its own initialisation, as in the reference code
     sampler_ = std::make_unique<search::FlowSampler>(fine_);
     base_optimizer_ = std::make_unique<torch::optim::Adam>(base_->parameters(), torch::optim::AdamOptions(config.train.lr));
     fine_optimizer_ = std::make_unique<torch::optim::Adam>(fine_->parameters(), torch::optim::AdamOptions(config.train.lr));
@@ -72,23 +66,6 @@ class QAM : public detail::AgentBase {
 
   search::ActionSampler& search_sampler() override { return *sampler_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "qam/base", *base_);
-    detail::write_module(archive, "qam/slow_base", *slow_base_);
-    detail::write_module(archive, "qam/fine", *fine_);
-    detail::write_optimizer(archive, "qam/base_optimizer", *base_optimizer_);
-    detail::write_optimizer(archive, "qam/fine_optimizer", *fine_optimizer_);
-  }
-
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "qam/base", *base_);
-    detail::read_module(archive, "qam/slow_base", *slow_base_);
-    detail::read_module(archive, "qam/fine", *fine_);
-    detail::read_optimizer(archive, "qam/base_optimizer", *base_optimizer_);
-    detail::read_optimizer(archive, "qam/fine_optimizer", *fine_optimizer_);
-  }
 
   // act() as TorchScript: the fine-tuned flow's integration from noise [B, A] (act_from_noise);
   // forward(obs) draws the noise with torch.randn.
@@ -97,8 +74,12 @@ class QAM : public detail::AgentBase {
   }
 
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override {
-    return {base_.get(), slow_base_.get(), fine_.get()};
+  Parts own_parts() const override {
+    return {{{"qam/base", base_.ptr().get()},
+             {"qam/slow_base", slow_base_.ptr().get()},
+             {"qam/fine", fine_.ptr().get()}},
+            {{"qam/base_optimizer", base_optimizer_.get()},
+             {"qam/fine_optimizer", fine_optimizer_.get()}}};
   }
 
   void step(torch::optim::Optimizer& optimizer, const torch::Tensor& loss, const std::vector<torch::Tensor>& parameters) {

@@ -20,12 +20,7 @@ class QSM : public detail::AgentBase {
  public:
   QSM(const RunConfig& config, int64_t state_dim, int64_t action_dim)
       : AgentBase(config, state_dim, action_dim), qsm_(config.qsm) {
-    auto flow_options = config.flow;
-    flow_options.state_dim = state_dim;
-    flow_options.action_dim = action_dim;
-    flow_options.validate();
-    flow_ = models::FlowPolicy(flow_options);
-    flow_->to(device_);
+    flow_ = make_flow(config.flow);
     sampler_ = std::make_unique<search::FlowSampler>(flow_);
     flow_optimizer_ = std::make_unique<torch::optim::Adam>(flow_->parameters(), torch::optim::AdamOptions(config.train.lr));
   }
@@ -62,17 +57,6 @@ class QSM : public detail::AgentBase {
 
   search::ActionSampler& search_sampler() override { return *sampler_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "qsm/flow", *flow_);
-    detail::write_optimizer(archive, "qsm/flow_optimizer", *flow_optimizer_);
-  }
-
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "qsm/flow", *flow_);
-    detail::read_optimizer(archive, "qsm/flow_optimizer", *flow_optimizer_);
-  }
 
   // act() as TorchScript: the flow's integration from noise [B, A] (act_from_noise); forward(obs)
   // draws the noise with torch.randn.
@@ -81,7 +65,10 @@ class QSM : public detail::AgentBase {
   }
 
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override { return {flow_.get()}; }
+  Parts own_parts() const override {
+    return {{{"qsm/flow", flow_.ptr().get()}},
+            {{"qsm/flow_optimizer", flow_optimizer_.get()}}};
+  }
 
   QsmConfig qsm_;
   models::FlowPolicy flow_{nullptr};

@@ -61,11 +61,6 @@ class RLPD : public detail::AgentBase {
 
   search::ActionSampler& search_sampler() override { return *sampler_; }
 
-  void save(torch::serialize::OutputArchive& archive) const override {
-    save_common(archive);
-    detail::write_module(archive, "rlpd/actor", *actor_);
-    detail::write_optimizer(archive, "rlpd/actor_optimizer", *actor_optimizer_);
-  }
 
   // forward(obs [B, S]) -> tanh(mean) [B, A]: the deterministic actor, as act(obs, Eval).
   void export_policy(const std::string& path, const ExportMetadata& metadata) override {
@@ -77,14 +72,11 @@ class RLPD : public detail::AgentBase {
     writer.save(path, metadata);
   }
 
-  void load(torch::serialize::InputArchive& archive) override {
-    load_common(archive);
-    detail::read_module(archive, "rlpd/actor", *actor_);
-    detail::read_optimizer(archive, "rlpd/actor_optimizer", *actor_optimizer_);
-  }
-
  private:
-  std::vector<const torch::nn::Module*> own_networks() const override { return {actor_.get()}; }
+  Parts own_parts() const override {
+    return {{{"rlpd/actor", actor_.ptr().get()}},
+            {{"rlpd/actor_optimizer", actor_optimizer_.get()}}};
+  }
 
   models::GaussianActor actor_{nullptr};
   std::unique_ptr<torch::optim::Adam> actor_optimizer_;
