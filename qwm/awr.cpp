@@ -3,7 +3,6 @@
 // policy is trained by advantage-weighted regression (Peng et al. 2019) with the TD advantage
 // A = r + gamma V_target(s') - V(s) and weights min(exp(A / beta), max_weight). Acts with one flow
 // sample; under QWM the search scores its nodes with V (search::ValueCritic).
-#include <fmt/format.h>
 
 #include "models/flow_policy.h"
 #include "models/module_utils.h"

@@ -4,11 +4,9 @@
 // Polyak copy of the base as the adjoint's base and the target critics' mean as Q, over
 // K = flow.sampling_steps steps. Acting integrates the fine-tuned velocity's ODE (K Euler steps)
 // from noise; so does the TD target's next action.
-#include <fmt/format.h>
 #include <torch/torch.h>
 
 #include "models/flow_policy.h"
-#include "models/random.h"
 #include "qwm/agent_base.h"
 #include "qwm/baseline_losses.h"
 #include "qwm/torchscript_export.h"

@@ -4,7 +4,6 @@
 // on the flow-matching policy through the noise prediction its velocity implies (qsm_loss in
 // qwm/baseline_losses.h); the critic's action gradient comes from the target critics' mean, as in
 // the reference code. Acts with one flow sample (the configs set flow.clip_each_step).
-#include <fmt/format.h>
 #include <torch/torch.h>
 
 #include "models/flow_policy.h"
