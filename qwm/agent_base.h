@@ -59,6 +59,11 @@ class AgentBase : public Agent {
   torch::Tensor temperature_step(const torch::Tensor& log_prob);
   torch::Tensor temperature() const { return log_temperature_.exp().detach(); }
   Batch on_device(const Batch& batch) const { return batch.to(device_); }
+  // The TD target r + gamma (1 - terminal) next_value of a minibatch: a success terminal stops the
+  // bootstrap, a horizon truncation does not (it is not a terminal in the replay).
+  torch::Tensor bootstrap(const Batch& b, const torch::Tensor& next_value) const {
+    return b.rewards + train_.gamma * (1.0 - b.terminals) * next_value;
+  }
   // Networks of the configured sizes for this agent's dims, on its device (throw on bad options).
   models::FlowPolicy make_flow(models::FlowPolicyOptions options) const;
   models::ValueNet make_value_net(models::ValueNetOptions options) const;

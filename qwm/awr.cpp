@@ -38,7 +38,7 @@ class AWR : public detail::AgentBase {
   torch::Tensor td_target(const Batch& minibatch) override {
     torch::NoGradGuard no_grad;
     const Batch b = on_device(minibatch);
-    return b.rewards + train_.gamma * (1.0 - b.terminals) * target_value_->forward(b.next_obs);
+    return bootstrap(b, target_value_->forward(b.next_obs));
   }
 
   std::pair<torch::Tensor, torch::Tensor> value_step(const Batch& b) override {

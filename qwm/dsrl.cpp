@@ -56,7 +56,7 @@ class DSRL : public detail::AgentBase {
     const Batch b = on_device(minibatch);
     const auto w = noise_actor_->sample(b.next_obs, 1, generator_).actions.squeeze(1) * dsrl_.noise_scale;
     const auto next_q = target_critic_->min_of_random_subset(b.next_obs, decode(b.next_obs, w), 2, generator_);
-    return b.rewards + train_.gamma * (1.0 - b.terminals) * next_q;
+    return bootstrap(b, next_q);
   }
 
   // The Q^A step, then one distillation step of Q^W towards Q^A at decoded Gaussian noise.

@@ -76,7 +76,7 @@ class EXPO : public detail::AgentBase {
                                               candidates.reshape({batch * count, action_dim_}), 2, generator_)
                        .reshape({batch, count});
     const auto next_q = std::get<0>(q.max(1));
-    return b.rewards + train_.gamma * (1.0 - b.terminals) * next_q;
+    return bootstrap(b, next_q);
   }
 
   Metrics update_policy(const Batch& minibatch) override {

@@ -42,7 +42,7 @@ class IDQL : public detail::AgentBase {
   torch::Tensor td_target(const Batch& minibatch) override {
     torch::NoGradGuard no_grad;
     const Batch b = on_device(minibatch);
-    return b.rewards + train_.gamma * (1.0 - b.terminals) * value_->forward(b.next_obs);
+    return bootstrap(b, value_->forward(b.next_obs));
   }
 
   // V's expectile step on min-pair Q_target(s, a) of the data's actions, then the critic's step

@@ -40,7 +40,7 @@ class RLPD : public detail::AgentBase {
     const auto next_actions = next.actions.squeeze(1);
     auto next_q = target_critic_->min_of_random_subset(b.next_obs, next_actions, 2, generator_);
     if (train_.backup_entropy) next_q = next_q - temperature() * next.log_prob.squeeze(1);
-    return b.rewards + train_.gamma * (1.0 - b.terminals) * next_q;
+    return bootstrap(b, next_q);
   }
 
   Metrics update_policy(const Batch& minibatch) override {
