@@ -64,6 +64,11 @@ class AgentBase : public Agent {
   torch::Tensor bootstrap(const Batch& b, const torch::Tensor& next_value) const {
     return b.rewards + train_.gamma * (1.0 - b.terminals) * next_value;
   }
+  // bootstrap from the min of a random pair of target critics at next_actions [B, A] (no gradient):
+  // the core's TD target for the agents that learn Q with a policy action.
+  torch::Tensor bootstrap_min_pair(const Batch& b, const torch::Tensor& next_actions) {
+    return bootstrap(b, target_critic_->min_of_random_subset(b.next_obs, next_actions, 2, generator_));
+  }
   // Networks of the configured sizes for this agent's dims, on its device (throw on bad options).
   models::FlowPolicy make_flow(models::FlowPolicyOptions options) const;
   models::ValueNet make_value_net(models::ValueNetOptions options) const;

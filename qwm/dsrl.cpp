@@ -55,8 +55,7 @@ class DSRL : public detail::AgentBase {
     torch::NoGradGuard no_grad;
     const Batch b = on_device(minibatch);
     const auto w = noise_actor_->sample(b.next_obs, 1, generator_).actions.squeeze(1) * dsrl_.noise_scale;
-    const auto next_q = target_critic_->min_of_random_subset(b.next_obs, decode(b.next_obs, w), 2, generator_);
-    return bootstrap(b, next_q);
+    return bootstrap_min_pair(b, decode(b.next_obs, w));
   }
 
   // The Q^A step, then one distillation step of Q^W towards Q^A at decoded Gaussian noise.

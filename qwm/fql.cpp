@@ -43,8 +43,7 @@ class FQL : public detail::AgentBase {
     torch::NoGradGuard no_grad;
     const Batch b = on_device(minibatch);
     const auto next_actions = one_step(b.next_obs, noise_like(b.size())).clamp(-1.0, 1.0);
-    const auto next_q = target_critic_->min_of_random_subset(b.next_obs, next_actions, 2, generator_);
-    return bootstrap(b, next_q);
+    return bootstrap_min_pair(b, next_actions);
   }
 
   Metrics update_policy(const Batch& minibatch) override {

@@ -35,8 +35,7 @@ class QSM : public detail::AgentBase {
     torch::NoGradGuard no_grad;
     const Batch b = on_device(minibatch);
     const auto next_actions = flow_->sample(b.next_obs, 1, generator_).squeeze(1);
-    const auto next_q = target_critic_->min_of_random_subset(b.next_obs, next_actions, 2, generator_);
-    return bootstrap(b, next_q);
+    return bootstrap_min_pair(b, next_actions);
   }
 
   Metrics update_policy(const Batch& minibatch) override {
