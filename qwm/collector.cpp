@@ -19,6 +19,7 @@ Collector::Collector(const EnvFactory& make_env, int num_envs, std::vector<std::
   action_dim_ = envs_[0]->action_dim();
   states_.resize(envs_.size());
   live_.assign(envs_.size(), false);
+  episodes_.assign(envs_.size(), -1);
 }
 
 void Collector::restart_seeds_at(int64_t episode) {
@@ -29,7 +30,8 @@ void Collector::restart_seeds_at(int64_t episode) {
 void Collector::start_idle_envs() {
   for (size_t i = 0; i < envs_.size(); ++i) {
     if (live_[i]) continue;
-    states_[i] = observation_vector(envs_[i]->reset(seed_base_ + static_cast<uint64_t>(next_episode_++)), obs_keys_);
+    episodes_[i] = next_episode_++;
+    states_[i] = observation_vector(envs_[i]->reset(seed_base_ + static_cast<uint64_t>(episodes_[i])), obs_keys_);
     live_[i] = true;
   }
 }
@@ -48,6 +50,13 @@ torch::Tensor Collector::live_states() const {
     std::copy(states_[i].begin(), states_[i].end(), row);
     row += state_dim_;
   }
+  return out;
+}
+
+std::vector<int64_t> Collector::live_episodes() const {
+  std::vector<int64_t> out;
+  for (size_t i = 0; i < envs_.size(); ++i)
+    if (live_[i]) out.push_back(episodes_[i]);
   return out;
 }
 

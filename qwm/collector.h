@@ -42,6 +42,8 @@ class Collector {
   int live_envs() const;
   // The states of the live envs, in env order: [M, S] float32.
   torch::Tensor live_states() const;
+  // The episode number of each live env, in the same order.
+  std::vector<int64_t> live_episodes() const;
   // Steps every live env with its row of actions [M, A] (rows in live_states' order). An env whose
   // episode ends stays idle until the next start_idle_envs().
   std::vector<CollectedStep> step(const torch::Tensor& actions);
@@ -50,6 +52,7 @@ class Collector {
   std::vector<std::unique_ptr<envs::Env>> envs_;
   std::vector<std::vector<float>> states_;  // the current state of each env
   std::vector<bool> live_;
+  std::vector<int64_t> episodes_;  // the episode each env plays (or last played)
   std::vector<std::string> obs_keys_;
   uint64_t seed_base_;
   int64_t next_episode_;

@@ -87,7 +87,8 @@ DiagnoseReport diagnose(QwmPolicy& policy, const EnvFactory& make_env, const std
   std::map<int, Trace> traces;
 
   auto act = [&](const torch::Tensor& states, const std::vector<int>& episodes) {
-    const auto decision = policy.decide(states, ActMode::Eval, /*with_policy_action=*/true);
+    const auto decision =
+        policy.decide(states, ActMode::Eval, /*with_policy_action=*/true, {episodes.begin(), episodes.end()});
     const auto at_policy = agent.q_estimate(states, decision.policy_action);
     const auto at_chosen = agent.q_estimate(states, decision.action);
     search::Critic::Estimate at_candidates;

@@ -99,17 +99,21 @@ EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::ve
   auto& generator = policy.agent().generator();
   const auto saved_state = generator.get_state();
   generator.set_current_seed(options.seed);
+  // An evaluation's plans are its own: none carried in from training, none left behind.
+  policy.reset_planner();
   EvalResult result;
   try {
     result = run_episodes(make_env, obs_keys, options,
-                          [&](const torch::Tensor& states, const std::vector<int>&) {
-                            return policy.act(states, ActMode::Eval);
+                          [&](const torch::Tensor& states, const std::vector<int>& episodes) {
+                            return policy.act(states, ActMode::Eval, {episodes.begin(), episodes.end()});
                           });
   } catch (...) {
     generator.set_state(saved_state);
+    policy.reset_planner();
     throw;
   }
   generator.set_state(saved_state);
+  policy.reset_planner();
   return result;
 }
 

@@ -1,6 +1,7 @@
 #include "qwm/qwm_policy.h"
 
 #include "search/adapters.h"
+#include "search/mppi.h"
 
 #include <fmt/format.h>
 #include <torch/torch.h>
@@ -35,25 +36,49 @@ models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t s
   return model;
 }
 
-QwmPolicy::QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
-                     std::shared_ptr<search::WorldModel> world_model, double budget_ms)
-    : agent_(agent), at_(at), world_model_(std::move(world_model)) {
+QwmPolicy::QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<search::WorldModel> world_model,
+                     int64_t action_dim)
+    : agent_(agent),
+      at_(search.at),
+      params_(search.params),
+      planner_kind_(search.planner),
+      world_model_(std::move(world_model)) {
   if (!world_model_) world_model_ = std::make_shared<IdentityWorldModel>();
   search::SearchModels models;
   models.sampler = &agent_.search_sampler();
   models.critic = &agent_.search_critic();
   models.world_model = world_model_.get();
-  search_ = std::make_unique<search::BudgetedSearch>(params, models, budget_ms);
+  if (planner_kind_ == search::PlannerKind::Tree) {
+    planner_ = std::make_unique<search::BudgetedSearch>(params_, models, search.budget_ms);
+    return;
+  }
+  auto mppi = search.mppi;
+  if (mppi.samples == 0)
+    mppi.samples = search::matched_samples(mppi, search::network_rows(params_, world_model_->is_deterministic()));
+  planner_ = std::make_unique<search::MppiPlanner>(mppi, models, action_dim);
 }
+
+QwmPolicy::QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
+                     std::shared_ptr<search::WorldModel> world_model, double budget_ms)
+    : QwmPolicy(agent,
+                [&] {
+                  SearchConfig search;
+                  search.params = params;
+                  search.at = at;
+                  search.budget_ms = budget_ms;
+                  return search;
+                }(),
+                std::move(world_model), /*action_dim, unused by the tree=*/1) {}
 
 bool QwmPolicy::search_active(ActMode mode) const {
   return mode == ActMode::Sample ? search_when_sampling(at_) : search_when_evaluating(at_);
 }
 
-Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action) {
+Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action,
+                           const std::vector<int64_t>& episodes) {
   Decision decision;
   const bool searching = search_active(mode);
-  const bool anchored = searching && search_->params().anchor;
+  const bool anchored = searching && params_.anchor;
   if (!searching || anchored) {
     decision.policy_action = agent_.act(obs, mode);
     if (!searching) {
@@ -69,8 +94,11 @@ Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_pol
   c10::InferenceMode guard;
   const auto s = obs.to(agent_.device(), torch::kFloat32);
   ++search_calls_;
-  decision.search = search_->search(search::State(s), agent_.generator(),
-                                    anchored ? decision.policy_action : torch::Tensor());
+  search::PlanContext context;
+  if (anchored) context.anchor = decision.policy_action;
+  context.episodes = episodes;
+  context.explore = mode == ActMode::Sample;
+  decision.search = planner_->plan(search::State(s), agent_.generator(), context);
   decision.action = decision.search->action;
   return decision;
 }
@@ -78,18 +106,20 @@ Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_pol
 std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, int64_t state_dim,
                                        int64_t action_dim) {
   std::shared_ptr<search::WorldModel> world_model;
-  const bool needs_model = config.search.at != SearchAt::None && config.search.params.depth > 0;
+  const bool needs_model = config.search.at != SearchAt::None &&
+                           (config.search.params.depth > 0 || config.search.planner == search::PlannerKind::Mppi);
   if (!config.world_model.path.empty()) {
     world_model = std::make_shared<search::DynamicsWorldModel>(
         load_frozen_world_model(config.world_model.path, state_dim, action_dim, agent.device()));
   } else if (needs_model) {
     throw std::runtime_error(fmt::format(
-        "search.at = {} with search.depth = {} needs a world model: set world_model.path to a "
+        "search.at = {} with {} needs a world model: set world_model.path to a "
         "`qwm train-wm` checkpoint (or search.at=none, or search.depth=0 for best-of-N)",
-        to_string(config.search.at), config.search.params.depth));
+        to_string(config.search.at),
+        config.search.planner == search::PlannerKind::Mppi ? std::string("search.planner = mppi")
+                                                            : fmt::format("search.depth = {}", config.search.params.depth)));
   }
-  return std::make_unique<QwmPolicy>(agent, config.search.params, config.search.at, world_model,
-                                     config.search.budget_ms);
+  return std::make_unique<QwmPolicy>(agent, config.search, world_model, action_dim);
 }
 
 }  // namespace qwm

@@ -1,20 +1,22 @@
 #pragma once
-// QWM = any Agent + a frozen world model + TreeSearch (docs/search.md "Where the search is
-// used"). The policy decides per call whether the search chooses the action (search.at: sample,
-// eval, both, none); otherwise the agent acts alone. It only ever chooses actions: nothing the
-// world model predicts reaches the replay buffer or a TD target (the trainer stores real env
-// transitions only).
+// QWM = any Agent + a frozen world model + a planner: the tree search, or MPPI (search.planner;
+// docs/search.md "Where the search is used", "Planners"). The policy decides per call whether the
+// planner chooses the action (search.at: sample, eval, both, none); otherwise the agent acts
+// alone. It only ever chooses actions: nothing the world model predicts reaches the replay buffer
+// or a TD target (the trainer stores real env transitions only).
 #include <torch/types.h>
 
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "models/dynamics_model.h"
 #include "qwm/agent.h"
 #include "qwm/run_config.h"
 #include "search/latency_budget.h"
 #include "search/params.h"
+#include "search/planner.h"
 
 namespace qwm {
 
@@ -40,31 +42,45 @@ struct Decision {
 
 class QwmPolicy {
  public:
-  // `world_model` may be null when the search is off or depth is 0. budget_ms > 0: each decision
-  // shrinks N, then D, to fit that many milliseconds (search/latency_budget.h).
+  // The planner search.planner names over the agent's search sampler and critic. `world_model`
+  // may be null when the search is off or the tree's depth is 0. With the tree, budget_ms > 0
+  // makes each decision shrink N, then D, to fit that many milliseconds (search/latency_budget.h);
+  // MPPI's samples = 0 is resolved here to match the tree's network rows (search/mppi.h).
+  QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<search::WorldModel> world_model,
+            int64_t action_dim);
+  // The tree search with these settings.
   QwmPolicy(Agent& agent, const search::SearchParams& params, SearchAt at,
             std::shared_ptr<search::WorldModel> world_model, double budget_ms = 0);
 
   // obs [B, S] -> actions [B, A]; the search decides when search_active(mode). With
-  // search.anchor the agent's own act(mode) is root candidate 0.
-  torch::Tensor act(const torch::Tensor& obs, ActMode mode) { return decide(obs, mode).action; }
+  // search.anchor the agent's own act(mode) is root candidate 0. `episodes` (one per row, or
+  // empty) lets a planner carry its plan from step to step of an episode (MPPI's warm start).
+  torch::Tensor act(const torch::Tensor& obs, ActMode mode, const std::vector<int64_t>& episodes = {}) {
+    return decide(obs, mode, false, episodes).action;
+  }
   // act with its evidence. with_policy_action: also compute the agent's own action when the
   // search does not need it (on a copy of the generator's state, so the stream is unchanged and
   // the decisions equal act()'s).
-  Decision decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action = false);
+  Decision decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action = false,
+                  const std::vector<int64_t>& episodes = {});
+  // Forgets what the planner kept across decisions (before and after an evaluation).
+  void reset_planner() { planner_->reset(); }
   bool search_active(ActMode mode) const;
   void set_search_at(SearchAt at) { at_ = at; }
   SearchAt search_at() const { return at_; }
   int64_t search_calls() const { return search_calls_; }
   Agent& agent() { return agent_; }
-  // The configured search (with a budget, the decisions may use smaller N and D).
-  const search::SearchParams& search_params() const { return search_->params(); }
+  // The configured tree search (with a budget, the decisions may use smaller N and D).
+  const search::SearchParams& search_params() const { return params_; }
+  search::PlannerKind planner_kind() const { return planner_kind_; }
 
  private:
   Agent& agent_;
   SearchAt at_;
+  search::SearchParams params_;
+  search::PlannerKind planner_kind_;
   std::shared_ptr<search::WorldModel> world_model_;
-  std::unique_ptr<search::BudgetedSearch> search_;
+  std::unique_ptr<search::Planner> planner_;
   int64_t search_calls_ = 0;
 };
 

@@ -163,6 +163,23 @@ void SearchConfig::describe(config::FieldVisitor& v) {
           "time budget per decision in ms (0: none): N shrinks first, then D, to fit it "
           "(decisions then depend on timing)",
           at_least(0));
+  v.text("planner",
+         {[this] { return search::to_string(planner); },
+          [this](const std::string& text) { planner = search::parse_planner_kind(text); }},
+         "decision-time planner: tree (the paper's search) | mppi (search.mppi.*, docs/search.md \"Planners\")");
+  v.section("mppi", "MPPI over the world model, policy and critic (search.planner = mppi)", [this](config::FieldVisitor& s) {
+    s.field("horizon", mppi.horizon, "H: steps of each action sequence", at_least(1));
+    s.field("iterations", mppi.iterations, "refits of the sampling distribution", at_least(1));
+    s.field("samples", mppi.samples, "sequences per iteration, the policy's included (0: match the tree search's network rows)",
+            at_least(0));
+    s.field("policy_samples", mppi.policy_samples, "sequences that are rollouts of the policy", at_least(0));
+    s.field("elites", mppi.elites, "best sequences the distribution is refit to (at most samples)", at_least(1));
+    s.field("temperature", mppi.temperature, "multiplies G - max G in the elite weights", between(1e-9, 1e9));
+    s.field("min_std", mppi.min_std, "lower bound of the per-step std", between(0, 10));
+    s.field("max_std", mppi.max_std, "upper bound (and start) of the per-step std", between(0, 10));
+    s.field("discount", mppi.discount, "discount of the sequence value G", between(0, 1));
+    s.field("warm_start", mppi.warm_start, "start a continuing episode from its previous mean, shifted by one step");
+  });
 }
 
 RunConfig::RunConfig() = default;
@@ -349,6 +366,17 @@ RunConfig load_run_config(const std::vector<std::string>& files,
     run.search.params.validate();
   } catch (const std::invalid_argument& e) {
     throw config::ConfigError(std::string("search: ") + e.what());
+  }
+  if (run.search.planner == search::PlannerKind::Mppi) {
+    if (run.search.budget_ms > 0) throw config::ConfigError("search.budget_ms works with search.planner = tree only");
+    if (run.search.params.margin > 0) throw config::ConfigError("search.margin works with search.planner = tree only");
+    auto mppi = run.search.mppi;
+    if (mppi.samples == 0) mppi.samples = mppi.policy_samples + 1;  // resolved against the tree when the policy is built
+    try {
+      mppi.validate();
+    } catch (const std::invalid_argument& e) {
+      throw config::ConfigError(e.what());
+    }
   }
   return run;
 }

@@ -126,6 +126,8 @@ struct SearchConfig {
   SearchAt at = SearchAt::None;
   search::CriticReduction critic;   // how the ensemble scores search nodes (default: mean)
   double budget_ms = 0;             // > 0: each decision fits this many ms (N, then D, shrink)
+  search::PlannerKind planner = search::PlannerKind::Tree;
+  search::MppiParams mppi;          // planner = mppi
   void describe(config::FieldVisitor& v);
 };
 

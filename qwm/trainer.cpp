@@ -191,7 +191,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     if (learner) learner->start([&, owed = std::exchange(owed_learning, 0)] { learn(owed); });
     std::vector<CollectedStep> steps;
     try {
-      steps = collector.step(policy->act(states, ActMode::Sample));
+      steps = collector.step(policy->act(states, ActMode::Sample, collector.live_episodes()));
     } catch (...) {
       if (learner) learner->wait();
       throw;

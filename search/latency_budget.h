@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "search/params.h"
+#include "search/planner.h"
 #include "search/tree_search.h"
 
 namespace qwm::search {
@@ -49,12 +50,17 @@ class LatencyBudget {
   std::map<int64_t, size_t> rung_;         // the rung next() chose last, per batch size
 };
 
-// The search an agent decides with: a TreeSearch of the configured settings, or, with
+// The tree planner (search.planner = tree): a TreeSearch of the configured settings, or, with
 // budget_ms > 0, one of the LatencyBudget's rung for each decision, timed and recorded.
-class BudgetedSearch {
+class BudgetedSearch : public Planner {
  public:
   BudgetedSearch(const SearchParams& params, const SearchModels& models, double budget_ms = 0);
   SearchResult search(const State& root, at::Generator& generator, const torch::Tensor& anchor = {});
+  // search(root, generator, context.anchor): the tree keeps nothing across calls and has no
+  // exploration noise of its own.
+  SearchResult plan(const State& root, at::Generator& generator, const PlanContext& context) override {
+    return search(root, generator, context.anchor);
+  }
   const SearchParams& params() const { return configured_.params(); }  // the configured settings
   // The settings the last decision used (the configured ones before any).
   const SearchParams& last_params() const { return *last_params_; }

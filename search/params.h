@@ -97,6 +97,29 @@ struct SearchParams {
   void validate() const;
 };
 
+// search.planner: which planner decides (docs/search.md, "Planners: the tree search and MPPI").
+enum class PlannerKind { Tree, Mppi };
+PlannerKind parse_planner_kind(const std::string& text);  // "tree", "mppi"
+std::string to_string(PlannerKind kind);
+
+// search.mppi: MPPI's settings (search/mppi.h), TD-MPC2's defaults.
+struct MppiParams {
+  int64_t horizon = 3;          // H: steps of each action sequence
+  int64_t iterations = 6;       // refits of the sampling distribution
+  int64_t samples = 512;        // sequences per iteration, the policy's included (0: match the tree search, see matched_samples)
+  int64_t policy_samples = 24;  // of which rollouts of the policy
+  int64_t elites = 64;          // the best sequences the distribution is refit to (at most samples)
+  double temperature = 0.5;     // multiplies G - max G in the elite weights (TD-MPC2's convention)
+  double min_std = 0.05;        // bounds of the per-step std
+  double max_std = 2.0;
+  double discount = 0.99;       // of the sequence value G
+  bool warm_start = true;       // reuse the previous mean of a continuing episode
+
+  // Throws std::invalid_argument naming the first bad field (samples must be resolved, > 0).
+  void validate() const;
+};
+
+
 // "max", "mean", "min", "softmax(2.5)", "logsumexp(4)" (case-insensitive, spaces ignored).
 // Throws std::invalid_argument listing the valid forms.
 Aggregation parse_aggregation(const std::string& text);

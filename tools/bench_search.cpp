@@ -22,6 +22,7 @@
 #include "qwm/runtime.h"
 #include "search/adapters.h"
 #include "search/latency_budget.h"
+#include "search/mppi.h"
 #include "search/pixel_adapters.h"
 #include "search/reference_search.h"
 #include "search/tree_search.h"
@@ -232,7 +233,9 @@ struct Case {
   std::string name;
   std::string sampler;  // "gaussian", "expo", or "pixel-expo" (the pixel search)
   int64_t batch;
-  SearchParams params;
+  SearchParams params;  // the tree's, and for MPPI the tree its samples = 0 is matched to
+  PlannerKind planner = PlannerKind::Tree;
+  MppiParams mppi = {};
 };
 
 // Measured sgemm throughput on a matrix the size of a critic hidden layer at B = 16 scale.
@@ -316,6 +319,15 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
   auto no_collapse = paper;
   no_collapse.collapse_deterministic = false;
   cases.push_back({"gaussian-paper-B16-no-collapse", "gaussian", 16, no_collapse});
+  // MPPI on the same networks: its samples matched to the paper tree's network rows, and
+  // TD-MPC2's own 512 samples (about 3.5 x the rows).
+  MppiParams matched;
+  matched.samples = 0;
+  for (int64_t batch : {1, 16}) {
+    cases.push_back({"mppi-gaussian-paper-B" + std::to_string(batch), "gaussian", batch, paper, PlannerKind::Mppi, matched});
+    if (!quick) cases.push_back({"mppi-expo-paper-B" + std::to_string(batch), "expo", batch, paper, PlannerKind::Mppi, matched});
+  }
+  if (!quick) cases.push_back({"mppi-gaussian-tdmpc2-B1", "gaussian", 1, paper, PlannerKind::Mppi, MppiParams{}});
 
   PixelNetworks pixel_nets;
   const PixelStateLayout layout{2};
@@ -360,16 +372,53 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
       return pixel ? make_pixel_root(pixel_nets.world_model, random_pixel_observation(batch))
                    : State(torch::randn({batch, kStateDim}));
     };
-    const TreeSearch batched(c.params, models);
+    std::unique_ptr<Planner> planner;
+    auto mppi = c.mppi;
+    if (c.planner == PlannerKind::Mppi) {
+      if (mppi.samples == 0) mppi.samples = matched_samples(mppi, network_rows(c.params, world.is_deterministic()));
+      planner = std::make_unique<MppiPlanner>(mppi, models, kActionDim);
+    } else {
+      planner = std::make_unique<BudgetedSearch>(c.params, models);
+    }
     const State roots = make_roots(c.batch);
     counter.reset();
-    batched.search(roots, generator);
+    planner->plan(roots, generator, {});
     const int64_t calls = counter.calls;
     const double flops = counter.flops;
     const double batched_seconds =
-        time_per_call([&] { batched.search(roots, generator); }, 3, min_seconds);
+        time_per_call([&] { planner->plan(roots, generator, {}); }, 3, min_seconds);
     const double batched_per_s = c.batch / batched_seconds;
     batched_rate[c.name] = batched_per_s;
+    const double gflops = flops * (1.0 / batched_seconds) / 1e9;
+    const bool mppi_case = c.planner == PlannerKind::Mppi;
+    const int64_t rows = mppi_case ? network_rows(mppi) : network_rows(c.params, world.is_deterministic());
+    if (mppi_case) {  // no one-node-at-a-time reference: MPPI is batched by definition
+      results.push_back({{"name", c.name},
+                         {"planner", "mppi"},
+                         {"sampler", c.sampler},
+                         {"b", c.batch},
+                         {"horizon", mppi.horizon},
+                         {"iterations", mppi.iterations},
+                         {"samples", mppi.samples},
+                         {"policy_samples", mppi.policy_samples},
+                         {"elites", std::min(mppi.elites, mppi.samples)},
+                         {"network_rows_per_decision", rows},
+                         {"tree_network_rows_per_decision", network_rows(c.params, world.is_deterministic())},
+                         {"batched_per_s", batched_per_s},
+                         {"network_calls_per_search", calls},
+                         {"gflop_per_decision", flops / c.batch / 1e9},
+                         {"gflops", gflops},
+                         {"sgemm_gflops", sgemm},
+                         {"gflops_over_sgemm", gflops / sgemm}});
+      if (!json_output) {
+        fmt::print("{:<32} batched {:9.2f}/s  samples {:4d} x {} iterations, H {}  rows/decision {:6d}  calls/search {:3d}  "
+                   "GFLOP/decision {:6.3f}  GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
+                   c.name, batched_per_s, mppi.samples, mppi.iterations, mppi.horizon, rows, calls, flops / c.batch / 1e9,
+                   gflops, gflops / sgemm);
+        std::fflush(stdout);
+      }
+      continue;
+    }
 
     const std::string key = fmt::format("{}-{}-{}-{}", c.sampler, c.params.depth, c.params.beam,
                                         c.params.k);
@@ -388,8 +437,8 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
     }
     const double reference_per_s = reference_cache[key].first;
     const double reference_calls = reference_cache[key].second;
-    const double gflops = flops * (1.0 / batched_seconds) / 1e9;
     nlohmann::json item{{"name", c.name},
+                        {"planner", "tree"},
                         {"sampler", c.sampler},
                         {"b", c.batch},
                         {"n", c.params.n},
@@ -399,6 +448,7 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
                         {"n_leaf", c.params.n_leaf},
                         {"lambda", c.params.lambda},
                         {"collapse", c.params.collapse_deterministic},
+                        {"network_rows_per_decision", rows},
                         {"batched_per_s", batched_per_s},
                         {"reference_per_s", reference_per_s},
                         {"speedup", batched_per_s / reference_per_s},
@@ -433,6 +483,17 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
                                       {"with_per_s", with},
                                       {"without_per_s", without},
                                       {"saving", with / without}}}};
+  // MPPI against the tree at matched network rows: decisions/s of each on the same networks.
+  nlohmann::json planners = nlohmann::json::array();
+  for (int64_t batch : {1, 16}) {
+    const double tree = batched_rate[fmt::format("gaussian-paper-B{}", batch)];
+    const double mppi = batched_rate[fmt::format("mppi-gaussian-paper-B{}", batch)];
+    planners.push_back({{"b", batch}, {"tree_per_s", tree}, {"mppi_per_s", mppi}, {"mppi_over_tree", mppi / tree}});
+    if (!json_output)
+      fmt::print("matched rows, gaussian paper B={}: tree {:.2f}/s, MPPI {:.2f}/s, MPPI / tree {:.2f}\n", batch, tree, mppi,
+                 mppi / tree);
+  }
+  report["mppi_vs_tree"] = planners;
   if (json_output) {
     std::cout << report.dump(2) << "\n";
   } else {

@@ -176,6 +176,44 @@ TEST(Baselines, TheSearchRunsOnTopOfEachBaseline) {
   }
 }
 
+// The same with MPPI as the planner (search.planner = mppi), its samples matched to that tree.
+TEST(Baselines, MppiRunsOnTopOfEachBaseline) {
+  models::DynamicsModelOptions world_options;
+  world_options.state_dim = 2, world_options.action_dim = 1, world_options.hidden_sizes = {16};
+  auto world = std::make_shared<search::DynamicsWorldModel>(models::DynamicsModel(world_options));
+  SearchConfig search;
+  search.at = SearchAt::Both;
+  search.params.n = 8, search.params.k = 1, search.params.depth = 2, search.params.beam = 1, search.params.n_leaf = 8;
+  search.planner = search::PlannerKind::Mppi;
+  search.mppi.horizon = 2, search.mppi.iterations = 2, search.mppi.samples = 0, search.mppi.policy_samples = 2;
+  search.mppi.elites = 4;
+  for (const std::string kind : {"rlpd", "idql", "fql", "awr", "dsrl", "qsm", "qam"}) {
+    auto agent = make_agent(small_config(kind), 2, 1);
+    QwmPolicy policy(*agent, search, world, 1);
+    const auto actions = policy.act(torch::randn({3, 2}), ActMode::Sample, {0, 1, 2});
+    EXPECT_EQ(actions.sizes(), (torch::IntArrayRef{3, 1})) << kind;
+    EXPECT_LE(actions.abs().max().item<float>(), 1.f) << kind;
+  }
+  search.params.n = 1, search.params.n_leaf = 1;  // a tree of 8 rows leaves MPPI no sampled sequence
+  auto agent = make_agent(small_config("rlpd"), 2, 1);
+  EXPECT_THROW(QwmPolicy(*agent, search, world, 1), std::invalid_argument);
+}
+
+// The planner's keys: a bad value or a setting only the tree has is a one-line error naming it.
+TEST(Baselines, BadPlannerSettingsNameTheKey) {
+  for (const std::vector<std::string> overrides :
+       {std::vector<std::string>{"search.planner=beam"}, {"search.planner=mppi", "search.budget_ms=5"},
+        {"search.planner=mppi", "search.margin=1"}, {"search.mppi.horizon=0"}, {"search.mppi.temperature=-1"},
+        {"search.planner=mppi", "search.mppi.samples=8", "search.mppi.policy_samples=8"},
+        {"search.planner=mppi", "search.mppi.min_std=0.5", "search.mppi.max_std=0.1"}}) {
+    const auto message = test_util::error_of<config::ConfigError>([&] { load_run_config({}, overrides); });
+    const auto& last = overrides.back();
+    const auto key = last.substr(last.rfind('.') + 1, last.find('=') - last.rfind('.') - 1);
+    EXPECT_NE(message.find(key), std::string::npos) << last << ": " << message;
+    EXPECT_EQ(message.find('\n'), std::string::npos) << last << ": " << message;
+  }
+}
+
 // Every new key's bad value is a one-line error that names it.
 TEST(Baselines, BadValuesOfTheirKeysNameTheKey) {
   for (const std::string override :

@@ -115,6 +115,9 @@ TEST(PixelAgent, BadInputsAreOneLineErrors) {
   EXPECT_THROW(PixelSearchPolicy(agent, config, 15, 7), std::invalid_argument);  // no video world model
   config.video_world_model.path = "/nonexistent/video_world_model.pt";
   EXPECT_THROW(PixelSearchPolicy(agent, config, 15, 7), std::runtime_error);
+  config.search.planner = search::PlannerKind::Mppi;  // MPPI plans on state tasks only
+  EXPECT_THROW(PixelSearchPolicy(agent, config, 15, 7), std::invalid_argument);
+  config.search.planner = search::PlannerKind::Tree;
 
   // An observation from the env: a wrong image size and a missing key.
   envs::EnvOptions options;

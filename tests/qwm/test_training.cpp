@@ -166,11 +166,15 @@ TEST(Training, FourEnvsWithOverlapLearnTheReachToy) {
   EXPECT_GT(summary.last_eval->success_rate, before);
 }
 
-class RealTransitions : public ::testing::TestWithParam<int64_t> {};
+struct SearchingRun {
+  int64_t num_envs;
+  search::PlannerKind planner;
+};
+class RealTransitions : public ::testing::TestWithParam<SearchingRun> {};
 
 TEST_P(RealTransitions, ReplayHoldsOnlyRealTransitionsWhileSearching) {
-  auto config = toy_config(fmt::format("real_only_{}", GetParam()));
-  config.train.num_envs = GetParam();
+  auto config = toy_config(fmt::format("real_only_{}_{}", GetParam().num_envs, search::to_string(GetParam().planner)));
+  config.train.num_envs = GetParam().num_envs;
   config.train.env_steps = 120;
   config.train.start_steps = 40;
   config.train.eval_every = 0;
@@ -189,6 +193,9 @@ TEST_P(RealTransitions, ReplayHoldsOnlyRealTransitionsWhileSearching) {
   config.search.params.n = 4;
   config.search.params.k = 2;
   config.search.params.n_leaf = 2;
+  config.search.planner = GetParam().planner;
+  config.search.mppi.horizon = 2, config.search.mppi.iterations = 2, config.search.mppi.samples = 16;
+  config.search.mppi.policy_samples = 2, config.search.mppi.elites = 4;
 
   std::vector<Transition> real;
   TrainOptions options;
@@ -223,7 +230,13 @@ TEST_P(RealTransitions, ReplayHoldsOnlyRealTransitionsWhileSearching) {
 }
 
 // The training envs step in env order, so with several envs the log still matches the replay row by row.
-INSTANTIATE_TEST_SUITE_P(Envs, RealTransitions, ::testing::Values(1, 3));
+// MPPI too: its warm start follows the collector's episode numbers.
+INSTANTIATE_TEST_SUITE_P(Envs, RealTransitions,
+                         ::testing::Values(SearchingRun{1, search::PlannerKind::Tree}, SearchingRun{3, search::PlannerKind::Tree},
+                                           SearchingRun{3, search::PlannerKind::Mppi}),
+                         [](const auto& info) {
+                           return fmt::format("{}envs_{}", info.param.num_envs, search::to_string(info.param.planner));
+                         });
 
 TEST(Training, BrokenCheckpointsAndConfigsGiveClearErrors) {
   auto config = toy_config("broken");
