@@ -6,10 +6,12 @@
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <chrono>
 #include <numeric>
 #include <random>
 
 #include "models/atomic_file.h"
+#include "qwm/distributed.h"
 #include "qwm/runtime.h"
 
 namespace qwm {
@@ -65,7 +67,10 @@ std::vector<HorizonError> open_loop_errors(models::DynamicsModel& model, const D
 
 models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelTrainingOptions& options,
                                         WorldModelReport& report, const WorldModelProgress& progress,
-                                        const WorldModelCheckpoint& checkpoint) {
+                                        const WorldModelCheckpoint& checkpoint, ProcessGroup* group) {
+  const int world_size = group != nullptr ? group->world_size() : 1;
+  const bool rank_zero = group == nullptr || group->rank() == 0;
+  report.world_size = world_size;
   const int64_t n_demos = static_cast<int64_t>(demos.episode_starts.size());
   if (n_demos == 0) throw std::runtime_error("train-wm: the data holds no demos");
   std::vector<int64_t> order(n_demos);
@@ -98,6 +103,7 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
   auto model = naming_out_of_memory("world_model.model.hidden_sizes or world_model.model.ensemble_size",
                                     [&] { return models::DynamicsModel(model_options); });
   model->set_normalization_from_transitions(s, a, s_next);
+  if (group != nullptr) group->broadcast(model->parameters());  // rank 0's initial weights everywhere
   torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(options.lr));
   auto generator = at::make_generator<at::CPUGeneratorImpl>(options.seed + 1);
 
@@ -119,6 +125,12 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
   int64_t loss_count = 0;
   auto save = [&] {
     if (checkpoint.path.empty()) return;
+    if (group != nullptr) {  // the loss sum since the last report, as every rank will resume it: the ranks' mean
+      auto sums = loss_sum.to(torch::kFloat32).reshape({1});
+      group->all_reduce_mean({sums});
+      loss_sum.fill_(sums.item<double>());
+    }
+    if (!rank_zero) return;
     torch::serialize::OutputArchive archive, model_archive, optimizer_archive;
     archive.write("magic", torch::tensor(kCheckpointMagic));
     archive.write("counters", torch::tensor({step, loss_count, report.train_transitions}, torch::kLong));
@@ -164,32 +176,50 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
     report.final_loss = losses[1].item<double>();
   }
 
+  std::vector<torch::Tensor> gradients;
+  const auto started = std::chrono::steady_clock::now();
   while (step < options.steps) {
     ++step;
     const auto loss = naming_out_of_memory("world_model.batch or the model sizes", [&] {
-      const auto index = torch::randint(train_rows.numel(), {options.batch}, generator,
-                                        torch::TensorOptions().dtype(torch::kLong));
+      // One global batch, the same on every rank; this rank learns from its slice of it.
+      auto index = torch::randint(train_rows.numel(), {options.batch * world_size}, generator,
+                                  torch::TensorOptions().dtype(torch::kLong));
+      if (group != nullptr) index = index.narrow(0, group->rank() * options.batch, options.batch);
       auto batch_loss = model->loss(s.index_select(0, index), a.index_select(0, index), s_next.index_select(0, index));
       optimizer.zero_grad();
       batch_loss.backward();
+      if (group != nullptr) {
+        const auto reduce_started = std::chrono::steady_clock::now();
+        gradients.clear();
+        for (const auto& p : model->parameters())
+          if (p.grad().defined()) gradients.push_back(p.grad());
+        group->all_reduce_mean(gradients);
+        report.all_reduce_seconds +=
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - reduce_started).count();
+      }
       optimizer.step();
       return batch_loss;
     });
     loss_sum += loss.detach();
     ++loss_count;
     if (step % options.eval_every == 0 || step == options.steps) {
-      report.final_loss = loss_sum.item<double>() / loss_count;
+      auto mean_loss = loss_sum.to(torch::kFloat32).reshape({1}) / loss_count;
+      if (group != nullptr) group->all_reduce_mean({mean_loss});  // the loss of the global batches
+      report.final_loss = mean_loss.item<double>();
       if (!std::isfinite(report.final_loss))
         throw std::runtime_error(fmt::format("train-wm: the loss became {} at step {}: lower lr", report.final_loss, step));
       loss_sum.zero_();
       loss_count = 0;
-      report.errors = errors_now();
-      if (progress) progress(step, report.final_loss, report.errors);
+      if (rank_zero) {
+        report.errors = errors_now();
+        if (progress) progress(step, report.final_loss, report.errors);
+      }
     }
     if (options.checkpoint_every > 0 && step % options.checkpoint_every == 0 && step < options.steps) save();
   }
+  report.step_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   save();
-  if (report.errors.empty()) report.errors = errors_now();  // resumed at its last step
+  if (report.errors.empty() && rank_zero) report.errors = errors_now();  // resumed at its last step
   model->eval();
   return model;
 }

@@ -12,6 +12,8 @@
 
 namespace qwm {
 
+class ProcessGroup;  // qwm/distributed.h
+
 struct WorldModelTrainingOptions {
   models::DynamicsModelOptions model;   // state_dim / action_dim are taken from the data
   int64_t steps = 100'000;
@@ -39,6 +41,10 @@ struct WorldModelReport {
   int64_t train_transitions = 0, validation_transitions = 0;
   double final_loss = 0;
   std::vector<HorizonError> errors;
+  // Where this process's time went in the gradient steps of this invocation: all of them, and the
+  // gradient all-reduce among them (0 in one process).
+  double step_seconds = 0, all_reduce_seconds = 0;
+  int world_size = 1;
 };
 
 using WorldModelProgress = std::function<void(int64_t step, double loss, const std::vector<HorizonError>& errors)>;
@@ -53,9 +59,16 @@ struct WorldModelCheckpoint {
 
 // Trains a fresh model (normalisation from the training split), or continues a checkpointed one.
 // `progress` (may be empty) is called every eval_every steps and at the end.
+//
+// Data-parallel with a `group` of W processes (docs/distributed.md): every step draws one global
+// batch of W x options.batch rows, the same on every rank; rank r computes the loss and gradients
+// of its slice r, the gradients are averaged over the ranks, and every rank takes the same Adam
+// step, so the result is the one-process training on a batch of W x options.batch. Only rank 0
+// checkpoints, computes the open-loop errors and calls `progress`; every rank reads the
+// checkpoint to resume.
 models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelTrainingOptions& options,
                                         WorldModelReport& report, const WorldModelProgress& progress = {},
-                                        const WorldModelCheckpoint& checkpoint = {});
+                                        const WorldModelCheckpoint& checkpoint = {}, ProcessGroup* group = nullptr);
 
 // The errors of `model` over the demos listed in `episodes` (indices into demos.episode_starts).
 // Returns one entry per horizon with the train fields filled (the caller names the split).

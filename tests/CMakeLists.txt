@@ -55,6 +55,10 @@ set_tests_properties(tools.bad_input PROPERTIES LABELS bad_input TIMEOUT 600
 add_test(NAME tools.crash_safety COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/crash_safety.sh $<TARGET_FILE:qwm> 3)
 add_test(NAME tools.full_disk COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/full_disk.sh $<TARGET_FILE:qwm>)
 set_tests_properties(tools.crash_safety tools.full_disk PROPERTIES LABELS reliability TIMEOUT 600)
+# Data-parallel train-wm on 2 ranks over loopback (docs/distributed.md): equal to 1 process on the
+# doubled batch, resumable, and a dead rank, an absent master or a wrong world size end in one line.
+add_test(NAME tools.distributed COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/distributed.sh $<TARGET_FILE:qwm>)
+set_tests_properties(tools.distributed PROPERTIES LABELS distributed TIMEOUT 300)
 
 # The sanitizer build's libFuzzer targets (label fuzz). tools.bad_input does not run there: its
 # `ulimit -v` memory cap cannot hold ASan's shadow memory (terabytes of reserved address space).

@@ -11,6 +11,7 @@
 
 #include "models/atomic_file.h"
 #include "models/checkpoint.h"
+#include "qwm/distributed.h"
 #include "qwm/replay.h"
 #include "qwm/run_config.h"
 #include "qwm/run_folder.h"
@@ -49,7 +50,12 @@ qwm::cli::Command train_wm_command("train-wm",
       cmd.add_option("overrides", args->overrides, "key=value overrides");
       cmd.callback([args] {
         const fs::path out(args->out);
+        // Data-parallel when launched as several processes (qwm launch, torchrun): rank 0 writes
+        // every file and prints; the others only compute.
+        const auto group = qwm::join_process_group_from_environment();
+        const bool rank_zero = !group || group->rank() == 0;
         const auto folder = qwm::open_model_training_folder(args->out, args->resume, "train-wm", args->files);
+        if (group) group->barrier();  // every rank has checked the folder before rank 0 writes to it
         auto config = qwm::load_run_config(folder.config_files, args->overrides);
         const auto demos = qwm::load_robomimic_demos(args->data, config.replay.filter_key, config.replay.obs_keys);
         qwm::WorldModelTrainingOptions options;
@@ -61,14 +67,20 @@ qwm::cli::Command train_wm_command("train-wm",
         options.eval_every = config.world_model.eval_every;
         options.checkpoint_every = config.world_model.checkpoint_every;
         options.seed = static_cast<uint64_t>(config.seed);
+        qwm::WorldModelReport report;
+        if (!rank_zero) {
+          qwm::train_world_model(demos, options, report, {}, {folder.checkpoint, args->resume}, group.get());
+          return;
+        }
         fs::create_directories(out);
         if (!args->resume) qwm::write_file_atomically(folder.saved_config, qwm::dump_run_config(config, true));
-        fmt::print("{} demos, {} transitions, state {} action {}; {} steps; errors are MSE per dim in units of the "
+        fmt::print("{} demos, {} transitions, state {} action {}; {} steps{}; errors are MSE per dim in units of the "
                    "state std, open loop over h steps (copy = predicting no motion)\n",
                    demos.episode_starts.size(), demos.transitions.size(), demos.state_dim(), demos.action_dim(),
-                   options.steps);
-        qwm::WorldModelReport report;
-        auto model = qwm::train_world_model(demos, options, report, print_errors, {folder.checkpoint, args->resume});
+                   options.steps,
+                   group ? fmt::format(" on {} processes, {} rows each per step", group->world_size(), options.batch) : "");
+        auto model = qwm::train_world_model(demos, options, report, print_errors, {folder.checkpoint, args->resume},
+                                            group.get());
         const auto model_path = (out / "world_model.pt").string();
         qwm::models::save_model(model, model_path);
         nlohmann::json json;
@@ -79,6 +91,9 @@ qwm::cli::Command train_wm_command("train-wm",
         json["train_transitions"] = report.train_transitions;
         json["validation_transitions"] = report.validation_transitions;
         json["final_loss"] = report.final_loss;
+        json["processes"] = report.world_size;
+        json["step_seconds"] = report.step_seconds;
+        json["all_reduce_seconds"] = report.all_reduce_seconds;
         for (const auto& e : report.errors)
           json["errors"].push_back({{"horizon", e.horizon},
                                     {"train_mse", e.train_mse},

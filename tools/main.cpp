@@ -4,6 +4,7 @@
 #include <csignal>
 #include <cstdlib>
 #include <iostream>
+#include <string>
 
 #include "qwm/runtime.h"
 #include "tools/command_registry.h"
@@ -38,6 +39,24 @@ void check_command_words(CLI::App& app, int argc, char** argv) {
   }
 }
 
+// Commands that join a process group when started as several processes (docs/distributed.md).
+// Any other one started so would run N times over the same files: it is refused.
+void check_distributed_command(int argc, char** argv) {
+  const char* world_size = std::getenv("WORLD_SIZE");
+  if (world_size == nullptr || std::string(world_size).empty() || std::string(world_size) == "1") return;
+  for (int i = 1; i < argc; ++i) {
+    const std::string word = argv[i];
+    if (word == "--threads") {
+      ++i;
+      continue;
+    }
+    if (!word.empty() && word[0] == '-') continue;
+    if (word == "train-wm") return;
+    throw CLI::ValidationError("WORLD_SIZE=" + std::string(world_size) + " is set but 'qwm " + word +
+                               "' runs as one process (data-parallel: train-wm); unset WORLD_SIZE");
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -63,6 +82,7 @@ int main(int argc, char** argv) {
   qwm::cli::install_commands(app);
   try {
     check_command_words(app, argc, argv);
+    check_distributed_command(argc, argv);
     app.parse(argc, argv);
   } catch (const CLI::Success& e) {
     return app.exit(e);  // --help, --version

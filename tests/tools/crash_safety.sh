@@ -91,10 +91,15 @@ resume=("${wm[@]}" --out "$work/wm-killed" --resume)
 can_resume() { [ -f "$work/wm-killed/checkpoint.pt" ]; }
 echo "train-wm: uninterrupted run ${wm_seconds} s; killing up to $kills times"
 if run_killed "$work/wm-killed.log" "$wm_seconds"; then
-  for f in world_model.pt report.json; do
-    cmp -s "$work/wm-ref/$f" "$work/wm-killed/$f" && echo "ok: train-wm killed $killed times: $f equals the uninterrupted run's" \
-      || fail "train-wm killed $killed times: $f differs from the uninterrupted run's"
-  done
+  cmp -s "$work/wm-ref/world_model.pt" "$work/wm-killed/world_model.pt" \
+    && echo "ok: train-wm killed $killed times: world_model.pt equals the uninterrupted run's" \
+    || fail "train-wm killed $killed times: world_model.pt differs from the uninterrupted run's"
+  /usr/bin/python3 - "$work/wm-ref/report.json" "$work/wm-killed/report.json" <<'PY' \
+    && echo "ok: train-wm report.json equals the uninterrupted run's (seconds aside)" || fail "train-wm report.json differs"
+import json, sys
+a, b = ({k: v for k, v in json.load(open(p)).items() if not k.endswith("seconds")} for p in sys.argv[1:])
+assert a == b, (a, b)
+PY
   no_temp_files "$work/wm-killed"
 fi
 

@@ -1,0 +1,171 @@
+#include "qwm/distributed.h"
+
+#include <fmt/format.h>
+#include <glog/logging.h>
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#include <torch/torch.h>
+
+#include <cstdlib>
+#include <string>
+
+namespace qwm {
+
+namespace {
+
+// The first line of an error (c10d's carry LibTorch's trace below it).
+std::string first_line(const std::exception& e) {
+  const std::string what = e.what();
+  return what.substr(0, what.find('\n'));
+}
+
+// c10d logs every failed connection attempt through glog before it throws; the DistributedError
+// says it in one line, so the log stays quiet while the processes meet.
+class QuietLog {
+ public:
+  QuietLog() : saved_(FLAGS_minloglevel) { FLAGS_minloglevel = google::GLOG_FATAL; }
+  ~QuietLog() { FLAGS_minloglevel = saved_; }
+
+ private:
+  int saved_;
+};
+
+int integer_variable(const char* name, int fallback, int low, int high) {
+  const char* text = std::getenv(name);
+  if (text == nullptr || *text == '\0') return fallback;
+  char* end = nullptr;
+  const long value = std::strtol(text, &end, 10);
+  if (*end != '\0' || value < low || value > high)
+    throw DistributedError(fmt::format("{}='{}': expected an integer in [{}, {}]", name, text, low, high));
+  return static_cast<int>(value);
+}
+
+}  // namespace
+
+DistributedEnv distributed_env_from_environment() {
+  DistributedEnv env;
+  env.world_size = integer_variable("WORLD_SIZE", 1, 1, 1 << 20);
+  env.timeout = std::chrono::seconds(integer_variable("QWM_DIST_TIMEOUT_S", 60, 1, 86400));
+  if (!env.distributed()) return env;
+  if (std::getenv("RANK") == nullptr) throw DistributedError("WORLD_SIZE > 1 but RANK is not set");
+  env.rank = integer_variable("RANK", 0, 0, env.world_size - 1);
+  env.local_rank = integer_variable("LOCAL_RANK", env.rank, 0, 1 << 20);
+  const char* addr = std::getenv("MASTER_ADDR");
+  if (addr == nullptr || *addr == '\0') throw DistributedError("WORLD_SIZE > 1 but MASTER_ADDR is not set");
+  env.master_addr = addr;
+  if (std::getenv("MASTER_PORT") == nullptr) throw DistributedError("WORLD_SIZE > 1 but MASTER_PORT is not set");
+  env.master_port = integer_variable("MASTER_PORT", 0, 1, 65535);
+  return env;
+}
+
+struct ProcessGroup::Impl {
+  c10::intrusive_ptr<c10d::TCPStore> store;
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
+};
+
+ProcessGroup::ProcessGroup(const DistributedEnv& env) : env_(env), impl_(std::make_unique<Impl>()) {
+  const auto where = fmt::format("{}:{}", env.master_addr, env.master_port);
+  const auto seconds = std::chrono::duration_cast<std::chrono::seconds>(env.timeout).count();
+  const QuietLog quiet;
+  try {
+    c10d::TCPStoreOptions options;
+    options.port = static_cast<std::uint16_t>(env.master_port);
+    options.isServer = env.rank == 0;
+    options.numWorkers = static_cast<std::size_t>(env.world_size);
+    options.waitWorkers = true;
+    options.timeout = env.timeout;
+    impl_->store = c10::make_intrusive<c10d::TCPStore>(env.master_addr, options);
+  } catch (const std::exception& e) {
+    throw DistributedError(fmt::format("rank {}: cannot meet the {} processes at MASTER_ADDR:MASTER_PORT = {} within {} s "
+                                       "(is rank 0 running there, and the port free?): {}",
+                                       env.rank, env.world_size, where, seconds, first_line(e)));
+  }
+  // Every rank states its world size; a process started with another one is caught here.
+  const std::string key = "qwm/world_size/" + std::to_string(env.rank);
+  const auto mine = std::to_string(env.world_size);
+  try {
+    impl_->store->set(key, std::vector<uint8_t>(mine.begin(), mine.end()));
+    for (int r = 0; r < env.world_size; ++r) {
+      const auto theirs = impl_->store->get("qwm/world_size/" + std::to_string(r));
+      if (std::string(theirs.begin(), theirs.end()) != mine)
+        throw DistributedError(fmt::format("rank {} has WORLD_SIZE {} but rank {} has {}: start every process with the same one",
+                                           env.rank, mine, r, std::string(theirs.begin(), theirs.end())));
+    }
+    auto options = c10d::ProcessGroupGloo::Options::create(env.timeout);
+    // As torch.distributed: GLOO_SOCKET_IFNAME picks the interface; a loopback master keeps
+    // everything on loopback; else the address this host's name resolves to.
+    const char* interface = std::getenv("GLOO_SOCKET_IFNAME");
+    const bool loopback = env.master_addr == "localhost" || env.master_addr.rfind("127.", 0) == 0;
+    options->devices.push_back(interface != nullptr && *interface != '\0'
+                                   ? c10d::ProcessGroupGloo::createDeviceForInterface(interface)
+                               : loopback ? c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1")
+                                          : c10d::ProcessGroupGloo::createDefaultDevice());
+    impl_->gloo = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, env.rank, env.world_size, options);
+  } catch (const DistributedError&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw DistributedError(fmt::format("rank {}: the {} processes did not all arrive within {} s: {}", env.rank,
+                                       env.world_size, seconds, first_line(e)));
+  }
+}
+
+ProcessGroup::~ProcessGroup() = default;
+
+namespace {
+
+// Starts a collective and waits for it; a failure (in the call or in the wait: Gloo reports a dead
+// peer as an I/O error, a slow one as a timeout) becomes a DistributedError.
+template <typename Start>
+void collective(const char* what, int rank, Start start) {
+  try {
+    start()->wait();
+  } catch (const std::exception& e) {
+    throw DistributedError(fmt::format("rank {}: {} failed (a peer stopped, or took longer than QWM_DIST_TIMEOUT_S): {}",
+                                       rank, what, first_line(e)));
+  }
+}
+
+// The tensors as one flat buffer, and back.
+torch::Tensor flatten(const std::vector<torch::Tensor>& tensors) {
+  std::vector<torch::Tensor> parts;
+  for (const auto& t : tensors) parts.push_back(t.reshape({-1}));
+  return torch::cat(parts);
+}
+void unflatten(const torch::Tensor& buffer, const std::vector<torch::Tensor>& tensors) {
+  torch::NoGradGuard no_grad;  // the tensors may be parameters
+  int64_t offset = 0;
+  for (const auto& t : tensors) {
+    t.copy_(buffer.narrow(0, offset, t.numel()).view_as(t));
+    offset += t.numel();
+  }
+}
+
+}  // namespace
+
+void ProcessGroup::all_reduce_mean(const std::vector<torch::Tensor>& tensors) {
+  if (tensors.empty()) return;
+  std::vector<torch::Tensor> buffer{flatten(tensors)};
+  collective("an all-reduce", env_.rank, [&] { return impl_->gloo->allreduce(buffer); });
+  unflatten(buffer[0].div_(env_.world_size), tensors);
+}
+
+void ProcessGroup::broadcast(const std::vector<torch::Tensor>& tensors, int root) {
+  if (tensors.empty()) return;
+  std::vector<torch::Tensor> buffer{flatten(tensors)};
+  c10d::BroadcastOptions options;
+  options.rootRank = root;
+  collective("a broadcast", env_.rank, [&] { return impl_->gloo->broadcast(buffer, options); });
+  unflatten(buffer[0], tensors);
+}
+
+void ProcessGroup::barrier() {
+  collective("a barrier", env_.rank, [&] { return impl_->gloo->barrier(); });
+}
+
+std::unique_ptr<ProcessGroup> join_process_group_from_environment() {
+  const auto env = distributed_env_from_environment();
+  if (!env.distributed()) return nullptr;
+  return std::make_unique<ProcessGroup>(env);
+}
+
+}  // namespace qwm
