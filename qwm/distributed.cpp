@@ -70,7 +70,9 @@ ProcessGroup::ProcessGroup(const DistributedEnv& env) : env_(env), impl_(std::ma
   try {
     c10d::TCPStoreOptions options;
     options.port = static_cast<std::uint16_t>(env.master_port);
-    options.isServer = env.rank == 0;
+    // Under torchrun the agent already serves the store at MASTER_PORT, and says so.
+    const char* agent_store = std::getenv("TORCHELASTIC_USE_AGENT_STORE");
+    options.isServer = env.rank == 0 && !(agent_store != nullptr && std::string(agent_store) == "True");
     options.numWorkers = static_cast<std::size_t>(env.world_size);
     options.waitWorkers = true;
     options.timeout = env.timeout;

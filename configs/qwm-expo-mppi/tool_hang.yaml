@@ -1,0 +1,50 @@
+# qwm-expo on tool_hang with MPPI as the planner instead of the tree search (docs/search.md, "Planners"):
+# the same world model, policy and critic; search.mppi.samples 0 spends the tree's network rows. Layer
+# configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/qwm-expo-mppi/tool_hang.yaml --config configs/profiles/cpu.yaml
+name: qwm-expo-mppi-tool_hang
+task: tool_hang
+agent: expo
+replay:
+  offline_data: data/tool_hang_ph.hdf5   # qwm collect tool_hang --quality ph (200 demos)
+  offline_ratio: 0.5
+train:
+  start_steps: 5000
+  utd: 20
+  batch: 256
+  gamma: 0.99
+  tau: 0.005
+  lr: 0.0003
+  env_steps: 1000000
+  eval_every: 10000
+  eval_episodes: 50
+  backup_entropy: false
+critic:
+  ensemble_size: 10
+  hidden_sizes: [256, 256, 256]
+  layer_norm: true
+flow:
+  blocks: 3
+  width: 256
+  sampling_steps: 10
+edit:
+  beta: 0.05
+expo:
+  otf_samples: 8
+  ema_rate: 0.001
+world_model:
+  path: runs/wm-tool_hang/world_model.pt   # qwm train-wm --data data/tool_hang_ph.hdf5 --out runs/wm-tool_hang
+search:
+  at: both
+  n: 8
+  k: 8
+  depth: 4
+  beam: 1
+  n_leaf: 8
+  lambda: 0.1
+  agg_node: max
+  agg_leaf: mean
+  agg_branch: max
+  combine: sum
+  planner: mppi
+  mppi:
+    samples: 0            # match the tree search above (its network rows)
