@@ -36,3 +36,8 @@ search:
   k: 1                    # 8 -> 1: the world model is deterministic, its K copies only draw K x more actions (K x the cost; success within noise of K 8: docs/search.md)
   depth: 2                # 4 -> 2 world-model steps
   n_leaf: 4
+  mppi:                   # search.planner = mppi (configs/qwm-expo-mppi/): the tree above's 80 network rows per state
+    horizon: 2            # 3 -> 2, the tree's depth
+    iterations: 2         # 6 -> 2
+    policy_samples: 2     # 24 -> 2
+    elites: 3             # 64 -> 3; samples 0 then gives 9 sequences per iteration
