@@ -179,6 +179,8 @@ void SearchConfig::describe(config::FieldVisitor& v) {
     s.field("max_std", mppi.max_std, "upper bound (and start) of the per-step std", between(0, 10));
     s.field("discount", mppi.discount, "discount of the sequence value G", between(0, 1));
     s.field("warm_start", mppi.warm_start, "start a continuing episode from its previous mean, shifted by one step");
+    s.field("centre_on_policy", mppi.centre_on_policy,
+            "start every decision's sampling mean at the first policy sequence (not TD-MPC2's; needs policy_samples >= 1)");
   });
 }
 

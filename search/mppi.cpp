@@ -97,8 +97,8 @@ SearchResult MppiPlanner::plan(const State& root, at::Generator& generator, cons
     policy.select(1, 0).select(1, 0).copy_(context.anchor);
   }
 
-  auto mean = torch::zeros({batch, h, action_dim_}, options);
-  if (remember) {
+  auto mean = params_.centre_on_policy ? policy.select(1, 0).to(options).clone() : torch::zeros({batch, h, action_dim_}, options);
+  if (remember && !params_.centre_on_policy) {
     for (int64_t b = 0; b < batch; ++b) {
       const auto previous = previous_mean_.find(context.episodes[b]);
       if (previous != previous_mean_.end() && h > 1) mean[b].narrow(0, 0, h - 1).copy_(previous->second.narrow(0, 1, h - 1));

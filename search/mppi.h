@@ -8,7 +8,8 @@
 // the elites, softmax-weighted by exp(temperature (G - max G)), and the first action of one elite
 // sequence, drawn by those weights, is executed. The first policy_samples sequences are rollouts
 // of the policy itself, fixed across iterations. With episode ids, a row whose episode continues
-// starts from its previous mean shifted by one step (the warm start).
+// starts from its previous mean shifted by one step (the warm start); with centre_on_policy every
+// decision starts from the first policy sequence instead.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 

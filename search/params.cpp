@@ -213,6 +213,7 @@ void MppiParams::validate() const {
     fail(fmt::format("policy_samples = {}: must be in [0, samples = {}) so that some sequences are sampled",
                      policy_samples, samples));
   if (elites < 1) fail(fmt::format("elites = {}: must be >= 1", elites));
+  if (centre_on_policy && policy_samples < 1) fail("centre_on_policy needs policy_samples >= 1");
   if (!std::isfinite(temperature) || temperature <= 0) fail(fmt::format("temperature = {}: must be > 0", temperature));
   if (!std::isfinite(min_std) || min_std < 0) fail(fmt::format("min_std = {}: must be >= 0", min_std));
   if (!std::isfinite(max_std) || max_std < min_std)

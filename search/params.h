@@ -114,6 +114,9 @@ struct MppiParams {
   double max_std = 2.0;
   double discount = 0.99;       // of the sequence value G
   bool warm_start = true;       // reuse the previous mean of a continuing episode
+  // Not TD-MPC2's: every decision's sampling mean starts at policy sequence 0 (the warm start
+  // aside), so that the Gaussian explores around the policy's own plan; needs policy_samples >= 1.
+  bool centre_on_policy = false;
 
   // Throws std::invalid_argument naming the first bad field (samples must be resolved, > 0).
   void validate() const;

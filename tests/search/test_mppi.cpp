@@ -144,6 +144,24 @@ TEST(Mppi, AContinuingEpisodeStartsFromItsPreviousMeanShiftedByOneStep) {
   EXPECT_TRUE(torch::allclose(sampled_start(cold), torch::zeros({kDim}, toy::options())));
 }
 
+TEST(Mppi, CentredOnThePolicyTheSamplesStartAtPolicySequenceZero) {
+  toy::TableSampler sampler;
+  sampler.table = {{0.3, -0.2}};
+  toy::LinearWorldModel world;
+  toy::GoalCritic critic;
+  auto params = small(2, 1);
+  params.min_std = params.max_std = 0;  // the samples are the mean itself
+  params.samples = 4, params.policy_samples = 1, params.elites = 4, params.centre_on_policy = true;
+  MppiPlanner mppi(params, {&sampler, &world, &critic, nullptr}, kDim);
+  auto generator = toy::make_generator(1);
+  const auto result = mppi.plan(State(toy::root_states(2)), generator, {{}, {3, 4}, false});
+  const auto policy_action = torch::tensor({0.3, -0.2}, toy::options());
+  for (int64_t b = 0; b < 2; ++b)
+    for (int64_t e = 0; e < 4; ++e) EXPECT_TRUE(torch::allclose(result.candidates[b][e], policy_action));
+  params.policy_samples = 0;
+  EXPECT_THROW(params.validate(), std::invalid_argument);
+}
+
 TEST(Mppi, SameSeedSameDecisionAndExplorationAddsNoise) {
   toy::NoisySampler sampler;
   sampler.table = {{0.1, 0.2}};
