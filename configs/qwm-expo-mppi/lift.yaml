@@ -1,6 +1,8 @@
 # qwm-expo on lift with MPPI as the planner instead of the tree search (docs/search.md, "Planners"):
 # the same world model, policy and critic; search.mppi.samples 0 spends the tree's network rows. Layer
 # configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/qwm-expo-mppi/lift.yaml --config configs/profiles/cpu.yaml
+# Measured on Lift at evaluation: MPPI on these agents falls to 0-7 % success where the tree keeps the
+# policy's 60-73 % (docs/results.md, "Tree search against MPPI"); the config is the comparison's, not a recommendation.
 name: qwm-expo-mppi-lift
 task: lift
 agent: expo
