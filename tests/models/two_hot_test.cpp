@@ -5,6 +5,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "models/running_scale.h"
 #include "models/two_hot.h"
 
 namespace qwm::models {
@@ -72,6 +73,26 @@ TEST(SimNorm, EveryGroupIsASoftmaxThatSumsToOne) {
   // A group of 1 is all ones; a group that does not divide the width is an error.
   EXPECT_TRUE(torch::equal(simnorm(x, 1), torch::ones_like(x)));
   EXPECT_THROW(simnorm(x, 5), std::invalid_argument);
+}
+
+TEST(RunningScale, MovesTowardsTheFiveToNinetyFivePercentileRangeNeverBelowOne) {
+  // 0, 1, ..., 100: p5 = 5 and p95 = 95 exactly; a shuffled order changes nothing.
+  const auto x = torch::randperm(101, torch::kDouble);
+  EXPECT_DOUBLE_EQ(percentile(x, 5), 5.0);
+  EXPECT_DOUBLE_EQ(percentile(x, 95), 95.0);
+  EXPECT_DOUBLE_EQ(percentile(torch::tensor({0.0, 10.0}, doubles()), 25), 2.5);  // interpolated
+  RunningScale scale(0.01);
+  EXPECT_DOUBLE_EQ(scale.value(), 1.0);
+  scale.update(x);
+  EXPECT_NEAR(scale.value(), 1.0 + 0.01 * (90.0 - 1.0), 1e-12);
+  EXPECT_TRUE(torch::allclose(scale(torch::tensor({1.89}, doubles())), torch::ones({1}, doubles())));
+  // A range below 1 pulls towards 1, not below it.
+  RunningScale small(0.5);
+  small.update(torch::tensor({0.1, 0.2, 0.3}, doubles()));
+  EXPECT_DOUBLE_EQ(small.value(), 1.0);
+  EXPECT_THROW(small.set_value(0.5), std::invalid_argument);
+  EXPECT_THROW(RunningScale(0.0), std::invalid_argument);
+  EXPECT_THROW(percentile(torch::empty({0}), 50), std::invalid_argument);
 }
 
 }  // namespace
