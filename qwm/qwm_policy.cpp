@@ -41,14 +41,13 @@ QwmPolicy::QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<s
     : agent_(agent),
       at_(search.at),
       params_(search.params),
-      planner_kind_(search.planner),
       world_model_(std::move(world_model)) {
   if (!world_model_) world_model_ = std::make_shared<IdentityWorldModel>();
   search::SearchModels models;
   models.sampler = &agent_.search_sampler();
   models.critic = &agent_.search_critic();
   models.world_model = world_model_.get();
-  if (planner_kind_ == search::PlannerKind::Tree) {
+  if (search.planner == search::PlannerKind::Tree) {
     planner_ = std::make_unique<search::BudgetedSearch>(params_, models, search.budget_ms);
     return;
   }

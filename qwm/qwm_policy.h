@@ -72,13 +72,11 @@ class QwmPolicy {
   Agent& agent() { return agent_; }
   // The configured tree search (with a budget, the decisions may use smaller N and D).
   const search::SearchParams& search_params() const { return params_; }
-  search::PlannerKind planner_kind() const { return planner_kind_; }
 
  private:
   Agent& agent_;
   SearchAt at_;
   search::SearchParams params_;
-  search::PlannerKind planner_kind_;
   std::shared_ptr<search::WorldModel> world_model_;
   std::unique_ptr<search::Planner> planner_;
   int64_t search_calls_ = 0;
