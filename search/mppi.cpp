@@ -88,7 +88,8 @@ SearchResult MppiPlanner::plan(const State& root, at::Generator& generator, cons
   const int64_t h = params_.horizon, s = params_.samples, p = params_.policy_samples, e = params_.elites;
   const auto options = root[0].is_floating_point() ? root[0].options() : root[0].options().dtype(torch::kFloat32);
 
-  torch::Tensor policy = p > 0 ? policy_sequences(root, generator) : torch::empty({batch, 0, h, action_dim_}, options);
+  torch::Tensor policy =
+      p > 0 ? policy_sequences(root, generator).to(options) : torch::empty({batch, 0, h, action_dim_}, options);
   if (context.anchor.defined()) {
     if (p == 0) throw std::invalid_argument("mppi: search.anchor needs search.mppi.policy_samples >= 1");
     if (context.anchor.dim() != 2 || context.anchor.size(0) != batch || context.anchor.size(1) != action_dim_)
@@ -97,7 +98,7 @@ SearchResult MppiPlanner::plan(const State& root, at::Generator& generator, cons
     policy.select(1, 0).select(1, 0).copy_(context.anchor);
   }
 
-  auto mean = params_.centre_on_policy ? policy.select(1, 0).to(options).clone() : torch::zeros({batch, h, action_dim_}, options);
+  auto mean = params_.centre_on_policy ? policy.select(1, 0).clone() : torch::zeros({batch, h, action_dim_}, options);
   if (remember && !params_.centre_on_policy) {
     for (int64_t b = 0; b < batch; ++b) {
       const auto previous = previous_mean_.find(context.episodes[b]);
@@ -112,7 +113,7 @@ SearchResult MppiPlanner::plan(const State& root, at::Generator& generator, cons
   for (int64_t i = 0; i < params_.iterations; ++i) {
     const auto noise = models::standard_normal({batch, s - p, h, action_dim_}, options, generator);
     const auto sampled = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(-1, 1);
-    const auto actions = torch::cat({policy.to(options), sampled}, 1);  // [B, S, H, A]
+    const auto actions = torch::cat({policy, sampled}, 1);  // [B, S, H, A]
     auto values = sequence_values(roots, actions.flatten(0, 1), generator).view({batch, s});
     // NaN ranks below every number; a stable sort breaks ties by the lower index, so a row without
     // any value above -inf keeps sequences 0..E-1, the policy's first.

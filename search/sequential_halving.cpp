@@ -74,9 +74,7 @@ HalvingResult sequential_halving(const torch::Tensor& logits, const torch::Tenso
   auto in = torch::zeros({batch, arms}, logits.options().dtype(torch::kBool));
   in.scatter_(1, remaining, true);
   result.score = torch::where(in, final_scores, torch::full_like(final_scores, neg_inf));
-  const auto best = std::get<1>(torch::sort(
-      torch::where(torch::isnan(result.score), torch::full_like(result.score, neg_inf), result.score), true, 1, true));
-  result.chosen = best.select(1, 0);
+  result.chosen = remaining.select(1, 0);  // ceil(log2 m) halvings leave one arm per root
   return result;
 }
 
