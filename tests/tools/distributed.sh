@@ -47,7 +47,8 @@ same_report resumed/report.json single-resumed/report.json && echo "ok: 2 ranks 
   || fail "the resumed 2-rank run differs from the resumed 1-process run"
 
 # The environment of a rank started by hand: env $(rank_env RANK WORLD_SIZE PORT TIMEOUT_S) qwm ...
-port=$(( 20000 + RANDOM % 20000 ))
+# Below Linux's ephemeral range (32768 up), where Gloo's own connections take their ports.
+port=$(( 20000 + RANDOM % 10000 ))
 rank_env() { echo "RANK=$1 WORLD_SIZE=$2 MASTER_ADDR=127.0.0.1 MASTER_PORT=$3 QWM_DIST_TIMEOUT_S=$4"; }
 one_line() {  # LOG WHAT: exactly one line, an error naming WHAT
   [ "$(wc -l <"$1")" -eq 1 ] && grep -q "^qwm: error: .*$2" "$1" || fail "expected one error line naming '$2', got: $(head -3 "$1")"
