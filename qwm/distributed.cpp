@@ -42,10 +42,10 @@ int integer_variable(const char* name, int fallback, int low, int high) {
 
 }  // namespace
 
-DistributedEnv distributed_env_from_environment() {
+DistributedEnv distributed_env_from_environment(int default_timeout_s) {
   DistributedEnv env;
   env.world_size = integer_variable("WORLD_SIZE", 1, 1, 1 << 20);
-  env.timeout = std::chrono::seconds(integer_variable("QWM_DIST_TIMEOUT_S", 60, 1, 86400));
+  env.timeout = std::chrono::seconds(integer_variable("QWM_DIST_TIMEOUT_S", default_timeout_s, 1, 86400));
   if (!env.distributed()) return env;
   if (std::getenv("RANK") == nullptr) throw DistributedError("WORLD_SIZE > 1 but RANK is not set");
   env.rank = integer_variable("RANK", 0, 0, env.world_size - 1);
@@ -164,8 +164,18 @@ void ProcessGroup::barrier() {
   collective("a barrier", env_.rank, [&] { return impl_->gloo->barrier(); });
 }
 
-std::unique_ptr<ProcessGroup> join_process_group_from_environment() {
-  const auto env = distributed_env_from_environment();
+void ProcessGroup::send(const torch::Tensor& tensor, int to) {
+  std::vector<torch::Tensor> buffer{tensor};
+  collective("a send", env_.rank, [&] { return impl_->gloo->send(buffer, to, 0); });
+}
+
+void ProcessGroup::receive(torch::Tensor& tensor, int from) {
+  std::vector<torch::Tensor> buffer{tensor};
+  collective("a receive", env_.rank, [&] { return impl_->gloo->recv(buffer, from, 0); });
+}
+
+std::unique_ptr<ProcessGroup> join_process_group_from_environment(int default_timeout_s) {
+  const auto env = distributed_env_from_environment(default_timeout_s);
   if (!env.distributed()) return nullptr;
   return std::make_unique<ProcessGroup>(env);
 }

@@ -33,7 +33,8 @@ struct DistributedEnv {
 
 // The variables torchrun sets. None set: one process. WORLD_SIZE > 1 needs RANK (0 <= RANK <
 // WORLD_SIZE), MASTER_ADDR and MASTER_PORT; a bad or missing value is a DistributedError naming it.
-DistributedEnv distributed_env_from_environment();
+// QWM_DIST_TIMEOUT_S unset: `default_timeout_s`.
+DistributedEnv distributed_env_from_environment(int default_timeout_s = 60);
 
 class ProcessGroup {
  public:
@@ -54,6 +55,10 @@ class ProcessGroup {
   // Every rank gets rank `root`'s values of `tensors` (same shapes on all ranks).
   void broadcast(const std::vector<torch::Tensor>& tensors, int root = 0);
   void barrier();
+  // Point to point: `tensor` (contiguous) goes to rank `to`, which receives it into a tensor of the
+  // same size and type. A send returns once the receiver has taken it.
+  void send(const torch::Tensor& tensor, int to);
+  void receive(torch::Tensor& tensor, int from);
 
  private:
   struct Impl;
@@ -63,6 +68,6 @@ class ProcessGroup {
 
 // The world of this process: a ProcessGroup when the environment names more than one process,
 // else null.
-std::unique_ptr<ProcessGroup> join_process_group_from_environment();
+std::unique_ptr<ProcessGroup> join_process_group_from_environment(int default_timeout_s = 60);
 
 }  // namespace qwm

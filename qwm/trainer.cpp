@@ -13,8 +13,10 @@
 #include <utility>
 
 #include "envs/experts/expert.h"
+#include "qwm/actor_learner.h"
 #include "qwm/background_worker.h"
 #include "qwm/collector.h"
+#include "qwm/distributed.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/runtime.h"
 
@@ -70,12 +72,29 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
   EnvFactory make_env = options.make_env;
   if (!make_env) make_env = task_env_factory(config);
+  ProcessGroup* group = options.group != nullptr && options.group->world_size() > 1 ? options.group : nullptr;
+  if (group != nullptr && tc.overlap)
+    throw std::invalid_argument("train.overlap is for one process: with several, the actors act while rank 0 learns");
+  if (group != nullptr && group->rank() > 0) {
+    TrainSummary summary;
+    summary.run_dir = run_dir.string();
+    summary.env_steps = run_actor(config, options, *group);
+    return summary;
+  }
 
   int64_t env_steps = 0, updates = 0, episodes = 0;
-  // Collector's seeds: the e-th episode of the run resets with seed * 1000003 + e.
+  // Collector's seeds: the e-th episode of the run resets with seed * 1000003 + e. With actors,
+  // the envs are theirs (qwm/actor_learner.h) and this process steps none.
   const uint64_t seed_base = static_cast<uint64_t>(config.seed) * 1'000'003ULL;
-  Collector collector(make_env, static_cast<int>(tc.num_envs), config.replay.obs_keys, seed_base, episodes);
+  Collector collector(make_env, group != nullptr ? 1 : static_cast<int>(tc.num_envs), config.replay.obs_keys, seed_base,
+                      episodes);
   const int64_t state_dim = collector.state_dim(), action_dim = collector.action_dim();
+  std::unique_ptr<ActorLink> actors;
+  std::vector<int64_t> actor_episodes;  // per rank, the episodes it has played
+  if (group != nullptr) {
+    actors = std::make_unique<ActorLink>(*group, static_cast<int>(tc.num_envs), state_dim, action_dim);
+    actor_episodes.assign(static_cast<size_t>(group->world_size()), 0);
+  }
 
   auto agent = naming_out_of_memory(kNetworkSizes, [&] { return make_agent(config, state_dim, action_dim); });
   // train.overlap: an acting copy of the agent, refreshed from the learning one after every step.
@@ -115,6 +134,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
                           agent->save(archive);
                           replay.save(archive);
                           if (acting_agent) archive.write("trainer/acting_generator", acting_agent->generator().get_state());
+                          if (actors) archive.write("trainer/actor_episodes", torch::tensor(actor_episodes, torch::kLong));
                         });
   };
 
@@ -127,6 +147,13 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
       // A run resumed with train.overlap switched on keeps the fresh acting seed.
       if (acting_agent && archive.try_read("trainer/acting_generator", acting_generator))
         acting_agent->generator().set_state(acting_generator);
+      torch::Tensor played;
+      const bool had_actors = archive.try_read("trainer/actor_episodes", played);
+      const int64_t processes = had_actors ? played.numel() : 1;
+      if (processes != static_cast<int64_t>(std::max<size_t>(actor_episodes.size(), 1)))
+        throw std::runtime_error(fmt::format("run '{}' was trained as {} process(es): resume it with WORLD_SIZE={}",
+                                             run_dir.string(), processes, processes));
+      if (had_actors) actor_episodes.assign(played.data_ptr<int64_t>(), played.data_ptr<int64_t>() + played.numel());
     });
     env_steps = counters.env_steps;
     updates = counters.updates;
@@ -175,34 +202,58 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     if (acting_agent) copy_networks(*agent, *acting_agent);
   };
 
+  // Checkpoints and the end of the run wait for every env's episode to end, so a checkpoint
+  // never cuts an episode and a resumed run starts where the uninterrupted one stood.
+  auto draining = [&] { return env_steps >= tc.env_steps || (next_checkpoint > 0 && env_steps >= next_checkpoint); };
+  auto checkpoint_between_episodes = [&] {
+    save_checkpoint();
+    next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
+  };
+  bool restart_actors = true;  // the actors' first orders, and those after a checkpoint
+  auto order_actors = [&](bool stop) {
+    actors->send_orders({draining(), stop, std::exchange(restart_actors, false), env_steps, actor_episodes}, *agent);
+  };
+  if (actors) order_actors(false);
+
   for (;;) {
-    // Checkpoints and the end of the run wait for every env's episode to end, so a checkpoint
-    // never cuts an episode and a resumed run starts where the uninterrupted one stood.
-    const bool draining = env_steps >= tc.env_steps || (next_checkpoint > 0 && env_steps >= next_checkpoint);
-    if (!draining) collector.start_idle_envs();
-    if (collector.live_envs() == 0) {
-      catch_up();
-      if (env_steps >= tc.env_steps) break;
-      save_checkpoint();
-      next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
-      continue;
-    }
-    const auto states = collector.live_states();
-    if (learner) learner->start([&, owed = std::exchange(owed_learning, 0)] { learn(owed); });
     std::vector<CollectedStep> steps;
-    try {
-      steps = collector.step(policy->act(states, ActMode::Sample, collector.live_episodes()));
-    } catch (...) {
-      if (learner) learner->wait();
-      throw;
-    }
-    if (learner) {
-      learner->wait();
-      copy_networks(*agent, *acting_agent);
+    ActorLink::Round round;
+    if (actors) {
+      round = actors->receive_round();
+      if (round.all_idle) {  // they drained
+        const bool over = env_steps >= tc.env_steps;
+        if (!over) checkpoint_between_episodes();
+        restart_actors = true;
+        order_actors(over);
+        if (over) break;
+        continue;
+      }
+      steps = std::move(round.steps);
+    } else {
+      if (!draining()) collector.start_idle_envs();
+      if (collector.live_envs() == 0) {
+        catch_up();
+        if (env_steps >= tc.env_steps) break;
+        checkpoint_between_episodes();
+        continue;
+      }
+      const auto states = collector.live_states();
+      if (learner) learner->start([&, owed = std::exchange(owed_learning, 0)] { learn(owed); });
+      try {
+        steps = collector.step(policy->act(states, ActMode::Sample, collector.live_episodes()));
+      } catch (...) {
+        if (learner) learner->wait();
+        throw;
+      }
+      if (learner) {
+        learner->wait();
+        copy_networks(*agent, *acting_agent);
+      }
     }
 
     const int64_t steps_before = env_steps;
-    for (const auto& step : steps) {
+    for (size_t i = 0; i < steps.size(); ++i) {
+      const auto& step = steps[i];
       ++env_steps;
       if (!step.unstable) {
         replay.add(row_tensor(step.state), row_tensor(step.action), step.reward, row_tensor(step.next_state),
@@ -212,9 +263,11 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
       }
       if (step.episode_over()) {
         ++episodes;
+        if (actors) ++actor_episodes[static_cast<size_t>(round.ranks[i])];
         metrics->episode_ended(step.success);
       }
     }
+    if (actors) order_actors(false);  // they act on these weights while this process learns
     const int64_t learning_steps = std::max<int64_t>(0, env_steps - std::max(steps_before, tc.start_steps - 1));
     if (learner) owed_learning += learning_steps;
     else learn(learning_steps);

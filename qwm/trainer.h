@@ -25,6 +25,8 @@
 
 namespace qwm {
 
+class ProcessGroup;
+
 // envs::make_env(task) with the run's horizon (0 = the task default).
 std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon);
 // The state vector of an observation: obs_keys concatenated ([S] float). reach1d ignores the keys
@@ -44,6 +46,8 @@ struct TrainOptions {
   std::optional<Batch> demos;       // tests: demos in memory instead of replay.offline_data
   std::function<void(const Transition&)> on_env_step;  // sees every real transition
   std::function<void(const ReplayBuffer&)> on_finish;  // sees the replay at the end
+  // Several processes (qwm/actor_learner.h): rank 0 learns, the others act. Null: one process.
+  ProcessGroup* group = nullptr;
 };
 
 struct TrainSummary {
@@ -52,6 +56,9 @@ struct TrainSummary {
   std::optional<EvalResult> last_eval;
 };
 
+// With options.group, rank 0 runs the loop on its actors' steps (its on_env_step sees what it
+// stores) and every other rank is an actor (its on_env_step sees what it sends; its summary counts
+// only its own env steps).
 TrainSummary train(const RunConfig& config, const TrainOptions& options = {});
 
 // The agent of a run folder, loaded from its latest checkpoint (config.yaml plus `overrides`).

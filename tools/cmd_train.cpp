@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "envs/pixel_tasks.h"
+#include "qwm/distributed.h"
 #include "qwm/pixel_trainer.h"
 #include "qwm/run_config.h"
 #include "qwm/runtime.h"
@@ -37,10 +38,21 @@ qwm::cli::Command train_command("train", "train an agent online: qwm train --con
           config = qwm::load_run_config(args->files, args->overrides);
         }
         if (config.threads > 0) qwm::set_thread_count(static_cast<int>(config.threads));
-        fmt::print("run {} | task {} | agent {} | search.at {} | seed {} | threads {}\n", config.run_name(),
-                   config.task, config.agent, qwm::to_string(config.search.at), config.seed, qwm::thread_count());
-        const auto summary = qwm::envs::is_pixel_task(config.task) ? qwm::train_pixel(config, options)
-                                                                    : qwm::train(config, options);
+        const bool pixels = qwm::envs::is_pixel_task(config.task);
+        // Actors wait for the learner through its evaluations and checkpoints: a longer default
+        // timeout than train-wm's (a peer that dies is still noticed at once).
+        const auto group = qwm::join_process_group_from_environment(1800);
+        if (group && pixels) throw std::invalid_argument("pixel tasks train as one process: unset WORLD_SIZE");
+        options.group = group.get();
+        if (group && group->rank() > 0) {
+          const auto summary = qwm::train(config, options);
+          fmt::print("actor rank {}: {} env steps sent to rank 0\n", group->rank(), summary.env_steps);
+          return;
+        }
+        fmt::print("run {} | task {} | agent {} | search.at {} | seed {} | threads {}{}\n", config.run_name(),
+                   config.task, config.agent, qwm::to_string(config.search.at), config.seed, qwm::thread_count(),
+                   group ? fmt::format(" | learner and {} actor processes", group->world_size() - 1) : "");
+        const auto summary = pixels ? qwm::train_pixel(config, options) : qwm::train(config, options);
         fmt::print("done: {} env steps, {} updates, {} episodes -> {}\n", summary.env_steps, summary.updates,
                    summary.episodes, summary.run_dir);
         if (summary.last_eval)

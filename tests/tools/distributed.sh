@@ -5,6 +5,7 @@
 # Usage: distributed.sh <path to qwm>
 set -u
 qwm=$(realpath "$1")
+src=$(realpath "$(dirname "$0")/../..")
 work=$(mktemp -d)
 trap 'kill $(jobs -p) 2>/dev/null; rm -rf "$work"' EXIT
 failures=0
@@ -84,10 +85,37 @@ env $(rank_env 1 3 $((port + 2)) 10) "$qwm" "${wm[@]}" --steps 5 --out mismatch 
 wait $first && fail "rank 0 ran beside a rank of another world size"
 one_line mismatch1.log "WORLD_SIZE"
 # --- Commands that run as one process refuse a world; launch needs a command.
-WORLD_SIZE=2 "$qwm" train --config /nonexistent.yaml >refused.log 2>&1 && fail "qwm train ran with WORLD_SIZE=2"
+WORLD_SIZE=2 "$qwm" eval --run /nonexistent >refused.log 2>&1 && fail "qwm eval ran with WORLD_SIZE=2"
 one_line refused.log "WORLD_SIZE=2"
 "$qwm" launch --nproc 2 >nocommand.log 2>&1 && fail "launch ran without a command"
 grep -q "command" nocommand.log || fail "launch without a command: $(cat nocommand.log)"
+
+# --- Online training, a learner and 2 actors (qwm/actor_learner.h): a run cut at its checkpoint
+# and resumed writes the metrics of the uninterrupted one; a dead actor stops the learner.
+toy=(--threads 1 train --config "$src/configs/reach1d/rlpd.yaml" runs_dir=runs train.num_envs=2 train.eval_every=300
+     train.eval_episodes=4 train.checkpoint_every=300 train.progress=false)
+"$qwm" launch --nproc 3 -- "${toy[@]}" name=whole train.env_steps=600 >whole.log 2>&1 || fail "3-process train failed: $(tail -2 whole.log)"
+"$qwm" launch --nproc 3 -- "${toy[@]}" name=cut train.env_steps=300 >cut.log 2>&1 &&
+  "$qwm" launch --nproc 3 -- --threads 1 train --resume runs/cut train.env_steps=600 >>cut.log 2>&1 || fail "cut or resumed train failed: $(tail -2 cut.log)"
+steady() { grep -v "wall_seconds\|per_second" "$1"; }
+if [ -s runs/whole/metrics.csv ] && diff <(steady runs/whole/metrics.csv) <(steady runs/cut/metrics.csv) >/dev/null; then
+  echo "ok: a learner and 2 actors resumed at step 300 write the uninterrupted run's metrics"
+else
+  fail "the resumed 3-process run's metrics differ from the uninterrupted one's"
+fi
+"$qwm" launch --nproc 2 -- --threads 1 train --resume runs/cut train.env_steps=900 >worlds.log 2>&1 && fail "a 3-process run resumed on 2"
+grep -q "resume it with WORLD_SIZE=3" worlds.log || fail "resuming on another world size: $(tail -2 worlds.log)"
+
+env $(rank_env 0 2 $((port + 3)) 10) "$qwm" "${toy[@]}" name=killed train.env_steps=100000000 >learner.log 2>&1 &
+learner=$!
+env $(rank_env 1 2 $((port + 3)) 10) "$qwm" "${toy[@]}" name=killed train.env_steps=100000000 >actor.log 2>&1 &
+actor=$!
+sleep 4
+kill -9 $actor 2>/dev/null || fail "the actor ended before it was killed: $(tail -2 actor.log)"
+wait $learner && fail "the learner went on after its actor died"
+tail -1 learner.log | grep -q "^qwm: error: rank 0: " && ! grep -q "frame #" learner.log \
+  && echo "ok: the learner stopped when its actor was killed: $(tail -1 learner.log)" \
+  || fail "the learner's log does not end in a one-line error: $(tail -3 learner.log)"
 
 echo "$failures failed"
 [ "$failures" -eq 0 ]
