@@ -20,8 +20,9 @@ namespace {
 enum StepScalar { kReward, kTerminated, kTruncated, kSuccess, kUnstable, kEnv, kStepScalars };
 int64_t step_width(int64_t state_dim, int64_t action_dim) { return 2 * state_dim + action_dim + kStepScalars; }
 
-// The orders on the wire: float64 [4 + W] (drain, stop, restart, env_steps, then the episodes per rank).
-constexpr int64_t kOrderScalars = 4;
+// The orders on the wire: float64 [5 + W] (drain, stop, restart, weights, env_steps, then the
+// episodes per rank), then the network tensors if `weights`.
+constexpr int64_t kOrderScalars = 5;
 
 torch::Tensor encode_steps(const std::vector<CollectedStep>& steps, int num_envs, int64_t state_dim, int64_t action_dim) {
   auto message = torch::zeros({num_envs + 1, step_width(state_dim, action_dim)}, torch::kFloat32);
@@ -74,13 +75,14 @@ uint64_t actor_generator_seed(int64_t seed, int rank, int64_t env_steps) {
 ActorOrders receive_orders(ProcessGroup& group, Agent& agent) {
   auto header = torch::zeros({kOrderScalars + group.world_size()}, torch::kFloat64);
   group.broadcast({header});
-  group.broadcast(agent.network_tensors());
   const auto values = header.accessor<double, 1>();
   ActorOrders orders;
   orders.drain = values[0] != 0;
   orders.stop = values[1] != 0;
   orders.restart = values[2] != 0;
-  orders.env_steps = static_cast<int64_t>(values[3]);
+  orders.weights = values[3] != 0;
+  orders.env_steps = static_cast<int64_t>(values[4]);
+  if (orders.weights) group.broadcast(agent.network_tensors());
   for (int r = 0; r < group.world_size(); ++r) orders.episodes.push_back(static_cast<int64_t>(values[kOrderScalars + r]));
   return orders;
 }
@@ -114,10 +116,11 @@ void ActorLink::send_orders(const ActorOrders& orders, Agent& agent) {
   header[0] = double(orders.drain);
   header[1] = double(orders.stop);
   header[2] = double(orders.restart);
-  header[3] = static_cast<double>(orders.env_steps);
+  header[3] = double(orders.weights);
+  header[4] = static_cast<double>(orders.env_steps);
   for (int r = 0; r < group_.world_size(); ++r) header[kOrderScalars + r] = static_cast<double>(orders.episodes[r]);
   group_.broadcast({header});
-  group_.broadcast(agent.network_tensors());
+  if (orders.weights) group_.broadcast(agent.network_tensors());
 }
 
 int64_t run_actor(const RunConfig& config, const TrainOptions& options, ProcessGroup& group) {

@@ -4,7 +4,8 @@
 // actors (envs and search, each on its own copy of the agent). Each round, every actor sends the
 // steps it took and gets the learner's orders and current network weights back; the learner then
 // learns from those steps while the actors take their next ones. So an actor acts one round
-// behind the learner, and at most one round of steps per actor is in flight.
+// behind the learner (train.actor_sync_every rounds with fewer weight broadcasts), and at most one
+// round of steps per actor is in flight.
 #include <torch/types.h>
 
 #include <cstdint>
@@ -24,6 +25,7 @@ struct ActorOrders {
   bool drain = false;    // finish the running episodes and start no new one (a checkpoint, the end)
   bool stop = false;     // the run is over: return
   bool restart = false;  // every actor is idle: restart the episode seeds and the generator here
+  bool weights = true;   // the agent's network tensors follow (train.actor_sync_every)
   int64_t env_steps = 0;          // the run's env steps so far; seeds a restarting actor's generator
   std::vector<int64_t> episodes;  // per rank, the episodes that rank has played (rank 0: none)
 };
@@ -41,7 +43,7 @@ class ActorLink {
     bool all_idle = false;  // no actor has an episode running (only after drain orders)
   };
   Round receive_round();
-  // The orders and the agent's network tensors to every actor.
+  // The orders, and the agent's network tensors if orders.weights, to every actor.
   void send_orders(const ActorOrders& orders, Agent& agent);
 
  private:

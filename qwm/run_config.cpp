@@ -66,6 +66,10 @@ void TrainConfig::describe(config::FieldVisitor& v) {
   v.field("overlap", overlap,
           "act and step the envs on one thread while the learner updates on another, with a policy one "
           "step behind (deterministic; each side on one LibTorch thread, --threads is not used)");
+  v.field("actor_sync_every", actor_sync_every,
+          "with several processes (qwm launch): rounds of actor steps between the learner's weight broadcasts "
+          "(1: every round; the actors' policy is at most this many rounds behind)",
+          between(1, 1'000'000));
   v.field("checkpoint_every", checkpoint_every,
           "env steps between checkpoints (written at the next episode end; 0: only at the end)",
           at_least(0));

@@ -53,6 +53,7 @@ struct TrainConfig {
   int64_t eval_parallel = 10;       // evaluation episodes stepped in lockstep (one batched act)
   int64_t num_envs = 1;             // training envs stepped in lockstep (one batched act per step)
   bool overlap = false;             // act with a copy of the agent while the learner updates
+  int64_t actor_sync_every = 1;     // several processes: rounds between the learner's weight broadcasts
   int64_t checkpoint_every = 50'000;
   int64_t log_every = 1000;
   bool backup_entropy = true;       // RLPD: -alpha log pi in the TD target (EXPO's scripts: off)

@@ -210,8 +210,12 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
   };
   bool restart_actors = true;  // the actors' first orders, and those after a checkpoint
+  int64_t rounds = 0;          // since the actors last restarted
   auto order_actors = [&](bool stop) {
-    actors->send_orders({draining(), stop, std::exchange(restart_actors, false), env_steps, actor_episodes}, *agent);
+    const bool restart = std::exchange(restart_actors, false);
+    if (restart) rounds = 0;
+    const bool weights = rounds++ % tc.actor_sync_every == 0;
+    actors->send_orders({draining(), stop, restart, weights, env_steps, actor_episodes}, *agent);
   };
   if (actors) order_actors(false);
 

@@ -78,6 +78,7 @@ TEST(ActorLearner, EveryTransitionAnActorSentIsStoredExactlyOnce) {
   config.train.env_steps = 400;
   config.train.start_steps = 50;
   config.train.checkpoint_every = 150;  // two drains mid-run, then the end
+  config.train.actor_sync_every = 3;    // rounds with and without weights
   config.train.eval_every = 0;
   config.train.eval_episodes = 2;
   const auto results = train_on_ranks(config, 3);
