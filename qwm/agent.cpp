@@ -6,6 +6,7 @@
 #include <fmt/ranges.h>
 
 #include "qwm/agent_base.h"
+#include "qwm/device.h"
 
 namespace qwm {
 
@@ -48,16 +49,6 @@ void copy_networks(Agent& from, Agent& to) {
 
 namespace detail {
 
-torch::Device parse_device(const std::string& name) {
-  if (name == "cpu") return torch::kCPU;
-  if (name == "cuda") {
-    if (!torch::cuda::is_available())
-      throw std::runtime_error("device = cuda but this LibTorch build sees no CUDA device: use device=cpu");
-    return torch::kCUDA;
-  }
-  throw std::invalid_argument(fmt::format("device = '{}': use cpu or cuda", name));
-}
-
 const std::vector<std::string>& agent_kinds() {
   static const std::vector<std::string> kinds{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam", "qsm"};
   return kinds;
@@ -67,7 +58,7 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
     : train_(config.train),
       state_dim_(state_dim),
       action_dim_(action_dim),
-      device_(parse_device(config.device)),
+      device_(qwm::parse_device(config.device)),
       generator_(at::make_generator<at::CPUGeneratorImpl>(static_cast<uint64_t>(config.seed) * 7919 + 17)),
       target_entropy_(-config.train.target_entropy_scale * static_cast<double>(action_dim)) {
   // Module initialisation draws from torch's global generator: seed it for reproducible weights.

@@ -16,8 +16,6 @@
 
 namespace qwm::detail {
 
-torch::Device parse_device(const std::string& name);
-
 // The kinds a checkpoint can name, in the order of their archive codes (1, 2, ...).
 const std::vector<std::string>& agent_kinds();
 

@@ -4,6 +4,9 @@
 #include <glog/logging.h>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#if defined(QWM_WITH_NCCL)
+#include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
+#endif
 #include <torch/torch.h>
 
 #include <cstdlib>
@@ -61,6 +64,9 @@ DistributedEnv distributed_env_from_environment(int default_timeout_s) {
 struct ProcessGroup::Impl {
   c10::intrusive_ptr<c10d::TCPStore> store;
   c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
+#if defined(QWM_WITH_NCCL)
+  c10::intrusive_ptr<c10d::ProcessGroupNCCL> nccl;
+#endif
 };
 
 ProcessGroup::ProcessGroup(const DistributedEnv& env) : env_(env), impl_(std::make_unique<Impl>()) {
@@ -142,21 +148,44 @@ void unflatten(const torch::Tensor& buffer, const std::vector<torch::Tensor>& te
   }
 }
 
+// The tensors as one flat buffer where the backend reads it: Gloo takes CPU tensors, so a CUDA
+// buffer goes through the CPU unless NCCL is built in (QWM_WITH_NCCL, docs/distributed.md).
+torch::Tensor flat_buffer(const std::vector<torch::Tensor>& tensors) {
+  auto buffer = flatten(tensors);
+#if !defined(QWM_WITH_NCCL)
+  if (buffer.is_cuda()) buffer = buffer.cpu();
+#endif
+  return buffer;
+}
+
 }  // namespace
+
+#if defined(QWM_WITH_NCCL)
+// NCCL for CUDA tensors, made the first time one is reduced, so a CUDA build that trains on the CPU
+// never needs a GPU.
+c10d::ProcessGroup& ProcessGroup::backend_for(const torch::Tensor& buffer) {
+  if (!buffer.is_cuda()) return *impl_->gloo;
+  if (!impl_->nccl)
+    impl_->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, env_.rank, env_.world_size);
+  return *impl_->nccl;
+}
+#else
+c10d::ProcessGroup& ProcessGroup::backend_for(const torch::Tensor&) { return *impl_->gloo; }
+#endif
 
 void ProcessGroup::all_reduce_mean(const std::vector<torch::Tensor>& tensors) {
   if (tensors.empty()) return;
-  std::vector<torch::Tensor> buffer{flatten(tensors)};
-  collective("an all-reduce", env_.rank, [&] { return impl_->gloo->allreduce(buffer); });
+  std::vector<torch::Tensor> buffer{flat_buffer(tensors)};
+  collective("an all-reduce", env_.rank, [&] { return backend_for(buffer[0]).allreduce(buffer); });
   unflatten(buffer[0].div_(env_.world_size), tensors);
 }
 
 void ProcessGroup::broadcast(const std::vector<torch::Tensor>& tensors, int root) {
   if (tensors.empty()) return;
-  std::vector<torch::Tensor> buffer{flatten(tensors)};
+  std::vector<torch::Tensor> buffer{flat_buffer(tensors)};
   c10d::BroadcastOptions options;
   options.rootRank = root;
-  collective("a broadcast", env_.rank, [&] { return impl_->gloo->broadcast(buffer, options); });
+  collective("a broadcast", env_.rank, [&] { return backend_for(buffer[0]).broadcast(buffer, options); });
   unflatten(buffer[0], tensors);
 }
 

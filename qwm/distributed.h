@@ -12,6 +12,10 @@
 #include <string>
 #include <vector>
 
+namespace c10d {
+class ProcessGroup;
+}
+
 namespace qwm {
 
 // A rendezvous or collective that failed: a one-line message naming the rank and what to check.
@@ -61,6 +65,8 @@ class ProcessGroup {
   void receive(torch::Tensor& tensor, int from);
 
  private:
+  c10d::ProcessGroup& backend_for(const torch::Tensor& buffer);
+
   struct Impl;
   DistributedEnv env_;
   std::unique_ptr<Impl> impl_;

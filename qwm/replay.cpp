@@ -136,12 +136,12 @@ void save_robomimic_demos(const std::string& path, const DemoData& demos, const 
 // ---------------------------------------------------------------------------------------------
 // TransitionStore
 
-TransitionStore::TransitionStore(int64_t capacity, int64_t state_dim, int64_t action_dim)
-    : capacity_(capacity), state_dim_(state_dim), action_dim_(action_dim) {
+TransitionStore::TransitionStore(int64_t capacity, int64_t state_dim, int64_t action_dim, torch::Device device)
+    : capacity_(capacity), state_dim_(state_dim), action_dim_(action_dim), device_(device) {
   if (capacity < 1 || state_dim < 1 || action_dim < 1)
     throw std::invalid_argument(fmt::format(
         "replay: capacity {}, state_dim {}, action_dim {} must all be >= 1", capacity, state_dim, action_dim));
-  const auto f = torch::TensorOptions().dtype(torch::kFloat32);
+  const auto f = torch::TensorOptions().dtype(torch::kFloat32).device(device);
   obs_ = torch::zeros({capacity, state_dim}, f);
   actions_ = torch::zeros({capacity, action_dim}, f);
   rewards_ = torch::zeros({capacity}, f);
@@ -174,19 +174,19 @@ void TransitionStore::add_batch(const Batch& batch) {
         "replay.obs_keys match the task?)",
         batch.obs.size(1), batch.actions.size(1), state_dim_, action_dim_));
   // Positions next_, next_+1, ... wrapping around.
-  const auto index = (torch::arange(n, torch::kLong) + next_).remainder(capacity_);
-  obs_.index_copy_(0, index, batch.obs.to(torch::kFloat32).cpu());
-  actions_.index_copy_(0, index, batch.actions.to(torch::kFloat32).cpu());
-  rewards_.index_copy_(0, index, batch.rewards.to(torch::kFloat32).cpu().reshape({n}));
-  next_obs_.index_copy_(0, index, batch.next_obs.to(torch::kFloat32).cpu());
-  terminals_.index_copy_(0, index, batch.terminals.to(torch::kFloat32).cpu().reshape({n}));
+  const auto index = (torch::arange(n, torch::kLong) + next_).remainder(capacity_).to(device_);
+  obs_.index_copy_(0, index, batch.obs.to(device_, torch::kFloat32));
+  actions_.index_copy_(0, index, batch.actions.to(device_, torch::kFloat32));
+  rewards_.index_copy_(0, index, batch.rewards.to(device_, torch::kFloat32).reshape({n}));
+  next_obs_.index_copy_(0, index, batch.next_obs.to(device_, torch::kFloat32));
+  terminals_.index_copy_(0, index, batch.terminals.to(device_, torch::kFloat32).reshape({n}));
   next_ = (next_ + n) % capacity_;
   size_ = std::min(size_ + n, capacity_);
   insertions_ += n;
 }
 
 Batch TransitionStore::gather(const torch::Tensor& index) const {
-  const auto flat = index.reshape({-1});
+  const auto flat = index.reshape({-1}).to(device_);
   return {obs_.index_select(0, flat), actions_.index_select(0, flat),
           rewards_.index_select(0, flat), next_obs_.index_select(0, flat),
           terminals_.index_select(0, flat)};
@@ -201,11 +201,11 @@ void TransitionStore::save(torch::serialize::OutputArchive& archive, const std::
   const Batch rows = contents();
   archive.write(prefix + "meta", torch::tensor({capacity_, state_dim_, action_dim_, size_, insertions_}, torch::kLong));
   if (size_ > 0) {
-    archive.write(prefix + "obs", rows.obs);
-    archive.write(prefix + "actions", rows.actions);
-    archive.write(prefix + "rewards", rows.rewards);
-    archive.write(prefix + "next_obs", rows.next_obs);
-    archive.write(prefix + "terminals", rows.terminals);
+    archive.write(prefix + "obs", rows.obs.cpu());
+    archive.write(prefix + "actions", rows.actions.cpu());
+    archive.write(prefix + "rewards", rows.rewards.cpu());
+    archive.write(prefix + "next_obs", rows.next_obs.cpu());
+    archive.write(prefix + "terminals", rows.terminals.cpu());
   }
 }
 
@@ -218,7 +218,7 @@ void TransitionStore::load(torch::serialize::InputArchive& archive, const std::s
     throw std::runtime_error(fmt::format(
         "replay checkpoint holds state/action dims {}/{} but this run has {}/{}", m[1], m[2], state_dim_, action_dim_));
   const int64_t saved_insertions = m[4];
-  *this = TransitionStore(capacity_, state_dim_, action_dim_);
+  *this = TransitionStore(capacity_, state_dim_, action_dim_, device_);
   if (m[3] > 0) {
     Batch rows;
     archive.read(prefix + "obs", rows.obs);
@@ -236,14 +236,15 @@ void TransitionStore::load(torch::serialize::InputArchive& archive, const std::s
 // ---------------------------------------------------------------------------------------------
 // ReplayBuffer
 
-ReplayBuffer::ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_dim, double offline_ratio)
-    : online_(capacity, state_dim, action_dim), offline_ratio_(offline_ratio) {
+ReplayBuffer::ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_dim, double offline_ratio,
+                           torch::Device device)
+    : online_(capacity, state_dim, action_dim, device), offline_ratio_(offline_ratio), device_(device) {
   if (!(offline_ratio >= 0 && offline_ratio <= 1))
     throw std::invalid_argument(fmt::format("replay.offline_ratio = {} must be in [0, 1]", offline_ratio));
 }
 
 void ReplayBuffer::set_offline(const Batch& demos) {
-  offline_ = TransitionStore(std::max<int64_t>(demos.size(), 1), online_.state_dim(), online_.action_dim());
+  offline_ = TransitionStore(std::max<int64_t>(demos.size(), 1), online_.state_dim(), online_.action_dim(), device_);
   if (demos.size() > 0) offline_.add_batch(demos);
 }
 

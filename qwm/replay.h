@@ -3,8 +3,9 @@
 //   - an offline store of demonstration transitions read from a Robomimic HDF5 file,
 //   - an online ring buffer of real env transitions (nothing a world model predicts enters it),
 //   - symmetric sampling: every minibatch is offline_ratio demos and the rest online replay.
-// Storage is preallocated CPU tensors; a batch is assembled with index_select (bulk copies), then
-// moved to the learner's device. Terminal (success: the TD target stops) and truncation (horizon:
+// Storage is preallocated tensors on the learner's device (the indices are drawn on the CPU
+// generator and moved there); a batch is assembled with index_select (bulk copies) on that device.
+// Checkpoints hold CPU copies, so a run can resume on another device. Terminal (success: the TD target stops) and truncation (horizon:
 // the TD target bootstraps from next_obs) are kept apart: only `terminal` enters the target.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
@@ -60,7 +61,7 @@ void save_robomimic_demos(const std::string& path, const DemoData& demos, const 
 class TransitionStore {
  public:
   TransitionStore() = default;
-  TransitionStore(int64_t capacity, int64_t state_dim, int64_t action_dim);
+  TransitionStore(int64_t capacity, int64_t state_dim, int64_t action_dim, torch::Device device = torch::kCPU);
 
   // Appends one transition (overwriting the oldest once full). obs/next_obs [S], action [A].
   void add(const torch::Tensor& obs, const torch::Tensor& action, double reward,
@@ -84,12 +85,14 @@ class TransitionStore {
  private:
   int64_t capacity_ = 0, state_dim_ = 0, action_dim_ = 0;
   int64_t size_ = 0, next_ = 0, insertions_ = 0;
+  torch::Device device_ = torch::kCPU;
   torch::Tensor obs_, actions_, rewards_, next_obs_, terminals_;
 };
 
 class ReplayBuffer {
  public:
-  ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_dim, double offline_ratio);
+  ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_dim, double offline_ratio,
+               torch::Device device = torch::kCPU);
 
   void set_offline(const Batch& demos);  // replaces the offline store
   void add(const torch::Tensor& obs, const torch::Tensor& action, double reward,
@@ -114,6 +117,7 @@ class ReplayBuffer {
  private:
   TransitionStore online_, offline_;
   double offline_ratio_;
+  torch::Device device_;
 };
 
 }  // namespace qwm

@@ -4,6 +4,8 @@
 
 #include <stdexcept>
 
+#include "qwm/device.h"
+
 namespace qwm {
 namespace {
 
@@ -197,7 +199,9 @@ void RunConfig::describe(config::FieldVisitor& v) {
           "libero_60 | libero_79 (pixels)");
   v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"});
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
-  v.field("device", device, "torch device", std::vector<std::string>{"cpu", "cuda"});
+  v.field("device", device,
+          "torch device of the networks, the search, the replay and train-wm / train-vwm: cpu | cuda | cuda:N "
+          "(cuda: cuda:LOCAL_RANK; the program's --device replaces it)");
   v.field("threads", threads, "LibTorch threads (0: keep the program's --threads)", at_least(0));
   v.field("runs_dir", runs_dir, "folder holding the run folders");
   v.section("replay", replay, "offline demonstrations and online replay");
@@ -366,6 +370,8 @@ RunConfig load_run_config(const std::vector<std::string>& files,
                           const std::vector<std::string>& overrides) {
   RunConfig run;
   config::load(config::describer(run), {files, overrides});
+  if (!device_override().empty()) run.device = device_override();
+  if (!is_device_name(run.device)) throw config::ConfigError(fmt::format("device '{}': use cpu, cuda or cuda:N", run.device));
   if (run.name == "." || run.name == ".." || run.name.find('/') != std::string::npos)
     throw config::ConfigError(fmt::format("name '{}' must be a folder name inside runs_dir (no '/', not . or ..)", run.name));
   try {

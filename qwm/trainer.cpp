@@ -112,7 +112,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   Agent& actor = acting_agent ? *acting_agent : *agent;
   auto policy = make_policy(config, actor, state_dim, action_dim);
   ReplayBuffer replay = naming_out_of_memory("replay.capacity", [&] {
-    return ReplayBuffer(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio);
+    return ReplayBuffer(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio, agent->device());
   });
   if (options.demos) {
     replay.set_offline(*options.demos);

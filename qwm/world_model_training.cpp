@@ -11,6 +11,7 @@
 #include <random>
 
 #include "models/atomic_file.h"
+#include "qwm/device.h"
 #include "qwm/distributed.h"
 #include "qwm/runtime.h"
 
@@ -85,11 +86,12 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
   std::sort(validation.begin(), validation.end());
   std::sort(training.begin(), training.end());
 
+  const auto device = parse_device(options.device);
   const auto& all = demos.transitions;
   const auto train_rows = episode_rows(demos, training);
-  const auto s = all.obs.index_select(0, train_rows);
-  const auto a = all.actions.index_select(0, train_rows);
-  const auto s_next = all.next_obs.index_select(0, train_rows);
+  const auto s = all.obs.index_select(0, train_rows).to(device);
+  const auto a = all.actions.index_select(0, train_rows).to(device);
+  const auto s_next = all.next_obs.index_select(0, train_rows).to(device);
   report.train_demos = static_cast<int64_t>(training.size());
   report.validation_demos = n_validation;
   report.train_transitions = train_rows.numel();
@@ -102,6 +104,7 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
   model_options.validate();
   auto model = naming_out_of_memory("world_model.model.hidden_sizes or world_model.model.ensemble_size",
                                     [&] { return models::DynamicsModel(model_options); });
+  model->to(device);
   model->set_normalization_from_transitions(s, a, s_next);
   if (group != nullptr) group->broadcast(model->parameters());  // rank 0's initial weights everywhere
   torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(options.lr));
@@ -121,7 +124,7 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
   };
 
   int64_t step = 0;
-  torch::Tensor loss_sum = torch::zeros({});  // since the last report
+  torch::Tensor loss_sum = torch::zeros({}, torch::TensorOptions().device(device));  // since the last report
   int64_t loss_count = 0;
   auto save = [&] {
     if (checkpoint.path.empty()) return;
@@ -185,6 +188,7 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
       auto index = torch::randint(train_rows.numel(), {options.batch * world_size}, generator,
                                   torch::TensorOptions().dtype(torch::kLong));
       if (group != nullptr) index = index.narrow(0, group->rank() * options.batch, options.batch);
+      index = index.to(device);
       auto batch_loss = model->loss(s.index_select(0, index), a.index_select(0, index), s_next.index_select(0, index));
       optimizer.zero_grad();
       batch_loss.backward();
@@ -221,6 +225,7 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
   save();
   if (report.errors.empty() && rank_zero) report.errors = errors_now();  // resumed at its last step
   model->eval();
+  model->to(torch::kCPU);  // world_model.pt loads on any machine; the search moves it to its device
   return model;
 }
 

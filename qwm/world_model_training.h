@@ -24,6 +24,7 @@ struct WorldModelTrainingOptions {
   int64_t checkpoint_every = 5000;      // steps between training checkpoints (0: at the end only)
   std::vector<int64_t> horizons{1, 2, 4};
   uint64_t seed = 0;
+  std::string device = "cpu";           // the model and the training rows (qwm/device.h)
 };
 
 // Open-loop error at horizon h: from s_t, apply a_t .. a_{t+h-1} through the model's mean

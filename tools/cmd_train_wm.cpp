@@ -67,6 +67,7 @@ qwm::cli::Command train_wm_command("train-wm",
         options.eval_every = config.world_model.eval_every;
         options.checkpoint_every = config.world_model.checkpoint_every;
         options.seed = static_cast<uint64_t>(config.seed);
+        options.device = config.device;
         qwm::WorldModelReport report;
         if (!rank_zero) {
           qwm::train_world_model(demos, options, report, {}, {folder.checkpoint, args->resume}, group.get());

@@ -6,6 +6,7 @@
 #include <iostream>
 #include <string>
 
+#include "qwm/device.h"
 #include "qwm/runtime.h"
 #include "tools/command_registry.h"
 
@@ -19,7 +20,7 @@ void check_command_words(CLI::App& app, int argc, char** argv) {
     const std::string word = argv[i];
     if (word == "--") return;
     if (!word.empty() && word[0] == '-') {
-      if (word == "--threads" && current == &app) ++i;  // skip its value
+      if ((word == "--threads" || word == "--device") && current == &app) ++i;  // skip its value
       continue;
     }
     const auto children = current->get_subcommands([](CLI::App*) { return true; });
@@ -46,7 +47,7 @@ void check_distributed_command(int argc, char** argv) {
   if (world_size == nullptr || std::string(world_size).empty() || std::string(world_size) == "1") return;
   for (int i = 1; i < argc; ++i) {
     const std::string word = argv[i];
-    if (word == "--threads") {
+    if (word == "--threads" || word == "--device") {
       ++i;
       continue;
     }
@@ -71,12 +72,18 @@ int main(int argc, char** argv) {
                  "LibTorch intra-op threads (default: $QWM_THREADS or 1; measured faster on "
                  "small matrices, see docs/performance.md)")
       ->check(CLI::Range(1, 256));
+  std::string device;
+  app.add_option("--device", device,
+                 "torch device for every config this run loads: cpu, cuda or cuda:N (replaces the config's "
+                 "`device`; cuda is cuda:LOCAL_RANK)")
+      ->check([](const std::string& name) { return qwm::is_device_name(name) ? "" : "use cpu, cuda or cuda:N"; });
   bool default_malloc = false;
   app.add_flag("--default-malloc", default_malloc,
                "leave glibc's allocator as it is (by default QWM keeps freed memory for reuse; "
                "see docs/performance.md)");
   app.parse_complete_callback([&] {
     qwm::set_thread_count(threads);
+    qwm::set_device_override(device);
     qwm::keep_freed_memory(!default_malloc);
   });
   qwm::cli::install_commands(app);

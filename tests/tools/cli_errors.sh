@@ -49,6 +49,12 @@ expect_error                              # no subcommand
 expect_error no-such-command
 expect_error --threads 0 --help-not-an-option
 expect_error --threads abc
+# --device: a bad spelling, and a CUDA device this machine lacks (no GPU here; a GPU host skips it).
+expect_error_matching "use cpu, cuda or cuda:N" --device gpu info --task lift
+if [ -z "$(command -v nvidia-smi)" ]; then
+  expect_error_matching "no CUDA device" --device cuda train --config "$(dirname "$0")/../../configs/reach1d/rlpd.yaml" \
+    runs_dir="$(mktemp -d)" train.progress=false
+fi
 # Every registered subcommand answers --help, and rejects an unknown option with one line.
 for sub in $("$qwm" --help | awk '/^Subcommands:/{on=1; next} on && NF {print $1}'); do
   expect_success "$sub" --help
