@@ -150,13 +150,13 @@ void unflatten(const torch::Tensor& buffer, const std::vector<torch::Tensor>& te
 
 // The tensors as one flat buffer where the backend reads it: Gloo takes CPU tensors, so a CUDA
 // buffer goes through the CPU unless NCCL is built in (QWM_WITH_NCCL, docs/distributed.md).
-torch::Tensor flat_buffer(const std::vector<torch::Tensor>& tensors) {
-  auto buffer = flatten(tensors);
+torch::Tensor where_backend_reads(torch::Tensor buffer) {
 #if !defined(QWM_WITH_NCCL)
-  if (buffer.is_cuda()) buffer = buffer.cpu();
+  if (buffer.is_cuda()) return buffer.cpu();
 #endif
   return buffer;
 }
+torch::Tensor flat_buffer(const std::vector<torch::Tensor>& tensors) { return where_backend_reads(flatten(tensors)); }
 
 }  // namespace
 
@@ -187,6 +187,20 @@ void ProcessGroup::broadcast(const std::vector<torch::Tensor>& tensors, int root
   options.rootRank = root;
   collective("a broadcast", env_.rank, [&] { return backend_for(buffer[0]).broadcast(buffer, options); });
   unflatten(buffer[0], tensors);
+}
+
+std::function<void()> ProcessGroup::start_all_reduce_sum(torch::Tensor buffer) {
+  std::vector<torch::Tensor> buffers{where_backend_reads(buffer)};
+  c10::intrusive_ptr<c10d::Work> work;
+  try {
+    work = backend_for(buffers[0]).allreduce(buffers);
+  } catch (const std::exception& e) {
+    throw DistributedError(fmt::format("rank {}: an all-reduce failed to start: {}", env_.rank, first_line(e)));
+  }
+  return [this, work, buffers, buffer]() mutable {
+    collective("an all-reduce", env_.rank, [&] { return work; });
+    if (!buffers[0].is_same(buffer)) buffer.copy_(buffers[0]);  // it went through the CPU
+  };
 }
 
 void ProcessGroup::barrier() {

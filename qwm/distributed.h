@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -59,6 +60,10 @@ class ProcessGroup {
   // Every rank gets rank `root`'s values of `tensors` (same shapes on all ranks).
   void broadcast(const std::vector<torch::Tensor>& tensors, int root = 0);
   void barrier();
+  // Starts a sum all-reduce of `buffer` (float32, contiguous) in place, on the backend's own
+  // threads, and returns what waits for it (a DistributedError if it failed): the overlap of
+  // qwm/gradient_buckets.h.
+  std::function<void()> start_all_reduce_sum(torch::Tensor buffer);
   // Point to point: `tensor` (contiguous) goes to rank `to`, which receives it into a tensor of the
   // same size and type. A send returns once the receiver has taken it.
   void send(const torch::Tensor& tensor, int to);

@@ -121,7 +121,7 @@ std::unique_ptr<envs::Env> make_pixel_env(const RunConfig& config) {
 }
 
 std::vector<PixelDemo> load_libero_pixel_demos(const std::string& path, const std::string& task,
-                                               const PixelConfig& pixel) {
+                                               const PixelConfig& pixel, const std::vector<int64_t>& only) {
   envs::dataset::require_layout(path, envs::dataset::Layout::Libero, task);
   envs::dataset::LiberoReader reader(path);
   const auto& info = envs::pixel_task_info(task);
@@ -130,8 +130,14 @@ std::vector<PixelDemo> load_libero_pixel_demos(const std::string& path, const st
                                             reader.instruction(), task, info.instruction));
   }
   const auto tokens = torch::tensor(envs::tasks::tokenize_instruction(info.instruction), torch::kLong);
+  std::vector<std::string> names;
+  for (int64_t k : only) {
+    if (k < 0 || k >= static_cast<int64_t>(reader.demo_names().size()))
+      throw std::invalid_argument(fmt::format("'{}' has {} demos, no demo at position {}", path, reader.demo_names().size(), k));
+    names.push_back(reader.demo_names()[static_cast<size_t>(k)]);
+  }
   std::vector<PixelDemo> demos;
-  for (const auto& name : reader.demo_names()) {
+  for (const auto& name : only.empty() ? reader.demo_names() : names) {
     const auto demo = reader.read_demo(name);
     PixelDemo out;
     out.name = name;

@@ -25,9 +25,9 @@ PixelReplaySpec pixel_replay_spec(const PixelConfig& pixel, int64_t proprio_dim,
 
 // The demos of a LIBERO-layout file for `task`, images resized to pixel.image_size. Throws
 // std::invalid_argument for a state-task (Robomimic) file, a file of another task's instruction,
-// or a missing key.
+// or a missing key. `only` (non-empty): just those demos, by their position in the file, in that order.
 std::vector<PixelDemo> load_libero_pixel_demos(const std::string& path, const std::string& task,
-                                               const PixelConfig& pixel);
+                                               const PixelConfig& pixel, const std::vector<int64_t>& only = {});
 
 // The env of a pixel run: the task with its cameras at pixel.image_size.
 std::unique_ptr<envs::Env> make_pixel_env(const RunConfig& config);

@@ -152,6 +152,8 @@ void WorldModelConfig::describe(config::FieldVisitor& v) {
   v.field("eval_every", eval_every, "pretraining steps between validation reports", at_least(1));
   v.field("checkpoint_every", checkpoint_every,
           "pretraining steps between training checkpoints, for `qwm train-wm --resume` (0: at the end)", at_least(0));
+  v.field("bucket_kb", bucket_kb,
+          "several processes: KiB of gradients per all-reduce bucket, started while backward goes on", between(1, 1 << 20));
 }
 
 void SearchConfig::describe(config::FieldVisitor& v) {
@@ -244,6 +246,8 @@ void VideoWorldModelConfig::describe(config::FieldVisitor& v) {
   v.field("eval_windows", t.eval_windows, "held-out windows per evaluation", at_least(1));
   v.field("eval_every", t.eval_every, "denoiser steps between evaluations (0: at the end)", at_least(0));
   v.field("checkpoint_every", t.checkpoint_every, "steps between training checkpoints (0: at the end)", at_least(0));
+  v.field("bucket_kb", t.bucket_kb,
+          "several processes: KiB of gradients per all-reduce bucket, started while backward goes on", between(1, 1 << 20));
   v.field("picture_samples", picture_samples, "K predictions per row of predictions.png", between(1, 8));
 }
 

@@ -119,6 +119,7 @@ struct WorldModelConfig {
   double validation_fraction = 0.1;  // share of demos held out
   int64_t eval_every = 5000;
   int64_t checkpoint_every = 5000;  // train-wm steps between training checkpoints (0: at the end)
+  int64_t bucket_kb = 25600;        // several processes: gradient bucket size (DDP's 25 MB; qwm/gradient_buckets.h)
   void describe(config::FieldVisitor& v);
 };
 

@@ -10,8 +10,11 @@
 #include <cmath>
 #include <filesystem>
 #include <numeric>
+#include <memory>
 
 #include "models/atomic_file.h"
+#include "qwm/distributed.h"
+#include "qwm/gradient_buckets.h"
 
 namespace fs = std::filesystem;
 
@@ -34,6 +37,19 @@ std::vector<int64_t> window_starts(const VideoFrames& frames, const std::vector<
 
 std::vector<int64_t> demo_frames(const VideoFrames& frames, const std::vector<int64_t>& demos) {
   return window_starts(frames, demos, 0);
+}
+
+// split_video_demos drawing from `generator` (one process draws the split and then its batches
+// from one generator).
+VideoDemoSplit split_demos(int64_t demos, double validation_fraction, at::Generator& generator) {
+  const auto order = torch::randperm(demos, generator, kLong);
+  const int64_t held_out =
+      validation_fraction > 0 && demos >= 2
+          ? std::clamp<int64_t>(std::llround(validation_fraction * static_cast<double>(demos)), 1, demos - 1)
+          : 0;
+  VideoDemoSplit split;
+  for (int64_t i = 0; i < demos; ++i) (i < held_out ? split.validation : split.train).push_back(order[i].item<int64_t>());
+  return split;
 }
 
 void check_frames(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options) {
@@ -112,31 +128,54 @@ torch::Tensor stream_balance_weights(const torch::Tensor& latents, const torch::
   return inverse / inverse.mean();
 }
 
+VideoDemoSplit split_video_demos(int64_t demos, double validation_fraction, uint64_t seed) {
+  auto generator = at::detail::createCPUGenerator(seed);
+  return split_demos(demos, validation_fraction, generator);
+}
+
+std::vector<int64_t> demos_of_rank(const VideoDemoSplit& split, int rank, int world_size) {
+  if (static_cast<int64_t>(split.train.size()) < world_size)
+    throw std::invalid_argument(fmt::format("train-vwm: {} training demos cannot be shared by {} processes",
+                                            split.train.size(), world_size));
+  std::vector<int64_t> mine;
+  for (size_t i = static_cast<size_t>(rank); i < split.train.size(); i += static_cast<size_t>(world_size))
+    mine.push_back(split.train[i]);
+  if (rank == 0) mine.insert(mine.end(), split.validation.begin(), split.validation.end());
+  return mine;
+}
+
 models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options,
                                                 const std::string& checkpoint_path, bool resume,
                                                 VideoTrainingReport& report,
-                                                const std::function<void(const VideoTrainingProgress&)>& progress) {
+                                                const std::function<void(const VideoTrainingProgress&)>& progress,
+                                                const VideoShard* shard) {
   if (options.horizons.empty()) throw std::invalid_argument("train-vwm: no horizons to score");
   if (options.clip_length < 1) throw std::invalid_argument("train-vwm: clip_length must be >= 1");
-  check_frames(frames, options);
+  ProcessGroup* group = shard != nullptr ? shard->group : nullptr;
+  const int rank = group != nullptr ? group->rank() : 0;
+  const bool rank_zero = rank == 0;
+  if (shard == nullptr || rank_zero) check_frames(frames, options);  // a shard may hold a single demo
   const auto started = std::chrono::steady_clock::now();
   auto model_options = options.model;
   model_options.proprio_dim = frames.proprio.size(1);
   model_options.action_dim = frames.actions.size(1);
   torch::manual_seed(options.seed);  // the weights' initialisation
   models::VideoWorldModel model(model_options);
+  if (group != nullptr) group->broadcast(model->parameters());  // rank 0's initial weights everywhere
   auto generator = at::detail::createCPUGenerator(options.seed + 1);
-
-  // Whole demos held out, chosen by a seeded permutation.
-  const int64_t demos = static_cast<int64_t>(frames.demo_starts.size());
-  const auto order = torch::randperm(demos, generator, kLong);
-  const int64_t held_out =
-      options.validation_fraction > 0
-          ? std::clamp<int64_t>(std::llround(options.validation_fraction * static_cast<double>(demos)), 1, demos - 1)
-          : 0;
-  std::vector<int64_t> train_demos, validation_demos;
-  for (int64_t i = 0; i < demos; ++i) (i < held_out ? validation_demos : train_demos).push_back(order[i].item<int64_t>());
-  if (validation_demos.empty()) validation_demos = train_demos;  // validation_fraction 0: score on the training demos
+  // Several processes: each rank draws its own batches, from a seed of the run, the rank and the
+  // steps done, restarted at every checkpoint (so a resume needs no other rank's generator).
+  auto restart_generator = [&](int64_t steps_done) {
+    if (group != nullptr) generator.set_current_seed(options.seed * 1000003 + static_cast<uint64_t>(rank) * 1000000007ull +
+                                                     static_cast<uint64_t>(steps_done));
+  };
+  // Whole demos held out (validation_fraction 0: the training demos are scored).
+  const auto split = shard != nullptr ? shard->local
+                                      : split_demos(static_cast<int64_t>(frames.demo_starts.size()),
+                                                    options.validation_fraction, generator);
+  restart_generator(0);
+  const auto& train_demos = split.train;
+  const auto& validation_demos = split.validation.empty() ? split.train : split.validation;
   const auto train_frames = torch::tensor(demo_frames(frames, train_demos), kLong);
   const auto train_starts = torch::tensor(window_starts(frames, train_demos, options.clip_length), kLong);
   const int64_t longest = *std::max_element(options.horizons.begin(), options.horizons.end());
@@ -155,6 +194,8 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
   torch::optim::Adam optimizer(model->dynamics_parameters(), torch::optim::AdamOptions(options.lr));
   int64_t autoencoder_step = 0, step = 0;
   auto save = [&] {
+    restart_generator(autoencoder_step + step);
+    if (!rank_zero) return;
     torch::serialize::OutputArchive archive, model_archive, ae_archive, dynamics_archive;
     archive.write("magic", torch::tensor(kVideoCheckpointMagic));
     archive.write("counters", torch::tensor({autoencoder_step, step}, kLong));
@@ -195,14 +236,22 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
     autoencoder_step = counters[0].item<int64_t>();
     step = counters[1].item<int64_t>();
     generator.set_state(state);
+    restart_generator(autoencoder_step + step);
   }
   auto report_progress = [&](const char* stage, int64_t at, int64_t total, double loss,
                              const OpenLoopQuality* quality = nullptr) {
     if (progress) progress({stage, at, total, loss, quality});
   };
 
+  // Gradients averaged over the ranks (none with one process).
+  auto averaged_over_ranks = [&](std::vector<torch::Tensor> parameters) -> std::unique_ptr<GradientBuckets> {
+    if (group == nullptr) return nullptr;
+    return std::make_unique<GradientBuckets>(*group, std::move(parameters), options.bucket_kb * 1024);
+  };
+
   // Stage 1: the autoencoders, by reconstruction of random training frames.
   model->train();
+  auto autoencoder_buckets = averaged_over_ranks(model->autoencoder_parameters());
   while (autoencoder_step < options.autoencoder_steps) {
     const auto index = train_frames.index_select(0, torch::randint(train_frames.size(0), {options.batch}, generator, kLong));
     torch::Tensor loss = torch::zeros({});
@@ -210,6 +259,7 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
       loss = loss + model->autoencoder(k)->reconstruction_loss(frames.images[k].index_select(0, index));
     autoencoder_optimizer.zero_grad();
     loss.backward();
+    if (autoencoder_buckets) autoencoder_buckets->finish();
     autoencoder_optimizer.step();
     ++autoencoder_step;
     report.autoencoder_loss = loss.item<double>();
@@ -224,14 +274,18 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
       model->autoencoder(k)->set_latent_statistics(frames.images[k].index_select(0, sample));
     const auto starts = torch::tensor(window_starts(frames, train_demos, 1), kLong);
     model->set_proprio_statistics(frames.proprio.index_select(0, starts), frames.proprio.index_select(0, starts + 1));
+    if (group != nullptr) group->all_reduce_mean(model->buffers());  // the mean of the shards' statistics
   }
+  autoencoder_buckets.reset();
   for (auto& p : model->autoencoder_parameters()) p.requires_grad_(false);  // frozen from here on
   const auto latents = encode_frames(model, frames);
-  const auto stream_weights = options.balance_streams
-                                  ? stream_balance_weights(latents, train_starts, model_options.streams())
-                                  : torch::Tensor();
+  auto stream_weights = options.balance_streams
+                            ? stream_balance_weights(latents, train_starts, model_options.streams())
+                            : torch::Tensor();
+  if (group != nullptr && stream_weights.defined()) group->all_reduce_mean({stream_weights});  // still mean 1
 
   // Stage 2: the denoiser and the proprio head on clips of the latent cache.
+  auto dynamics_buckets = averaged_over_ranks(model->dynamics_parameters());
   auto evaluate = [&] {
     return open_loop_quality(model, frames, latents, validation_starts, options.horizons, options.seed + 2);
   };
@@ -247,11 +301,13 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
     }
     optimizer.zero_grad();
     loss.backward();
+    if (dynamics_buckets) dynamics_buckets->finish();
     torch::nn::utils::clip_grad_norm_(model->dynamics_parameters(), 1.0);
     optimizer.step();
     ++step;
     report.loss = loss.item<double>();
-    const bool evaluate_now = options.eval_every > 0 && step % options.eval_every == 0 && step < options.steps;
+    const bool evaluate_now =
+        rank_zero && options.eval_every > 0 && step % options.eval_every == 0 && step < options.steps;
     if (evaluate_now) {
       const auto quality = evaluate();
       report_progress("dynamics", step, options.steps, report.loss, &quality);
@@ -262,13 +318,17 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
   }
   save();
 
-  report.quality = evaluate();
   report.validation_starts = validation_starts;
-  report.train_demos = static_cast<int64_t>(train_demos.size());
-  report.validation_demos = held_out;
-  report.train_frames = train_frames.size(0);
+  const auto& whole = shard != nullptr ? shard->whole : split;
+  report.train_demos = static_cast<int64_t>(whole.train.size());
+  report.validation_demos = static_cast<int64_t>(whole.validation.size());
+  auto frames_trained = torch::tensor({train_frames.size(0)}, torch::kFloat32);
+  if (group != nullptr) group->start_all_reduce_sum(frames_trained)();
+  report.train_frames = static_cast<int64_t>(frames_trained.item<double>());
   report.autoencoder_steps = autoencoder_step;
   report.steps = step;
+  if (!rank_zero) return model;  // rank 0 alone evaluates and reports
+  report.quality = evaluate();
   {
     c10::InferenceMode guard;
     const auto held = torch::tensor(demo_frames(frames, validation_demos), kLong);

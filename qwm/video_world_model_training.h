@@ -15,6 +15,8 @@
 
 namespace qwm {
 
+class ProcessGroup;
+
 struct VideoWorldModelTrainingOptions {
   models::VideoWorldModelOptions model;  // proprio_dim, action_dim come from the data
   int64_t autoencoder_steps = 3000;
@@ -35,7 +37,26 @@ struct VideoWorldModelTrainingOptions {
   int64_t eval_windows = 64;             // held-out windows scored per evaluation
   int64_t eval_every = 1000;             // denoiser steps between evaluations (0: only at the end)
   int64_t checkpoint_every = 500;        // steps (either stage) between training checkpoints
+  int64_t bucket_kb = 25600;             // several processes: gradient bucket size (qwm/gradient_buckets.h)
   uint64_t seed = 0;
+};
+
+// Which demos train and which are held out, as indices into the file's demos: whole demos, in the
+// order of a permutation seeded with `seed`; validation_fraction of them (at least one when there
+// are two) are held out. validation_fraction 0: none, and the training demos are scored.
+struct VideoDemoSplit {
+  std::vector<int64_t> train, validation;
+};
+VideoDemoSplit split_video_demos(int64_t demos, double validation_fraction, uint64_t seed);
+
+// Data-parallel training (`qwm launch`, docs/distributed.md): rank r of W holds only its shard of
+// the demos, the training demos at positions r, r + W, ... of split.train, and rank 0 also the
+// validation demos. demos_of_rank lists them in that order (training first).
+std::vector<int64_t> demos_of_rank(const VideoDemoSplit& split, int rank, int world_size);
+struct VideoShard {
+  ProcessGroup* group = nullptr;
+  VideoDemoSplit local;  // indices into this rank's frames; validation only on rank 0
+  VideoDemoSplit whole;  // the split of the file, for the report
 };
 
 // The frames of `demos` (images per camera at their stored size, proprio, actions, tokens).
@@ -62,13 +83,17 @@ struct VideoTrainingProgress {
 
 // Trains (or, with resume, continues from `checkpoint_path`) and returns the model. The training
 // checkpoint (model, optimisers, counters, generator) is rewritten atomically every
-// checkpoint_every steps and at the end. Throws std::invalid_argument for data that cannot train
+// checkpoint_every steps and at the end. With a shard, every rank trains on batches of its own
+// demos, the gradients are averaged over the ranks, rank 0 alone evaluates, reports progress and
+// writes the checkpoint, and every rank's generator restarts at each checkpoint from a seed of the
+// run's seed, its rank and the step, so that a resumed run equals the uninterrupted one. Throws std::invalid_argument for data that cannot train
 // a model (fewer than 2 demos, a demo shorter than the longest horizon + 1 frames, image sizes that
 // differ from the model's).
 models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options,
                                                 const std::string& checkpoint_path, bool resume,
                                                 VideoTrainingReport& report,
-                                                const std::function<void(const VideoTrainingProgress&)>& progress = {});
+                                                const std::function<void(const VideoTrainingProgress&)>& progress = {},
+                                                const VideoShard* shard = nullptr);
 
 // Every frame's latents [F, C, h, h] (chunks of 256 frames, no gradient).
 torch::Tensor encode_frames(models::VideoWorldModel& model, const VideoFrames& frames);

@@ -8,11 +8,13 @@
 #include <algorithm>
 #include <chrono>
 #include <numeric>
+#include <optional>
 #include <random>
 
 #include "models/atomic_file.h"
 #include "qwm/device.h"
 #include "qwm/distributed.h"
+#include "qwm/gradient_buckets.h"
 #include "qwm/runtime.h"
 
 namespace qwm {
@@ -179,7 +181,9 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
     report.final_loss = losses[1].item<double>();
   }
 
-  std::vector<torch::Tensor> gradients;
+  std::optional<GradientBuckets> buckets;
+  if (group != nullptr) buckets.emplace(*group, model->parameters(), options.bucket_kb * 1024);
+  report.buckets = buckets ? buckets->buckets() : 0;
   const auto started = std::chrono::steady_clock::now();
   while (step < options.steps) {
     ++step;
@@ -192,15 +196,7 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
       auto batch_loss = model->loss(s.index_select(0, index), a.index_select(0, index), s_next.index_select(0, index));
       optimizer.zero_grad();
       batch_loss.backward();
-      if (group != nullptr) {
-        const auto reduce_started = std::chrono::steady_clock::now();
-        gradients.clear();
-        for (const auto& p : model->parameters())
-          if (p.grad().defined()) gradients.push_back(p.grad());
-        group->all_reduce_mean(gradients);
-        report.all_reduce_seconds +=
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - reduce_started).count();
-      }
+      if (buckets) report.all_reduce_seconds += buckets->finish();  // the all-reduces started during backward
       optimizer.step();
       return batch_loss;
     });

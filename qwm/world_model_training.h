@@ -25,6 +25,7 @@ struct WorldModelTrainingOptions {
   std::vector<int64_t> horizons{1, 2, 4};
   uint64_t seed = 0;
   std::string device = "cpu";           // the model and the training rows (qwm/device.h)
+  int64_t bucket_kb = 25600;            // several processes: gradient bucket size
 };
 
 // Open-loop error at horizon h: from s_t, apply a_t .. a_{t+h-1} through the model's mean
@@ -43,9 +44,11 @@ struct WorldModelReport {
   double final_loss = 0;
   std::vector<HorizonError> errors;
   // Where this process's time went in the gradient steps of this invocation: all of them, and the
-  // gradient all-reduce among them (0 in one process).
+  // wait for the gradient all-reduces after backward (the part backward did not hide; 0 in one
+  // process).
   double step_seconds = 0, all_reduce_seconds = 0;
   int world_size = 1;
+  int64_t buckets = 0;  // gradient buckets (several processes)
 };
 
 using WorldModelProgress = std::function<void(int64_t step, double loss, const std::vector<HorizonError>& errors)>;

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -16,6 +17,7 @@
 #include "envs/tasks/libero_language.h"
 #include "models/atomic_file.h"
 #include "models/checkpoint.h"
+#include "qwm/distributed.h"
 #include "qwm/pixel_trainer.h"
 #include "qwm/run_config.h"
 #include "qwm/run_folder.h"
@@ -90,27 +92,52 @@ qwm::cli::Command train_vwm_command("train-vwm",
       cmd.add_option("overrides", args->overrides, "key=value overrides");
       cmd.callback([args] {
         const fs::path out(args->out);
+        // Several processes: rank 0's evaluations and pictures can keep the others waiting for minutes.
+        const auto group = qwm::join_process_group_from_environment(1800);
+        const bool rank_zero = !group || group->rank() == 0;
         const auto folder = qwm::open_model_training_folder(args->out, args->resume, "train-vwm", args->files);
+        if (group) group->barrier();  // every rank has checked the folder before rank 0 writes to it
         auto config = qwm::load_run_config(folder.config_files, args->overrides);
         if (args->steps > 0) config.video_world_model.training.steps = args->steps;
         config.task = task_of(args->data);
-        const auto demos = qwm::load_libero_pixel_demos(args->data, config.task, config.pixel);
-        const auto frames = qwm::video_frames_from_demos(demos);
         auto options = config.video_world_model.training;
+        options.seed = static_cast<uint64_t>(config.seed);
+        std::optional<qwm::VideoShard> shard;  // several processes: this rank's demos only
+        std::vector<int64_t> demos_here;
+        if (group) {
+          const auto file_demos = static_cast<int64_t>(qwm::envs::dataset::LiberoReader(args->data).demo_names().size());
+          shard.emplace();
+          shard->group = group.get();
+          shard->whole = qwm::split_video_demos(file_demos, options.validation_fraction, options.seed + 1);
+          demos_here = qwm::demos_of_rank(shard->whole, group->rank(), group->world_size());
+          const auto training_here =
+              static_cast<int64_t>(demos_here.size()) - (rank_zero ? static_cast<int64_t>(shard->whole.validation.size()) : 0);
+          for (int64_t i = 0; i < static_cast<int64_t>(demos_here.size()); ++i)
+            (i < training_here ? shard->local.train : shard->local.validation).push_back(i);
+        }
+        const auto demos = qwm::load_libero_pixel_demos(args->data, config.task, config.pixel, demos_here);
+        const auto frames = qwm::video_frames_from_demos(demos);
         options.model.cameras = config.pixel.cameras;
         options.model.autoencoder.image_size = config.pixel.image_size;
         options.model.vocab_size =
             config.pixel.instruction ? static_cast<int64_t>(qwm::envs::tasks::instruction_vocabulary().size()) + 1 : 0;
-        options.seed = static_cast<uint64_t>(config.seed);
+        if (!rank_zero) {
+          qwm::VideoTrainingReport report;
+          qwm::train_video_world_model(frames, options, folder.checkpoint, args->resume, report, {}, &*shard);
+          return;
+        }
         fs::create_directories(out);
         if (!args->resume) qwm::write_file_atomically(folder.saved_config, qwm::dump_run_config(config, true));
-        fmt::print("{}: {} demos, {} frames of {} px, {} cameras; {} autoencoder + {} denoiser steps\n", config.task,
+        fmt::print("{}: {} demos, {} frames of {} px, {} cameras; {} autoencoder + {} denoiser steps{}\n", config.task,
                    frames.demo_starts.size(), frames.frames(), config.pixel.image_size, frames.images.size(),
-                   options.autoencoder_steps, options.steps);
+                   options.autoencoder_steps, options.steps,
+                   group ? fmt::format(" (rank 0's shard; {} processes, {} rows each per step)", group->world_size(),
+                                       options.batch)
+                         : "");
         qwm::VideoTrainingReport report;
         VwmProgress progress;
         auto model = qwm::train_video_world_model(frames, options, folder.checkpoint, args->resume, report,
-                                                  std::ref(progress));
+                                                  std::ref(progress), shard ? &*shard : nullptr);
         const auto model_path = (out / "video_world_model.pt").string();
         qwm::models::save_model(model, model_path);
         qwm::write_file_atomically((out / "report.json").string(),

@@ -68,6 +68,7 @@ qwm::cli::Command train_wm_command("train-wm",
         options.checkpoint_every = config.world_model.checkpoint_every;
         options.seed = static_cast<uint64_t>(config.seed);
         options.device = config.device;
+        options.bucket_kb = config.world_model.bucket_kb;
         qwm::WorldModelReport report;
         if (!rank_zero) {
           qwm::train_world_model(demos, options, report, {}, {folder.checkpoint, args->resume}, group.get());
@@ -95,6 +96,7 @@ qwm::cli::Command train_wm_command("train-wm",
         json["processes"] = report.world_size;
         json["step_seconds"] = report.step_seconds;
         json["all_reduce_seconds"] = report.all_reduce_seconds;
+        json["gradient_buckets"] = report.buckets;
         for (const auto& e : report.errors)
           json["errors"].push_back({{"horizon", e.horizon},
                                     {"train_mse", e.train_mse},

@@ -52,9 +52,9 @@ void check_distributed_command(int argc, char** argv) {
       continue;
     }
     if (!word.empty() && word[0] == '-') continue;
-    if (word == "train-wm" || word == "train") return;
+    if (word == "train-wm" || word == "train-vwm" || word == "train") return;
     throw CLI::ValidationError("WORLD_SIZE=" + std::string(world_size) + " is set but 'qwm " + word +
-                               "' runs as one process (several: train-wm, train); unset WORLD_SIZE");
+                               "' runs as one process (several: train-wm, train-vwm, train); unset WORLD_SIZE");
   }
 }
 

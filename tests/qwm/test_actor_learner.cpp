@@ -7,11 +7,9 @@
 #include <algorithm>
 #include <filesystem>
 #include <map>
-#include <random>
-#include <thread>
 #include <tuple>
 
-#include "qwm/distributed.h"
+#include "on_ranks.h"
 #include "qwm/reach_demos.h"
 #include "qwm/run_config.h"
 #include "qwm/trainer.h"
@@ -41,34 +39,19 @@ struct RankResult {
   int64_t replay_insertions = -1;
 };
 
-// train(config) on `world_size` ranks, one thread each, meeting at a fresh loopback port.
+// train(config) on `world_size` ranks, one thread each.
 std::vector<RankResult> train_on_ranks(const RunConfig& config, int world_size) {
-  static std::mt19937 ports(std::random_device{}());
-  const int port = 20000 + static_cast<int>(ports() % 10000);
   std::vector<RankResult> results(static_cast<size_t>(world_size));
-  std::vector<std::thread> threads;
-  for (int rank = 0; rank < world_size; ++rank) {
-    threads.emplace_back([&, rank] {
-      auto& result = results[static_cast<size_t>(rank)];
-      try {
-        DistributedEnv env;
-        env.rank = rank;
-        env.world_size = world_size;
-        env.master_port = port;
-        env.timeout = std::chrono::seconds(60);
-        ProcessGroup group(env);
-        TrainOptions options;
-        options.group = &group;
-        if (rank == 0) options.demos = reach_expert_demos(5, 100).transitions;
-        options.on_env_step = [&result](const Transition& t) { result.transitions.push_back(key_of(t)); };
-        options.on_finish = [&result](const ReplayBuffer& replay) { result.replay_insertions = replay.online().insertions(); };
-        result.summary = train(config, options);
-      } catch (const std::exception& e) {
-        result.error = e.what();
-      }
-    });
-  }
-  for (auto& t : threads) t.join();
+  const auto errors = on_ranks(world_size, [&](ProcessGroup& group) {
+    auto& result = results[static_cast<size_t>(group.rank())];
+    TrainOptions options;
+    options.group = &group;
+    if (group.rank() == 0) options.demos = reach_expert_demos(5, 100).transitions;
+    options.on_env_step = [&result](const Transition& t) { result.transitions.push_back(key_of(t)); };
+    options.on_finish = [&result](const ReplayBuffer& replay) { result.replay_insertions = replay.online().insertions(); };
+    result.summary = train(config, options);
+  });
+  for (size_t r = 0; r < results.size(); ++r) results[r].error = errors[r];
   return results;
 }
 

@@ -70,7 +70,9 @@ TEST_P(Agents, TdTargetStopsAtTerminalsAndBootstrapsThroughTruncation) {
   if (bootstraps_from_q(GetParam())) make_target_constant(*agent, 2.f);
   const auto target = agent->td_target(hand_batch());
   const double gamma = 0.99;
-  if (bootstraps_from_q(GetParam())) EXPECT_NEAR(target[0].item<double>(), gamma * 2.0, 1e-5);
+  if (bootstraps_from_q(GetParam())) {
+    EXPECT_NEAR(target[0].item<double>(), gamma * 2.0, 1e-5);
+  }
   EXPECT_NEAR(target[1].item<double>(), 1.0, 1e-5);
   EXPECT_NEAR((target[2] - target[0]).item<double>(), 0.5, 1e-5);
 }

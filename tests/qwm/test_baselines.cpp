@@ -201,7 +201,7 @@ TEST(Baselines, MppiRunsOnTopOfEachBaseline) {
 
 // The planner's keys: a bad value or a setting only the tree has is a one-line error naming it.
 TEST(Baselines, BadPlannerSettingsNameTheKey) {
-  for (const std::vector<std::string> overrides :
+  for (const std::vector<std::string>& overrides :
        {std::vector<std::string>{"search.planner=beam"}, {"search.planner=mppi", "search.budget_ms=5"},
         {"search.planner=mppi", "search.margin=1"}, {"search.mppi.horizon=0"}, {"search.mppi.temperature=-1"},
         {"search.planner=mppi", "search.mppi.samples=8", "search.mppi.policy_samples=8"},

@@ -24,7 +24,9 @@ TEST(ShippedConfigs, EveryConfigLoadsAndBuildsItsAgent) {
     for (const auto& files : {std::vector<std::string>{file}, std::vector<std::string>{file, profile}}) {
       RunConfig config;
       ASSERT_NO_THROW(config = load_run_config(files, {}));
-      if (!pixels && config.task != "reach1d") EXPECT_NO_THROW(make_agent(config, 19, 7));
+      if (!pixels && config.task != "reach1d") {
+        EXPECT_NO_THROW(make_agent(config, 19, 7));
+      }
     }
     ++checked;
   }

@@ -7,11 +7,13 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <random>
 
 #include "models/checkpoint.h"
 #include "models/video_world_model.h"
+#include "on_ranks.h"
 #include "qwm/video_quality.h"
 #include "qwm/video_world_model_training.h"
 
@@ -181,6 +183,68 @@ TEST(VideoWorldModel, TrainingIsReproducibleAndResumesExactly) {
   }
   EXPECT_THROW(train_video_world_model(frames, options, scratch("none") + "/c.pt", true, report), std::runtime_error);
   for (const char* name : {"whole", "again", "cut"}) std::filesystem::remove_all(scratch(name));
+}
+
+// Data-parallel training (docs/distributed.md): whole demos are held out by a seeded permutation,
+// the ranks share the training demos round robin, and rank 0 also holds the held-out ones.
+TEST(VideoWorldModel, DemosSplitIntoHeldOutAndRankShards) {
+  const auto split = split_video_demos(10, 0.2, 7);
+  EXPECT_EQ(split.validation.size(), 2u);
+  std::vector<int64_t> all = split.train;
+  all.insert(all.end(), split.validation.begin(), split.validation.end());
+  std::sort(all.begin(), all.end());
+  EXPECT_EQ(all, (std::vector<int64_t>{0, 1, 2, 3, 4, 5, 6, 7, 8, 9}));
+  EXPECT_EQ(split_video_demos(10, 0.2, 7).validation, split.validation);  // the seed decides
+  const auto& t = split.train;
+  EXPECT_EQ(demos_of_rank(split, 0, 3), (std::vector<int64_t>{t[0], t[3], t[6], split.validation[0], split.validation[1]}));
+  EXPECT_EQ(demos_of_rank(split, 2, 3), (std::vector<int64_t>{t[2], t[5]}));
+  EXPECT_TRUE(split_video_demos(4, 0, 1).validation.empty());
+  EXPECT_THROW(demos_of_rank(split_video_demos(3, 0.5, 1), 0, 3), std::invalid_argument);  // 2 training demos, 3 ranks
+}
+
+// 2 ranks, each training on its own shard, average their gradients: they end with the same
+// weights, which training moved.
+TEST(VideoWorldModel, TwoRanksOnTheirShardsEndWithTheSameWeights) {
+  const auto demos = square_demos(5, 10, 3);
+  auto options = small_options();
+  options.autoencoder_steps = 6;
+  options.steps = 6;
+  options.batch = 8;
+  options.clip_length = 2;
+  options.eval_every = 3;      // rank 0 evaluates while rank 1 waits
+  options.checkpoint_every = 4;
+  options.bucket_kb = 4;       // several buckets
+  const auto whole = split_video_demos(5, options.validation_fraction, options.seed + 1);
+  auto model_options = options.model;  // as training makes it, from the same seed
+  model_options.proprio_dim = 2;
+  model_options.action_dim = 7;
+  torch::manual_seed(options.seed);
+  models::VideoWorldModel untrained(model_options);
+  std::vector<std::vector<torch::Tensor>> weights(2);
+  std::vector<VideoTrainingReport> reports(2);
+  const auto errors = on_ranks(2, [&](ProcessGroup& group) {
+    const int rank = group.rank();
+    const auto mine = demos_of_rank(whole, rank, 2);
+    std::vector<PixelDemo> held;
+    for (int64_t k : mine) held.push_back(demos[static_cast<size_t>(k)]);
+    VideoShard shard{&group, {}, whole};
+    const int64_t training = static_cast<int64_t>(mine.size()) - (rank == 0 ? static_cast<int64_t>(whole.validation.size()) : 0);
+    for (int64_t i = 0; i < static_cast<int64_t>(mine.size()); ++i) (i < training ? shard.local.train : shard.local.validation).push_back(i);
+    const auto path = scratch("ranks") + "/" + std::to_string(rank) + "/c.pt";
+    auto model = train_video_world_model(video_frames_from_demos(held), options, path, false, reports[static_cast<size_t>(rank)], {}, &shard);
+    for (const auto& p : model->parameters()) weights[static_cast<size_t>(rank)].push_back(p.detach().clone());
+    for (const auto& b : model->buffers()) weights[static_cast<size_t>(rank)].push_back(b.clone());
+  });
+  std::filesystem::remove_all(scratch("ranks"));
+  for (const auto& e : errors) ASSERT_EQ(e, "");
+  ASSERT_EQ(weights[0].size(), weights[1].size());
+  for (size_t i = 0; i < weights[0].size(); ++i) EXPECT_TRUE(torch::equal(weights[0][i], weights[1][i])) << "tensor " << i;
+  EXPECT_FALSE(torch::equal(weights[0][0], untrained->parameters()[0]));
+  EXPECT_EQ(reports[0].train_demos, 4);
+  EXPECT_EQ(reports[0].validation_demos, 1);
+  EXPECT_EQ(reports[0].train_frames, 40);  // both shards' frames
+  EXPECT_EQ(reports[0].quality.streams.size(), 2u);  // rank 0 scored the held-out demo
+  EXPECT_TRUE(reports[1].quality.streams.empty());
 }
 
 TEST(VideoWorldModel, CheckpointRoundTripSamplesTheSame) {

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Data-parallel train-wm on 2 ranks over loopback (docs/distributed.md), through the qwm program:
-# it equals one process trained on the doubled batch, resumes on every rank, and a rank that dies,
-# a master that cannot be reached or a wrong world size end with a one-line error, not a hang.
+# Several processes over loopback (docs/distributed.md), through the qwm program: data-parallel
+# train-wm equals one process trained on the doubled batch and resumes on every rank; data-parallel
+# train-vwm resumes exactly; a learner with actors resumes exactly; a rank that dies, a master that
+# cannot be reached or a wrong world size end with a one-line error, not a hang.
 # Usage: distributed.sh <path to qwm>
 set -u
 qwm=$(realpath "$1")
@@ -20,7 +21,7 @@ same_report() {
   /usr/bin/python3 - "$1" "$2" <<'PY'
 import json, sys
 a, b = (json.load(open(p)) for p in sys.argv[1:])
-for key in ("processes", "step_seconds", "all_reduce_seconds"):
+for key in ("processes", "step_seconds", "all_reduce_seconds", "gradient_buckets"):
     a.pop(key), b.pop(key)
 def close(x, y):
     if isinstance(x, dict): return x.keys() == y.keys() and all(close(x[k], y[k]) for k in x)
@@ -89,6 +90,27 @@ WORLD_SIZE=2 "$qwm" eval --run /nonexistent >refused.log 2>&1 && fail "qwm eval 
 one_line refused.log "WORLD_SIZE=2"
 "$qwm" launch --nproc 2 >nocommand.log 2>&1 && fail "launch ran without a command"
 grep -q "command" nocommand.log || fail "launch without a command: $(cat nocommand.log)"
+
+# --- Data-parallel train-vwm: each rank trains on its shard of 4 LIBERO demos (rank 0 also holds the
+# held-out one); a 2-rank run cut at a checkpoint and resumed writes the uninterrupted run's report.
+"$qwm" collect --task libero_28 --episodes 4 --size 32 --out l28.hdf5 >/dev/null 2>&1 || fail "collect libero_28 failed"
+vwm=(--threads 1 train-vwm --data l28.hdf5 pixel.image_size=32 video_world_model.autoencoder_steps=4
+     video_world_model.checkpoint_every=2 video_world_model.model.width=8 video_world_model.model.groups=4)
+"$qwm" launch --nproc 2 -- "${vwm[@]}" --steps 4 --out vwm-whole >vwm.log 2>&1 || fail "2-rank train-vwm failed: $(tail -2 vwm.log)"
+"$qwm" launch --nproc 2 -- "${vwm[@]}" --steps 2 --out vwm-cut >>vwm.log 2>&1 &&
+  "$qwm" launch --nproc 2 -- --threads 1 train-vwm --data l28.hdf5 --out vwm-cut --resume --steps 4 >>vwm.log 2>&1 \
+  || fail "cut or resumed 2-rank train-vwm failed: $(tail -2 vwm.log)"
+for f in video_world_model.pt report.json predictions.png rollout.mp4; do
+  [ -s "vwm-whole/$f" ] || fail "2-rank train-vwm did not write $f"
+done
+/usr/bin/python3 - vwm-whole/report.json vwm-cut/report.json <<'PY' && echo "ok: 2-rank train-vwm resumed at step 2 writes the uninterrupted run's report" \
+  || fail "the resumed 2-rank train-vwm report differs from the uninterrupted one"
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:])
+assert a["train_demos"] == 3 and a["validation_demos"] == 1 and a["steps"] == 4, a
+for r in (a, b): r.pop("seconds")
+assert a == b, (a, b)
+PY
 
 # --- Online training, a learner and 2 actors (qwm/actor_learner.h): a run cut at its checkpoint
 # and resumed writes the metrics of the uninterrupted one; a dead actor stops the learner.
