@@ -5,28 +5,20 @@
 #include <fmt/format.h>
 
 #include <algorithm>
-#include <filesystem>
 #include <map>
 #include <tuple>
 
 #include "on_ranks.h"
 #include "qwm/reach_demos.h"
 #include "qwm/run_config.h"
+#include "reach_toy_config.h"
 #include "qwm/trainer.h"
 
-namespace fs = std::filesystem;
 
 namespace qwm {
 namespace {
 
-RunConfig toy_config(const std::string& name) {
-  auto config = load_run_config({std::string(QWM_SOURCE_DIR) + "/configs/reach1d/rlpd.yaml"}, {});
-  config.name = name;
-  config.runs_dir = ::testing::TempDir() + "qwm_actor_learner_runs";
-  config.train.progress = false;
-  fs::remove_all(fs::path(config.runs_dir) / name);
-  return config;
-}
+RunConfig toy_config(const std::string& name) { return reach_toy_config(name, "qwm_actor_learner_runs"); }
 
 // A transition as a sortable key (obs, action, next obs, reward, terminated).
 using Key = std::tuple<std::vector<float>, std::vector<float>, std::vector<float>, float, bool>;

@@ -14,6 +14,7 @@
 #include "envs/tasks/reach1d.h"
 #include "qwm/reach_demos.h"
 #include "qwm/run_config.h"
+#include "reach_toy_config.h"
 #include "qwm/trainer.h"
 #include "error_of.h"
 
@@ -22,14 +23,7 @@ namespace fs = std::filesystem;
 namespace qwm {
 namespace {
 
-RunConfig toy_config(const std::string& name) {
-  auto config = load_run_config({std::string(QWM_SOURCE_DIR) + "/configs/reach1d/rlpd.yaml"}, {});
-  config.name = name;
-  config.runs_dir = ::testing::TempDir() + "qwm_runs";
-  config.train.progress = false;
-  fs::remove_all(fs::path(config.runs_dir) / name);
-  return config;
-}
+RunConfig toy_config(const std::string& name) { return reach_toy_config(name, "qwm_runs"); }
 
 using qwm::test_util::error_of;
 
