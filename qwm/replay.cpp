@@ -147,12 +147,24 @@ TransitionStore::TransitionStore(int64_t capacity, int64_t state_dim, int64_t ac
   rewards_ = torch::zeros({capacity}, f);
   next_obs_ = torch::zeros({capacity, state_dim}, f);
   terminals_ = torch::zeros({capacity}, f);
+  successor_offset_ = torch::zeros({capacity}, torch::kLong);
 }
 
 void TransitionStore::add(const torch::Tensor& obs, const torch::Tensor& action, double reward,
-                          const torch::Tensor& next_obs, bool terminal) {
+                          const torch::Tensor& next_obs, bool terminal, EpisodeLink link) {
   if (capacity_ == 0) throw std::logic_error("TransitionStore::add on an empty store");
   torch::NoGradGuard no_grad;
+  auto* offsets = successor_offset_.data_ptr<int64_t>();
+  offsets[next_] = 0;
+  if (link.stream >= 0) {
+    if (static_cast<size_t>(link.stream) >= open_row_.size()) open_row_.resize(static_cast<size_t>(link.stream) + 1, -1);
+    auto& open = open_row_[static_cast<size_t>(link.stream)];
+    // The stream's open row, if this add does not overwrite it: insertion number n sits at
+    // next_ - (insertions_ - n) in ring order, and the add overwrites the oldest row when full.
+    const int64_t oldest_kept = insertions_ + 1 - std::min(size_ + 1, capacity_);
+    if (open >= oldest_kept) offsets[((next_ - (insertions_ - open)) % capacity_ + capacity_) % capacity_] = insertions_ - open;
+    open = link.last ? -1 : insertions_;
+  }
   obs_[next_].copy_(obs.reshape({state_dim_}));
   actions_[next_].copy_(action.reshape({action_dim_}));
   rewards_[next_].fill_(reward);
@@ -163,7 +175,11 @@ void TransitionStore::add(const torch::Tensor& obs, const torch::Tensor& action,
   ++insertions_;
 }
 
-void TransitionStore::add_batch(const Batch& batch) {
+void TransitionStore::end_episode(int stream) {
+  if (stream >= 0 && static_cast<size_t>(stream) < open_row_.size()) open_row_[static_cast<size_t>(stream)] = -1;
+}
+
+void TransitionStore::add_batch(const Batch& batch, const std::vector<int64_t>& episode_lengths) {
   torch::NoGradGuard no_grad;
   const int64_t n = batch.size();
   if (n > capacity_)
@@ -180,6 +196,16 @@ void TransitionStore::add_batch(const Batch& batch) {
   rewards_.index_copy_(0, index, batch.rewards.to(device_, torch::kFloat32).reshape({n}));
   next_obs_.index_copy_(0, index, batch.next_obs.to(device_, torch::kFloat32));
   terminals_.index_copy_(0, index, batch.terminals.to(device_, torch::kFloat32).reshape({n}));
+  auto offsets = torch::zeros({n}, torch::kLong);  // each step of an episode to the next one
+  int64_t row = 0;
+  for (int64_t length : episode_lengths) {
+    if (length < 1 || row + length > n) break;
+    offsets.narrow(0, row, length - 1).fill_(1);
+    row += length;
+  }
+  if (!episode_lengths.empty() && row != n)
+    throw std::invalid_argument(fmt::format("replay: episode lengths do not add up to the {} transitions", n));
+  successor_offset_.index_copy_(0, index.cpu(), offsets);
   next_ = (next_ + n) % capacity_;
   size_ = std::min(size_ + n, capacity_);
   insertions_ += n;
@@ -190,6 +216,32 @@ Batch TransitionStore::gather(const torch::Tensor& index) const {
   return {obs_.index_select(0, flat), actions_.index_select(0, flat),
           rewards_.index_select(0, flat), next_obs_.index_select(0, flat),
           terminals_.index_select(0, flat)};
+}
+
+torch::Tensor TransitionStore::window_rows(int64_t count, int64_t length, at::Generator& generator) const {
+  if (count < 1 || length < 1) throw std::invalid_argument("replay: windows need count >= 1 and length >= 1");
+  const int64_t oldest = size_ < capacity_ ? 0 : next_;
+  const auto kLong = torch::TensorOptions().dtype(torch::kLong);
+  // Uniform rows, keeping those from which length - 1 links lead on: uniform among the starts.
+  std::vector<torch::Tensor> kept;
+  int64_t found = 0;
+  for (int attempt = 0; attempt < 64 && found < count && size_ > 0; ++attempt) {
+    std::vector<torch::Tensor> steps{(torch::randint(size_, {2 * count}, generator, kLong) + oldest).remainder(capacity_)};
+    auto valid = torch::ones({2 * count}, torch::kBool);
+    for (int64_t t = 1; t < length; ++t) {
+      const auto offset = successor_offset_.index_select(0, steps.back());
+      valid &= offset.gt(0);
+      steps.push_back((steps.back() + offset).remainder(capacity_));
+    }
+    const auto chosen = valid.nonzero().reshape({-1});
+    kept.push_back(torch::stack(steps).index_select(1, chosen));
+    found += chosen.numel();
+  }
+  if (found < count)
+    throw std::runtime_error(fmt::format("replay: too few of the {} stored transitions start {} consecutive steps of "
+                                         "one episode",
+                                         size_, length));
+  return torch::cat(kept, 1).narrow(1, 0, count);
 }
 
 Batch TransitionStore::contents() const {
@@ -206,6 +258,9 @@ void TransitionStore::save(torch::serialize::OutputArchive& archive, const std::
     archive.write(prefix + "rewards", rows.rewards.cpu());
     archive.write(prefix + "next_obs", rows.next_obs.cpu());
     archive.write(prefix + "terminals", rows.terminals.cpu());
+    const int64_t oldest = size_ < capacity_ ? 0 : next_;
+    archive.write(prefix + "successor_offsets",
+                  successor_offset_.index_select(0, (torch::arange(size_, torch::kLong) + oldest).remainder(capacity_)));
   }
 }
 
@@ -226,15 +281,54 @@ void TransitionStore::load(torch::serialize::InputArchive& archive, const std::s
     archive.read(prefix + "rewards", rows.rewards);
     archive.read(prefix + "next_obs", rows.next_obs);
     archive.read(prefix + "terminals", rows.terminals);
-    // A smaller capacity keeps the newest rows.
+    // A smaller capacity keeps the newest rows, and with them every kept row's successor.
     const int64_t keep = std::min(rows.size(), capacity_);
     add_batch(rows.slice(rows.size() - keep, keep));
+    torch::Tensor offsets;  // absent from checkpoints older than the links: no windows from those rows
+    if (archive.try_read(prefix + "successor_offsets", offsets) && offsets.numel() == rows.size())
+      successor_offset_.narrow(0, 0, keep).copy_(offsets.narrow(0, rows.size() - keep, keep));
   }
   insertions_ = saved_insertions;
 }
 
 // ---------------------------------------------------------------------------------------------
 // ReplayBuffer
+
+namespace {
+
+// `groups` groups of rows from each side, [groups, a_rows] and [groups, b_rows] flattened, as
+// groups of a_rows + b_rows rows: each minibatch (or time step of the windows) holds its offline
+// rows, then its online rows.
+Batch interleave(const Batch& a, const Batch& b, int64_t groups) {
+  const int64_t a_rows = a.size() / groups, b_rows = b.size() / groups;
+  auto join = [&](const torch::Tensor& x, const torch::Tensor& y) {
+    auto shape_x = x.sizes().vec(), shape_y = y.sizes().vec();
+    shape_x[0] = groups;
+    shape_x.insert(shape_x.begin() + 1, a_rows);
+    shape_y[0] = groups;
+    shape_y.insert(shape_y.begin() + 1, b_rows);
+    return torch::cat({x.reshape(shape_x), y.reshape(shape_y)}, 1).flatten(0, 1);
+  };
+  return {join(a.obs, b.obs), join(a.actions, b.actions), join(a.rewards, b.rewards), join(a.next_obs, b.next_obs),
+          join(a.terminals, b.terminals)};
+}
+
+// Each of `groups` groups of batch_size rows: n_off offline rows first, then online ones, as
+// `draw(store, rows)` gives their row indices ([groups, rows], or [rows, groups] for windows).
+template <typename Draw>
+Batch sample_split(const TransitionStore& offline, const TransitionStore& online, int64_t n_off, int64_t batch_size,
+                   int64_t groups, Draw draw) {
+  if (offline.size() == 0 && online.size() == 0)
+    throw std::runtime_error("replay: cannot sample, both the demos and the online buffer are empty");
+  const int64_t n_on = batch_size - n_off;
+  std::vector<Batch> parts;
+  if (n_off > 0) parts.push_back(offline.gather(draw(offline, n_off)));
+  if (n_on > 0) parts.push_back(online.gather(draw(online, n_on)));
+  if (parts.size() == 1) return parts[0];
+  return interleave(parts[0], parts[1], groups);
+}
+
+}  // namespace
 
 ReplayBuffer::ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_dim, double offline_ratio,
                            torch::Device device)
@@ -243,9 +337,9 @@ ReplayBuffer::ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_d
     throw std::invalid_argument(fmt::format("replay.offline_ratio = {} must be in [0, 1]", offline_ratio));
 }
 
-void ReplayBuffer::set_offline(const Batch& demos) {
+void ReplayBuffer::set_offline(const Batch& demos, const std::vector<int64_t>& episode_lengths) {
   offline_ = TransitionStore(std::max<int64_t>(demos.size(), 1), online_.state_dim(), online_.action_dim(), device_);
-  if (demos.size() > 0) offline_.add_batch(demos);
+  if (demos.size() > 0) offline_.add_batch(demos, episode_lengths);
 }
 
 int64_t ReplayBuffer::offline_rows(int64_t batch_size) const {
@@ -255,30 +349,15 @@ int64_t ReplayBuffer::offline_rows(int64_t batch_size) const {
 }
 
 Batch ReplayBuffer::sample(int64_t batch_size, int64_t count, at::Generator& generator) const {
-  if (offline_.size() == 0 && online_.size() == 0)
-    throw std::runtime_error("replay: cannot sample, both the demos and the online buffer are empty");
-  const int64_t n_off = offline_rows(batch_size);
-  const int64_t n_on = batch_size - n_off;
-  std::vector<Batch> parts;
-  if (n_off > 0)
-    parts.push_back(offline_.gather(torch::randint(offline_.size(), {count, n_off}, generator,
-                                                   torch::TensorOptions().dtype(torch::kLong))));
-  if (n_on > 0)
-    parts.push_back(online_.gather(torch::randint(online_.size(), {count, n_on}, generator,
-                                                  torch::TensorOptions().dtype(torch::kLong))));
-  if (parts.size() == 1) return parts[0];
-  // Interleave per minibatch: [count, n_off] ++ [count, n_on] along dim 1, then flatten.
-  auto join = [&](const torch::Tensor& a, const torch::Tensor& b) {
-    auto shape_a = a.sizes().vec(), shape_b = b.sizes().vec();
-    shape_a[0] = count; shape_a.insert(shape_a.begin() + 1, n_off);
-    shape_b[0] = count; shape_b.insert(shape_b.begin() + 1, n_on);
-    auto joined = torch::cat({a.reshape(shape_a), b.reshape(shape_b)}, 1);
-    return joined.flatten(0, 1);
+  auto uniform = [&](const TransitionStore& store, int64_t rows) {
+    return torch::randint(store.size(), {count, rows}, generator, torch::TensorOptions().dtype(torch::kLong));
   };
-  const Batch& off = parts[0];
-  const Batch& on = parts[1];
-  return {join(off.obs, on.obs), join(off.actions, on.actions), join(off.rewards, on.rewards),
-          join(off.next_obs, on.next_obs), join(off.terminals, on.terminals)};
+  return sample_split(offline_, online_, offline_rows(batch_size), batch_size, count, uniform);
+}
+
+Batch ReplayBuffer::sample_windows(int64_t batch_size, int64_t length, at::Generator& generator) const {
+  auto windows = [&](const TransitionStore& store, int64_t rows) { return store.window_rows(rows, length, generator); };
+  return sample_split(offline_, online_, offline_rows(batch_size), batch_size, length, windows);
 }
 
 void ReplayBuffer::save(torch::serialize::OutputArchive& archive) const { online_.save(archive, "replay/online/"); }

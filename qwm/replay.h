@@ -57,20 +57,38 @@ DemoData load_robomimic_demos(const std::string& path, const std::string& filter
 void save_robomimic_demos(const std::string& path, const DemoData& demos, const std::string& obs_key,
                           const std::vector<std::pair<std::string, std::vector<std::string>>>& filters = {});
 
-// A fixed-capacity table of transitions (the online ring buffer, or the offline store).
+// Where a transition sits in its episode, for windows of consecutive steps (TD-MPC2's training
+// sequences): `stream` names the env it came from (one per env of every process; -1: not linked)
+// and `last` says whether its episode ended with it.
+struct EpisodeLink {
+  int stream = -1;
+  bool last = true;
+};
+
+// A fixed-capacity table of transitions (the online ring buffer, or the offline store). Each row
+// may link to the next step of its episode, a newer row: since the ring overwrites the oldest row
+// first, a row's successor is always still stored while the row is.
 class TransitionStore {
  public:
   TransitionStore() = default;
   TransitionStore(int64_t capacity, int64_t state_dim, int64_t action_dim, torch::Device device = torch::kCPU);
 
-  // Appends one transition (overwriting the oldest once full). obs/next_obs [S], action [A].
+  // Appends one transition (overwriting the oldest once full). obs/next_obs [S], action [A]. With
+  // a link, it becomes the successor of its stream's previous row unless that one ended its episode.
   void add(const torch::Tensor& obs, const torch::Tensor& action, double reward,
-           const torch::Tensor& next_obs, bool terminal);
-  // Appends many at once (rows of a Batch); used to fill the offline store.
-  void add_batch(const Batch& batch);
+           const torch::Tensor& next_obs, bool terminal, EpisodeLink link = {});
+  // The stream's episode ended without a row that says so (a step that was not stored).
+  void end_episode(int stream);
+  // Appends many at once (rows of a Batch); used to fill the offline store. `episode_lengths`
+  // (summing to the rows): the rows are whole episodes in that order, each step linked to the next.
+  void add_batch(const Batch& batch, const std::vector<int64_t>& episode_lengths = {});
   // Rows `index` (int64, any shape [..]) as a batch with that leading shape flattened.
   Batch gather(const torch::Tensor& index) const;
 
+  // `count` windows of `length` consecutive steps of one episode, drawn uniformly among the
+  // stored rows that start one: row indices [length, count], time-major. Throws std::runtime_error
+  // when too few rows start such a window.
+  torch::Tensor window_rows(int64_t count, int64_t length, at::Generator& generator) const;
   int64_t size() const { return size_; }
   int64_t capacity() const { return capacity_; }
   int64_t insertions() const { return insertions_; }  // every add ever made (not capped)
@@ -87,6 +105,8 @@ class TransitionStore {
   int64_t size_ = 0, next_ = 0, insertions_ = 0;
   torch::Device device_ = torch::kCPU;
   torch::Tensor obs_, actions_, rewards_, next_obs_, terminals_;
+  torch::Tensor successor_offset_;  // [capacity] int64 on the CPU: rows ahead to the next step, 0: none
+  std::vector<int64_t> open_row_;   // per stream: the insertion number of its episode's last row, -1: none
 };
 
 class ReplayBuffer {
@@ -94,16 +114,21 @@ class ReplayBuffer {
   ReplayBuffer(int64_t capacity, int64_t state_dim, int64_t action_dim, double offline_ratio,
                torch::Device device = torch::kCPU);
 
-  void set_offline(const Batch& demos);  // replaces the offline store
+  // Replaces the offline store; episode_lengths as for TransitionStore::add_batch.
+  void set_offline(const Batch& demos, const std::vector<int64_t>& episode_lengths = {});
   void add(const torch::Tensor& obs, const torch::Tensor& action, double reward,
-           const torch::Tensor& next_obs, bool terminal) {
-    online_.add(obs, action, reward, next_obs, terminal);
+           const torch::Tensor& next_obs, bool terminal, EpisodeLink link = {}) {
+    online_.add(obs, action, reward, next_obs, terminal, link);
   }
+  void end_episode(int stream) { online_.end_episode(stream); }
 
   // `count` minibatches of `batch_size` rows, concatenated ([count * batch_size]): each
   // minibatch holds round(batch_size * offline_ratio) offline rows then online rows. When one
   // side is empty the other fills the whole minibatch. Throws when both are empty.
   Batch sample(int64_t batch_size, int64_t count, at::Generator& generator) const;
+  // `batch_size` windows of `length` consecutive steps of one episode (offline rows as in
+  // sample()), time-major: rows [t * batch_size, (t + 1) * batch_size) are step t of every window.
+  Batch sample_windows(int64_t batch_size, int64_t length, at::Generator& generator) const;
   // Rows of each minibatch drawn from the offline store.
   int64_t offline_rows(int64_t batch_size) const;
 

@@ -122,7 +122,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
       throw std::runtime_error(fmt::format(
           "demos '{}' have state/action dims {}/{} but task {} has {}/{}: check replay.obs_keys and the task",
           config.replay.offline_data, demos.state_dim(), demos.action_dim(), config.task, state_dim, action_dim));
-    replay.set_offline(demos.transitions);
+    replay.set_offline(demos.transitions, demos.episode_lengths);
   }
 
   int64_t next_checkpoint = tc.checkpoint_every > 0 ? tc.checkpoint_every : -1;
@@ -259,9 +259,12 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     for (size_t i = 0; i < steps.size(); ++i) {
       const auto& step = steps[i];
       ++env_steps;
+      // One stream per env of every process, so that the replay links each episode's steps.
+      const int stream = (actors ? round.ranks[i] : 0) * static_cast<int>(tc.num_envs) + step.env;
+      if (step.unstable) replay.end_episode(stream);
       if (!step.unstable) {
         replay.add(row_tensor(step.state), row_tensor(step.action), step.reward, row_tensor(step.next_state),
-                   step.terminated);
+                   step.terminated, {stream, step.episode_over()});
         if (options.on_env_step)
           options.on_env_step({step.state, step.action, step.next_state, step.reward, step.terminated, step.truncated});
       }

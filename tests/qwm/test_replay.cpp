@@ -1,8 +1,11 @@
-// Replay: ring buffer order, symmetric sampling proportions, Robomimic HDF5 round trip and errors.
+// Replay: ring buffer order, symmetric sampling proportions, windows of consecutive steps, Robomimic
+// HDF5 round trip and errors.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
 #include <ATen/CPUGeneratorImpl.h>
+
+#include <set>
 
 #include "qwm/reach_demos.h"
 #include "qwm/replay.h"
@@ -80,6 +83,68 @@ TEST(Replay, SaveAndLoadRestoreTheOnlineBuffer) {
   torch::serialize::InputArchive again;
   again.load_from(path);
   EXPECT_NE(error_of([&] { other_dims.load(again); }).find("state/action dims"), std::string::npos);
+}
+
+// Windows of consecutive steps (TD-MPC2's sequences): a row's obs is 100 x episode + step here, so
+// a window is right when its obs count up by one inside one hundred.
+void add_step(TransitionStore& store, int episode, int step, int stream, bool last) {
+  const float obs = 100.f * episode + step;
+  store.add(torch::full({2}, obs), torch::zeros({1}), 0.0, torch::full({2}, obs + 1), false, {stream, last});
+}
+std::set<int> window_starts(const TransitionStore& store, int64_t length, at::Generator& generator) {
+  const auto rows = store.gather(store.window_rows(400, length, generator)).obs.select(1, 0).reshape({length, 400});
+  std::set<int> starts;
+  for (int64_t b = 0; b < 400; ++b) {
+    for (int64_t t = 1; t < length; ++t) EXPECT_EQ(rows[t][b].item<float>(), rows[0][b].item<float>() + t);
+    starts.insert(static_cast<int>(rows[0][b].item<float>()));
+  }
+  return starts;
+}
+
+TEST(Replay, WindowsFollowOneEpisodeThroughInterleavedEnvs) {
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(5);
+  TransitionStore store(10, 2, 1);
+  // Two envs take turns: episode 1 (4 steps) on stream 0, episode 2 (5 steps) on stream 1.
+  for (int step = 0; step < 5; ++step) {
+    if (step < 4) add_step(store, 1, step, 0, step == 3);
+    add_step(store, 2, step, 1, step == 4);
+  }
+  EXPECT_EQ(window_starts(store, 3, generator), (std::set<int>{100, 101, 200, 201, 202}));
+  // Episode 3 (6 steps) on stream 0 overwrites the 5 oldest rows (100, 200, 101, 201, 102).
+  for (int step = 0; step < 6; ++step) add_step(store, 3, step, 0, step == 5);
+  EXPECT_EQ(window_starts(store, 3, generator), (std::set<int>{202, 300, 301, 302, 303}));
+  EXPECT_NE(error_of([&] { store.window_rows(4, 7, generator); }).find("too few"), std::string::npos);
+  // An episode that ends without a stored row (an unstable step) is not joined to the next one.
+  TransitionStore cut(4, 2, 1);
+  add_step(cut, 4, 0, 0, false);
+  cut.end_episode(0);
+  add_step(cut, 5, 0, 0, false);
+  EXPECT_NE(error_of([&] { cut.window_rows(1, 2, generator); }).find("too few"), std::string::npos);
+}
+
+TEST(Replay, DemoAndOnlineWindowsAreTimeMajorAndSurviveACheckpoint) {
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(6);
+  ReplayBuffer replay(8, 2, 1, 0.5);
+  replay.set_offline(rows_with_reward(10, 1.f), {4, 6});  // demos of rows 0-3 and 4-9
+  EXPECT_EQ(window_starts(replay.offline(), 4, generator), (std::set<int>{0, 4, 5, 6}));
+  for (int step = 0; step < 6; ++step) replay.add(torch::full({2}, 100.f + step), torch::zeros({1}), 0.0,
+                                                  torch::full({2}, 101.f + step), false, {0, step == 5});
+  const auto batch = replay.sample_windows(8, 3, generator);
+  ASSERT_EQ(batch.size(), 24);
+  const auto obs = batch.obs.select(1, 0).reshape({3, 8});
+  EXPECT_TRUE(torch::equal(obs[1], obs[0] + 1) && torch::equal(obs[2], obs[0] + 2));  // row t * 8 + b: step t
+  EXPECT_TRUE(obs[0].narrow(0, 0, 4).lt(10).all().item<bool>());   // each step: the demo rows first
+  EXPECT_TRUE(obs[0].narrow(0, 4, 4).ge(100).all().item<bool>());  // then the online ones
+
+  torch::serialize::OutputArchive out;
+  replay.save(out);
+  const std::string path = ::testing::TempDir() + "qwm_replay_windows.pt";
+  out.save_to(path);
+  torch::serialize::InputArchive in;
+  in.load_from(path);
+  ReplayBuffer restored(8, 2, 1, 0.5);
+  restored.load(in);
+  EXPECT_EQ(window_starts(restored.online(), 3, generator), (std::set<int>{100, 101, 102, 103}));
 }
 
 TEST(Replay, RobomimicFileRoundTripWithFilterKey) {
