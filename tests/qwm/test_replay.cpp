@@ -21,6 +21,23 @@ Batch rows_with_reward(int64_t n, float reward, float first_obs = 0) {
 
 using qwm::test_util::error_of;
 
+// `replay` saved to a checkpoint file in the test temp dir, and that file's path.
+std::string saved(const ReplayBuffer& replay, const std::string& name) {
+  torch::serialize::OutputArchive out;
+  replay.save(out);
+  const std::string path = ::testing::TempDir() + name;
+  out.save_to(path);
+  return path;
+}
+// A fresh buffer of `capacity` rows (state 2, action 1, half demos) loaded from `path`.
+ReplayBuffer loaded(const std::string& path, int64_t capacity) {
+  torch::serialize::InputArchive in;
+  in.load_from(path);
+  ReplayBuffer replay(capacity, 2, 1, 0.5);
+  replay.load(in);
+  return replay;
+}
+
 TEST(Replay, RingBufferKeepsTheNewestInOrder) {
   TransitionStore store(3, 2, 1);
   for (int i = 0; i < 5; ++i)
@@ -68,14 +85,8 @@ TEST(Replay, SaveAndLoadRestoreTheOnlineBuffer) {
   ReplayBuffer replay(4, 2, 1, 0.5);
   for (int i = 0; i < 6; ++i)
     replay.add(torch::full({2}, float(i)), torch::full({1}, 0.5f), i, torch::full({2}, float(i)), i % 2 == 0);
-  torch::serialize::OutputArchive out;
-  replay.save(out);
-  const std::string path = ::testing::TempDir() + "qwm_replay.pt";
-  out.save_to(path);
-  torch::serialize::InputArchive in;
-  in.load_from(path);
-  ReplayBuffer restored(4, 2, 1, 0.5);
-  restored.load(in);
+  const auto path = saved(replay, "qwm_replay.pt");
+  const auto restored = loaded(path, 4);
   EXPECT_EQ(restored.online().insertions(), 6);
   EXPECT_TRUE(torch::equal(restored.online().contents().rewards, replay.online().contents().rewards));
   EXPECT_TRUE(torch::equal(restored.online().contents().terminals, replay.online().contents().terminals));
@@ -136,14 +147,7 @@ TEST(Replay, DemoAndOnlineWindowsAreTimeMajorAndSurviveACheckpoint) {
   EXPECT_TRUE(obs[0].narrow(0, 0, 4).lt(10).all().item<bool>());   // each step: the demo rows first
   EXPECT_TRUE(obs[0].narrow(0, 4, 4).ge(100).all().item<bool>());  // then the online ones
 
-  torch::serialize::OutputArchive out;
-  replay.save(out);
-  const std::string path = ::testing::TempDir() + "qwm_replay_windows.pt";
-  out.save_to(path);
-  torch::serialize::InputArchive in;
-  in.load_from(path);
-  ReplayBuffer restored(8, 2, 1, 0.5);
-  restored.load(in);
+  const auto restored = loaded(saved(replay, "qwm_replay_windows.pt"), 8);
   EXPECT_EQ(window_starts(restored.online(), 3, generator), (std::set<int>{100, 101, 102, 103}));
 }
 
