@@ -17,8 +17,9 @@ Activation parse_activation(const std::string& name) {
   if (lower == "silu" || lower == "swish") return Activation::SiLU;
   if (lower == "gelu") return Activation::GELU;
   if (lower == "tanh") return Activation::Tanh;
+  if (lower == "mish") return Activation::Mish;
   throw std::invalid_argument("unknown activation '" + name +
-                              "' (use one of: relu, silu, swish, gelu, tanh)");
+                              "' (use one of: relu, silu, swish, gelu, tanh, mish)");
 }
 
 std::string activation_name(Activation activation) {
@@ -27,6 +28,7 @@ std::string activation_name(Activation activation) {
     case Activation::SiLU: return "silu";
     case Activation::GELU: return "gelu";
     case Activation::Tanh: return "tanh";
+    case Activation::Mish: return "mish";
   }
   throw std::invalid_argument("invalid Activation enum value");
 }
@@ -47,6 +49,7 @@ torch::Tensor apply_activation(const torch::Tensor& x, Activation activation) {
     case Activation::SiLU: return torch::silu(x);
     case Activation::GELU: return torch::gelu(x);
     case Activation::Tanh: return torch::tanh(x);
+    case Activation::Mish: return torch::mish(x);
   }
   throw std::invalid_argument("invalid Activation enum value");
 }

@@ -1,6 +1,6 @@
 #pragma once
 // Activation functions selectable by name in every options struct ("relu", "silu"/"swish", "gelu",
-// "tanh").
+// "tanh", "mish").
 #include <nlohmann/json_fwd.hpp>
 #include <torch/types.h>
 
@@ -8,12 +8,12 @@
 
 namespace qwm::models {
 
-enum class Activation { ReLU, SiLU, GELU, Tanh };
+enum class Activation { ReLU, SiLU, GELU, Tanh, Mish };  // Mish: TD-MPC2's
 
 // Case-insensitive; "swish" is an alias of "silu". Throws std::invalid_argument naming the bad
 // value and the accepted names.
 Activation parse_activation(const std::string& name);
-// The canonical lower-case name ("relu", "silu", "gelu", "tanh"); parse_activation inverts it.
+// The canonical lower-case name ("relu", "silu", "gelu", "tanh", "mish"); parse_activation inverts it.
 std::string activation_name(Activation activation);
 
 // JSON as the canonical name string.

@@ -38,10 +38,24 @@ using Metrics = std::vector<std::pair<std::string, double>>;
 class Agent {
  public:
   virtual ~Agent() = default;
-  virtual std::string kind() const = 0;  // the config's agent: "rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"
+  virtual std::string kind() const = 0;  // the config's agent: "rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam", "tdmpc2"
 
   // obs [B, S] (any device/dtype) -> actions [B, A] in [-1, 1] on the agent's device.
   virtual torch::Tensor act(const torch::Tensor& obs, ActMode mode) = 0;
+  // act() for rows of running episodes (one id per row, or empty: none continues): an agent that
+  // plans (tdmpc2) carries its plan from step to step of an episode; the others ignore the ids.
+  virtual torch::Tensor act_in_episodes(const torch::Tensor& obs, ActMode mode, const std::vector<int64_t>& episodes) {
+    (void)episodes;
+    return act(obs, mode);
+  }
+  // Forgets what act_in_episodes kept (an evaluation starts or ends).
+  virtual void reset_plans() {}
+
+  // What one env step's update() learns from: `utd` minibatches of `batch_size` transitions; for
+  // tdmpc2, `utd` batches of windows of consecutive steps (ReplayBuffer::sample_windows).
+  virtual Batch sample_updates(const ReplayBuffer& replay, int64_t batch_size, int64_t utd) {
+    return replay.sample(batch_size, utd, generator());
+  }
 
   // The learning of one env step: `batch` holds `utd` consecutive minibatches of equal size; one
   // critic update (with a Polyak target update; idql also steps V, awr only V) on each, then one

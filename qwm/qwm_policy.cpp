@@ -79,7 +79,7 @@ Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_pol
   const bool searching = search_active(mode);
   const bool anchored = searching && params_.anchor;
   if (!searching || anchored) {
-    decision.policy_action = agent_.act(obs, mode);
+    decision.policy_action = agent_.act_in_episodes(obs, mode, episodes);
     if (!searching) {
       decision.action = decision.policy_action;
       return decision;

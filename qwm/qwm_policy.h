@@ -64,7 +64,10 @@ class QwmPolicy {
   Decision decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action = false,
                   const std::vector<int64_t>& episodes = {});
   // Forgets what the planner kept across decisions (before and after an evaluation).
-  void reset_planner() { planner_->reset(); }
+  void reset_planner() {
+    planner_->reset();
+    agent_.reset_plans();
+  }
   bool search_active(ActMode mode) const;
   void set_search_at(SearchAt at) { at_ = at; }
   SearchAt search_at() const { return at_; }

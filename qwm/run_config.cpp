@@ -175,21 +175,59 @@ void SearchConfig::describe(config::FieldVisitor& v) {
          {[this] { return search::to_string(planner); },
           [this](const std::string& text) { planner = search::parse_planner_kind(text); }},
          "decision-time planner: tree (the paper's search) | mppi (search.mppi.*, docs/search.md \"Planners\")");
-  v.section("mppi", "MPPI over the world model, policy and critic (search.planner = mppi)", [this](config::FieldVisitor& s) {
-    s.field("horizon", mppi.horizon, "H: steps of each action sequence", at_least(1));
-    s.field("iterations", mppi.iterations, "refits of the sampling distribution", at_least(1));
+  v.section("mppi", "MPPI over the world model, policy and critic (search.planner = mppi)",
+            [this](config::FieldVisitor& s) { qwm::describe(s, mppi, /*samples_may_match_tree=*/true); });
+}
+
+void describe(config::FieldVisitor& s, search::MppiParams& mppi, bool samples_may_match_tree) {
+  s.field("horizon", mppi.horizon, "H: steps of each action sequence", at_least(1));
+  s.field("iterations", mppi.iterations, "refits of the sampling distribution", at_least(1));
+  if (samples_may_match_tree)
     s.field("samples", mppi.samples, "sequences per iteration, the policy's included (0: match the tree search's network rows)",
             at_least(0));
-    s.field("policy_samples", mppi.policy_samples, "sequences that are rollouts of the policy", at_least(0));
-    s.field("elites", mppi.elites, "best sequences the distribution is refit to (at most samples)", at_least(1));
-    s.field("temperature", mppi.temperature, "multiplies G - max G in the elite weights", between(1e-9, 1e9));
-    s.field("min_std", mppi.min_std, "lower bound of the per-step std", between(0, 10));
-    s.field("max_std", mppi.max_std, "upper bound (and start) of the per-step std", between(0, 10));
-    s.field("discount", mppi.discount, "discount of the sequence value G", between(0, 1));
-    s.field("warm_start", mppi.warm_start, "start a continuing episode from its previous mean, shifted by one step");
-    s.field("centre_on_policy", mppi.centre_on_policy,
-            "start every decision's sampling mean at the first policy sequence (not TD-MPC2's; needs policy_samples >= 1)");
-  });
+  else
+    s.field("samples", mppi.samples, "sequences per iteration, the policy's included", at_least(1));
+  s.field("policy_samples", mppi.policy_samples, "sequences that are rollouts of the policy", at_least(0));
+  s.field("elites", mppi.elites, "best sequences the distribution is refit to (at most samples)", at_least(1));
+  s.field("temperature", mppi.temperature, "multiplies G - max G in the elite weights", between(1e-9, 1e9));
+  s.field("min_std", mppi.min_std, "lower bound of the per-step std", between(0, 10));
+  s.field("max_std", mppi.max_std, "upper bound (and start) of the per-step std", between(0, 10));
+  s.field("discount", mppi.discount, "discount of the sequence value G", between(0, 1));
+  s.field("warm_start", mppi.warm_start, "start a continuing episode from its previous mean, shifted by one step");
+  s.field("centre_on_policy", mppi.centre_on_policy,
+          "start every decision's sampling mean at the first policy sequence (not TD-MPC2's; needs policy_samples >= 1)");
+}
+
+void describe(config::FieldVisitor& v, models::TdMpc2ModelOptions& o) {
+  v.field("latent_dim", o.latent_dim, "size of the latent state z", at_least(1));
+  v.field("encoder_dim", o.encoder_dim, "hidden width of the encoder", at_least(1));
+  v.field("encoder_layers", o.encoder_layers, "encoder layers counting its output layer (hidden: this - 1, at least 1)",
+          at_least(1));
+  v.field("mlp_dim", o.mlp_dim, "hidden width of dynamics, reward, Q heads and prior (2 hidden layers each)", at_least(1));
+  v.field("simnorm_group", o.simnorm_group, "SimNorm group size (must divide latent_dim)", at_least(1));
+  v.field("q_heads", o.q_heads, "Q heads (stacked weights)", at_least(2));
+  v.field("bins", o.two_hot.bins, "two-hot bins of the reward and Q heads", at_least(2));
+  v.field("vmin", o.two_hot.vmin, "lowest bin, in symlog space", any_value());
+  v.field("vmax", o.two_hot.vmax, "highest bin, in symlog space", any_value());
+  v.field("log_std_min", o.log_std_min, "lower bound of the prior's log std", any_value());
+  v.field("log_std_max", o.log_std_max, "upper bound of the prior's log std", any_value());
+}
+
+void TdMpc2Config::describe(config::FieldVisitor& v) {
+  v.section("model", "TD-MPC2's encoder, latent dynamics, reward, Q heads and prior",
+            [this](config::FieldVisitor& s) { qwm::describe(s, model); });
+  v.field("horizon", horizon, "steps of each training window (the losses' horizon)", between(1, 64));
+  v.field("rho", rho, "weight rho^t of window step t in every loss", between(0, 1));
+  v.field("consistency_coef", consistency_coef, "weight of the latent consistency loss", at_least(0));
+  v.field("reward_coef", reward_coef, "weight of the reward cross-entropy", at_least(0));
+  v.field("value_coef", value_coef, "weight of the Q cross-entropy", at_least(0));
+  v.field("entropy_coef", entropy_coef, "weight of the prior's scaled entropy", at_least(0));
+  v.field("encoder_lr_scale", encoder_lr_scale, "the encoder's learning rate is train.lr times this", between(0, 10));
+  v.field("grad_clip", grad_clip, "gradient-norm clip of the model and of the prior", between(1e-9, 1e9));
+  v.field("tau", tau, "Polyak rate of the target Q heads and of the running Q scale", between(0, 1));
+  v.field("plan", plan, "act by MPPI over the latent model (false: the prior alone, TD-MPC2's mpc=false)");
+  v.section("mppi", "TD-MPC2's planner over its latent model",
+            [this](config::FieldVisitor& s) { qwm::describe(s, mppi, /*samples_may_match_tree=*/false); });
 }
 
 RunConfig::RunConfig() = default;
@@ -199,7 +237,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.field("task", task,
           "environment: lift | can | square | tool_hang | reach1d (toy) | libero_2 | libero_28 | libero_29 | "
           "libero_60 | libero_79 (pixels)");
-  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"});
+  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam", "tdmpc2"});
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
   v.field("device", device,
           "torch device of the networks, the search, the replay and train-wm / train-vwm: cpu | cuda | cuda:N "
@@ -222,6 +260,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.section("dsrl", dsrl, "DSRL: a SAC actor (actor.*) in the noise space of the flow");
   v.section("qsm", qsm, "QSM: the flow's implied score matched to beta grad_a Q");
   v.section("qam", qam, "QAM: a flow fine-tuned by adjoint matching towards base exp(beta Q)");
+  v.section("tdmpc2", tdmpc2, "TD-MPC2: latent model, losses and MPPI planner (docs/training.md \"TD-MPC2\")");
   v.section("world_model", world_model, "frozen world model used by the search");
   v.section("search", search, "world-model tree search (docs/search.md)");
   v.section("pixel", pixel, "pixel tasks: cameras, proprioception and the image encoder");

@@ -16,6 +16,7 @@
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
 #include "models/mlp.h"
+#include "models/tdmpc2_model.h"
 #include "models/value_net.h"
 #include "qwm/config.h"
 #include "qwm/video_world_model_training.h"
@@ -110,6 +111,24 @@ struct QamConfig {
   void describe(config::FieldVisitor& v);
 };
 
+// agent: tdmpc2 (docs/training.md "TD-MPC2"): its own latent model, losses and planner; TD-MPC2's
+// defaults (nicklashansen/tdmpc2 config.yaml).
+struct TdMpc2Config {
+  models::TdMpc2ModelOptions model;  // dims come from the task
+  int64_t horizon = 3;              // steps of each training window
+  double rho = 0.5;                 // weight rho^t of window step t
+  double consistency_coef = 20;
+  double reward_coef = 0.1;
+  double value_coef = 0.1;
+  double entropy_coef = 1e-4;
+  double encoder_lr_scale = 0.3;
+  double grad_clip = 20;
+  double tau = 0.01;                // target Q heads and the running Q scale
+  bool plan = true;                 // act by MPPI (false: the prior alone)
+  search::MppiParams mppi;
+  void describe(config::FieldVisitor& v);
+};
+
 struct WorldModelConfig {
   std::string path;                 // a DynamicsModel checkpoint from `qwm train-wm` ("" = none)
   models::DynamicsModelOptions model;  // architecture for `qwm train-wm` (dims come from the data)
@@ -162,7 +181,7 @@ struct VideoWorldModelConfig {
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
-  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr | dsrl | qsm | qam
+  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr | dsrl | qsm | qam | tdmpc2
   int64_t seed = 0;
   std::string device = "cpu";       // cpu | cuda
   int64_t threads = 0;              // LibTorch threads (0 = keep the program's --threads)
@@ -181,6 +200,7 @@ struct RunConfig {
   DsrlConfig dsrl;
   QsmConfig qsm;
   QamConfig qam;
+  TdMpc2Config tdmpc2;
   WorldModelConfig world_model;
   SearchConfig search;
   PixelConfig pixel;
@@ -201,6 +221,9 @@ void describe(config::FieldVisitor& v, models::ValueNetOptions& options);
 void describe(config::FieldVisitor& v, models::DynamicsModelOptions& options);
 void describe(config::FieldVisitor& v, models::VideoWorldModelOptions& options);
 void describe(config::FieldVisitor& v, search::SearchParams& params);
+// samples_may_match_tree: samples = 0 means "match the tree search" (search.mppi; not tdmpc2.mppi).
+void describe(config::FieldVisitor& v, search::MppiParams& params, bool samples_may_match_tree);
+void describe(config::FieldVisitor& v, models::TdMpc2ModelOptions& options);
 
 // Loads layered files and overrides into a fresh RunConfig (config::ConfigError on bad input).
 RunConfig load_run_config(const std::vector<std::string>& files,

@@ -21,6 +21,7 @@ std::string activation_source(models::Activation activation, const std::string& 
     case models::Activation::SiLU: return fmt::format("torch.silu({})", x);
     case models::Activation::GELU: return fmt::format("torch.gelu({})", x);
     case models::Activation::Tanh: return fmt::format("torch.tanh({})", x);
+    case models::Activation::Mish: return fmt::format("torch.mish({})", x);
   }
   throw std::invalid_argument("invalid Activation enum value");
 }

@@ -115,7 +115,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     return ReplayBuffer(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio, agent->device());
   });
   if (options.demos) {
-    replay.set_offline(*options.demos);
+    replay.set_offline(*options.demos, options.demo_lengths);
   } else if (!config.replay.offline_data.empty()) {
     const auto demos = load_robomimic_demos(config.replay.offline_data, config.replay.filter_key, config.replay.obs_keys);
     if (demos.state_dim() != state_dim || demos.action_dim() != action_dim)
@@ -190,7 +190,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     if (replay.online().size() + replay.offline().size() == 0) return;
     for (int64_t i = 0; i < env_step_count; ++i) {
       last_update = naming_out_of_memory("train.batch (x train.utd) or the network sizes", [&] {
-        return agent->update(replay.sample(tc.batch, tc.utd, agent->generator()), tc.utd);
+        return agent->update(agent->sample_updates(replay, tc.batch, tc.utd), tc.utd);
       });
       updates += tc.utd;
     }

@@ -44,6 +44,7 @@ struct TrainOptions {
   EnvFactory make_env;              // empty: make_task_env(config.task, config.train.horizon)
   bool resume = false;              // continue <runs_dir>/<name> from its checkpoint
   std::optional<Batch> demos;       // tests: demos in memory instead of replay.offline_data
+  std::vector<int64_t> demo_lengths;  // their episodes' lengths, in order (empty: not linked; tdmpc2 needs them)
   std::function<void(const Transition&)> on_env_step;  // sees every real transition
   std::function<void(const ReplayBuffer&)> on_finish;  // sees the replay at the end
   // Several processes (qwm/actor_learner.h): rank 0 learns, the others act. Null: one process.

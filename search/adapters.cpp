@@ -150,4 +150,40 @@ Critic::Estimate EnsembleCritic::q_with_spread(const State& states, const torch:
   return {members.index_select(0, pair).amin(0), spread};
 }
 
+torch::Tensor TdMpc2Prior::sample(const State& states, int64_t n, at::Generator& generator) {
+  auto z = state_vector(states, "TdMpc2Prior");
+  if (observations_) z = model_->encode(z);
+  const auto repeated = z.unsqueeze(1).expand({z.size(0), n, z.size(1)});
+  return model_->prior(repeated, generator).actions;
+}
+
+State TdMpc2Dynamics::step(const State& states, const torch::Tensor& actions, int64_t k, at::Generator&) {
+  const auto next = model_->next(state_vector(states, "TdMpc2Dynamics"), actions);
+  return State(next.unsqueeze(1).expand({next.size(0), k, next.size(1)}).contiguous());
+}
+
+TdMpc2Critic::TdMpc2Critic(models::TdMpc2Model model, bool observations, at::Generator* generator)
+    : model_(std::move(model)), observations_(observations), generator_(generator) {
+  if (generator_ == nullptr) throw std::invalid_argument("TdMpc2Critic needs a generator (its random pair of heads)");
+}
+
+torch::Tensor TdMpc2Critic::latent(const State& states) {
+  const auto& x = state_vector(states, "TdMpc2Critic");
+  return observations_ ? model_->encode(x) : x;
+}
+
+torch::Tensor TdMpc2Critic::q(const State& states, const torch::Tensor& actions) {
+  return model_->q_of_random_pair(latent(states), actions, /*target=*/false, /*take_min=*/false, *generator_);
+}
+
+Critic::Estimate TdMpc2Critic::q_with_spread(const State& states, const torch::Tensor& actions) {
+  const auto z = latent(states);
+  const auto all = model_->two_hot().decode(model_->q_logits(z, actions));  // [E, B]
+  return {model_->q_of_random_pair(z, actions, false, false, *generator_), all.std(0)};
+}
+
+torch::Tensor TdMpc2Reward::reward(const State& states, const torch::Tensor& actions) {
+  return model_->two_hot().decode(model_->reward_logits(state_vector(states, "TdMpc2Reward"), actions));
+}
+
 }  // namespace qwm::search

@@ -12,6 +12,7 @@
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
 #include "models/mlp.h"
+#include "models/tdmpc2_model.h"
 #include "models/value_net.h"
 #include "search/interfaces.h"
 #include "search/params.h"
@@ -122,6 +123,53 @@ class ValueCritic : public Critic {
 
  private:
   models::ValueNet value_;
+};
+
+// TD-MPC2's latent model as the planner's ingredients (agent tdmpc2, docs/training.md "TD-MPC2").
+// The agent's MPPI plans over latent states [B, L]; with `observations`, the sampler and the critic
+// take observations [B, S] and encode them first (the Agent's search_sampler and search_critic).
+class TdMpc2Prior : public ActionSampler {  // n draws of the policy prior
+ public:
+  TdMpc2Prior(models::TdMpc2Model model, bool observations) : model_(std::move(model)), observations_(observations) {}
+  torch::Tensor sample(const State& states, int64_t n, at::Generator& generator) override;
+
+ private:
+  models::TdMpc2Model model_;
+  bool observations_;
+};
+
+class TdMpc2Dynamics : public WorldModel {  // z' = next(z, a), deterministic
+ public:
+  explicit TdMpc2Dynamics(models::TdMpc2Model model) : model_(std::move(model)) {}
+  State step(const State& states, const torch::Tensor& actions, int64_t k, at::Generator& generator) override;
+  bool is_deterministic() const override { return true; }
+
+ private:
+  models::TdMpc2Model model_;
+};
+
+// The mean of two Q heads drawn at random (TD-MPC2's planning value), from `generator`; spread:
+// the std over every head.
+class TdMpc2Critic : public Critic {
+ public:
+  TdMpc2Critic(models::TdMpc2Model model, bool observations, at::Generator* generator);
+  torch::Tensor q(const State& states, const torch::Tensor& actions) override;
+  Estimate q_with_spread(const State& states, const torch::Tensor& actions) override;
+
+ private:
+  torch::Tensor latent(const State& states);
+  models::TdMpc2Model model_;
+  bool observations_;
+  at::Generator* generator_;
+};
+
+class TdMpc2Reward : public RewardModel {  // the reward head's decoded two-hot, latent states
+ public:
+  explicit TdMpc2Reward(models::TdMpc2Model model) : model_(std::move(model)) {}
+  torch::Tensor reward(const State& states, const torch::Tensor& actions) override;
+
+ private:
+  models::TdMpc2Model model_;
 };
 
 }  // namespace qwm::search

@@ -41,3 +41,13 @@ search:
     iterations: 2         # 6 -> 2
     policy_samples: 2     # 24 -> 2
     elites: 3             # 64 -> 3; samples 0 then gives 9 sequences per iteration
+tdmpc2:                   # agent tdmpc2 (configs/tdmpc2/): TD-MPC2's 5M model and planner scaled down (docs/training.md "TD-MPC2")
+  model:
+    latent_dim: 128       # 512 -> 128
+    mlp_dim: 128          # 512 -> 128, as the critic
+    encoder_dim: 128      # 256 -> 128
+  mppi:                   # 512 x 6 = 3,072 sequences per decision -> 128 x 4 = 512 (about 6x fewer)
+    iterations: 4         # 6 -> 4
+    samples: 128          # 512 -> 128
+    policy_samples: 8     # 24 -> 8
+    elites: 16            # 64 -> 16

@@ -24,7 +24,7 @@ TEST(Activation, ParsesNamesAndRejectsUnknownOnes) {
   EXPECT_EQ(parse_activation("Swish"), Activation::SiLU);
   EXPECT_EQ(parse_activation("silu"), Activation::SiLU);
   EXPECT_EQ(parse_activation("GELU"), Activation::GELU);
-  for (Activation a : {Activation::ReLU, Activation::SiLU, Activation::GELU, Activation::Tanh})
+  for (Activation a : {Activation::ReLU, Activation::SiLU, Activation::GELU, Activation::Tanh, Activation::Mish})
     EXPECT_EQ(parse_activation(activation_name(a)), a);
   expect_invalid([] { parse_activation("sigmoidish"); }, "unknown activation 'sigmoidish'");
   expect_invalid([] { parse_activation("sigmoidish"); }, "relu, silu, swish, gelu");

@@ -1,0 +1,35 @@
+# tdmpc2 on lift: TD-MPC2's defaults (docs/training.md "TD-MPC2"), with the demos in its replay as for
+# the other agents (half of every batch of windows) and the shared protocol's start, budget and
+# evaluation. Layer configs/profiles/cpu.yaml on top to fit 2 CPU cores:
+# qwm train --config configs/tdmpc2/lift.yaml --config configs/profiles/cpu.yaml
+name: tdmpc2-lift
+task: lift
+agent: tdmpc2
+replay:
+  offline_data: data/lift_ph.hdf5   # qwm collect lift --quality ph (200 demos)
+  filter_key: 10_demos             # the paper's Lift setting: a 10-episode subset
+  offline_ratio: 0.5
+train:
+  start_steps: 5000
+  utd: 1                  # TD-MPC2: one model and prior update per env step
+  batch: 256              # windows per update
+  gamma: 0.99
+  lr: 0.0003
+  env_steps: 1000000
+  eval_every: 10000
+  eval_episodes: 50
+tdmpc2:
+  model:
+    latent_dim: 512
+    mlp_dim: 512
+    encoder_dim: 256
+  horizon: 3
+  mppi:
+    horizon: 3
+    iterations: 6
+    samples: 512
+    policy_samples: 24
+    elites: 64
+    temperature: 0.5
+search:
+  at: none
