@@ -48,7 +48,8 @@ PixelSearchPolicy::PixelSearchPolicy(PixelAgent& agent, const RunConfig& config,
         "search.at = {} from pixels needs a video world model: set video_world_model.path to a `qwm train-vwm` "
         "checkpoint (or search.at=none)", to_string(at_)));
   if (config.search.planner != search::PlannerKind::Tree)
-    throw std::invalid_argument("search.planner = mppi runs on state tasks only: from pixels the planner is the tree");
+    throw std::invalid_argument(fmt::format("search.planner = {} runs on state tasks only: from pixels the planner is the tree",
+                                            search::to_string(config.search.planner)));
   if (config.pixel.frame_stack != 1)
     throw std::invalid_argument(fmt::format(
         "search.at = {} with pixel.frame_stack = {}: the video world model predicts single frames; use frame_stack 1",

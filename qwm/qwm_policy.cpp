@@ -1,6 +1,7 @@
 #include "qwm/qwm_policy.h"
 
 #include "search/adapters.h"
+#include "search/gumbel_search.h"
 #include "search/mppi.h"
 
 #include <fmt/format.h>
@@ -49,6 +50,10 @@ QwmPolicy::QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<s
   models.world_model = world_model_.get();
   if (search.planner == search::PlannerKind::Tree) {
     planner_ = std::make_unique<search::BudgetedSearch>(params_, models, search.budget_ms);
+    return;
+  }
+  if (search.planner == search::PlannerKind::Gumbel) {
+    planner_ = std::make_unique<search::GumbelPlanner>(search.gumbel, models);
     return;
   }
   auto mppi = search.mppi;
@@ -106,7 +111,7 @@ std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, in
                                        int64_t action_dim) {
   std::shared_ptr<search::WorldModel> world_model;
   const bool needs_model = config.search.at != SearchAt::None &&
-                           (config.search.params.depth > 0 || config.search.planner == search::PlannerKind::Mppi);
+                           (config.search.params.depth > 0 || config.search.planner != search::PlannerKind::Tree);
   if (!config.world_model.path.empty()) {
     world_model = std::make_shared<search::DynamicsWorldModel>(
         load_frozen_world_model(config.world_model.path, state_dim, action_dim, agent.device()));
@@ -115,8 +120,9 @@ std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, in
         "search.at = {} with {} needs a world model: set world_model.path to a "
         "`qwm train-wm` checkpoint (or search.at=none, or search.depth=0 for best-of-N)",
         to_string(config.search.at),
-        config.search.planner == search::PlannerKind::Mppi ? std::string("search.planner = mppi")
-                                                            : fmt::format("search.depth = {}", config.search.params.depth)));
+        config.search.planner != search::PlannerKind::Tree
+            ? fmt::format("search.planner = {}", search::to_string(config.search.planner))
+            : fmt::format("search.depth = {}", config.search.params.depth)));
   }
   return std::make_unique<QwmPolicy>(agent, config.search, world_model, action_dim);
 }

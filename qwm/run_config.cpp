@@ -174,9 +174,23 @@ void SearchConfig::describe(config::FieldVisitor& v) {
   v.text("planner",
          {[this] { return search::to_string(planner); },
           [this](const std::string& text) { planner = search::parse_planner_kind(text); }},
-         "decision-time planner: tree (the paper's search) | mppi (search.mppi.*, docs/search.md \"Planners\")");
+         "decision-time planner: tree (the paper's search) | mppi (search.mppi.*) | gumbel (EfficientZero V2's, "
+         "search.gumbel.*); docs/search.md \"Planners\"");
   v.section("mppi", "MPPI over the world model, policy and critic (search.planner = mppi)",
             [this](config::FieldVisitor& s) { qwm::describe(s, mppi, /*samples_may_match_tree=*/true); });
+  v.section("gumbel", "EfficientZero V2's sampled Gumbel search over the world model, policy and critic (search.planner = gumbel)",
+            [this](config::FieldVisitor& s) {
+              s.field("root_samples", gumbel.root_samples, "sampled root actions (the arms of sequential halving)", at_least(1));
+              s.field("policy_samples", gumbel.policy_samples, "root actions kept as the policy drew them; the others are widened",
+                      at_least(0));
+              s.field("widen", gumbel.widen, "spread of the widened root actions about the draws' mean, in multiples of theirs",
+                      between(0, 100));
+              s.field("inner_samples", gumbel.inner_samples, "policy draws at an inner node when it is first expanded", at_least(1));
+              s.field("simulations", gumbel.simulations, "simulations per root (sequential halving's budget)", at_least(1));
+              s.field("c_visit", gumbel.c_visit, "sigma(q) = (c_visit + max visits) c_scale q", between(0, 1e9));
+              s.field("c_scale", gumbel.c_scale, "see c_visit", between(0, 1e9));
+              s.field("discount", gumbel.discount, "discount of the simulated returns", between(0, 1));
+            });
 }
 
 void describe(config::FieldVisitor& s, search::MppiParams& mppi, bool samples_may_match_tree) {
@@ -422,9 +436,18 @@ RunConfig load_run_config(const std::vector<std::string>& files,
   } catch (const std::invalid_argument& e) {
     throw config::ConfigError(std::string("search: ") + e.what());
   }
-  if (run.search.planner == search::PlannerKind::Mppi) {
+  if (run.search.planner != search::PlannerKind::Tree) {
     if (run.search.budget_ms > 0) throw config::ConfigError("search.budget_ms works with search.planner = tree only");
     if (run.search.params.margin > 0) throw config::ConfigError("search.margin works with search.planner = tree only");
+  }
+  if (run.search.planner == search::PlannerKind::Gumbel) {
+    try {
+      run.search.gumbel.validate();
+    } catch (const std::invalid_argument& e) {
+      throw config::ConfigError(e.what());
+    }
+  }
+  if (run.search.planner == search::PlannerKind::Mppi) {
     auto mppi = run.search.mppi;
     if (mppi.samples == 0) mppi.samples = mppi.policy_samples + 1;  // resolved against the tree when the policy is built
     try {

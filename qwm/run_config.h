@@ -149,6 +149,7 @@ struct SearchConfig {
   double budget_ms = 0;             // > 0: each decision fits this many ms (N, then D, shrink)
   search::PlannerKind planner = search::PlannerKind::Tree;
   search::MppiParams mppi;          // planner = mppi
+  search::GumbelParams gumbel;      // planner = gumbel
   void describe(config::FieldVisitor& v);
 };
 

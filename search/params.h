@@ -98,8 +98,8 @@ struct SearchParams {
 };
 
 // search.planner: which planner decides (docs/search.md, "Planners: the tree search and MPPI").
-enum class PlannerKind { Tree, Mppi };
-PlannerKind parse_planner_kind(const std::string& text);  // "tree", "mppi"
+enum class PlannerKind { Tree, Mppi, Gumbel };
+PlannerKind parse_planner_kind(const std::string& text);  // "tree", "mppi", "gumbel"
 std::string to_string(PlannerKind kind);
 
 // search.mppi: MPPI's settings (search/mppi.h), TD-MPC2's defaults.
@@ -122,6 +122,19 @@ struct MppiParams {
   void validate() const;
 };
 
+// search.gumbel: EfficientZero V2's sampled Gumbel search (search/gumbel_search.h), its defaults.
+struct GumbelParams {
+  int64_t root_samples = 16;   // m: sampled root actions (the arms of sequential halving)
+  int64_t policy_samples = 4;  // of which kept as the policy drew them; the others are widened
+  double widen = 3.0;          // the widened arms' spread about the draws' mean, in multiples of theirs
+  int64_t inner_samples = 2;   // actions drawn at an inner node when it is first expanded
+  int64_t simulations = 32;    // n: the budget per root
+  double c_visit = 50;         // sigma(q) = (c_visit + max visits) c_scale q
+  double c_scale = 0.1;
+  double discount = 0.99;      // of the simulated returns
+  // Throws std::invalid_argument naming the first bad field.
+  void validate() const;
+};
 
 // "max", "mean", "min", "softmax(2.5)", "logsumexp(4)" (case-insensitive, spaces ignored).
 // Throws std::invalid_argument listing the valid forms.

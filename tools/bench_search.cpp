@@ -22,6 +22,7 @@
 #include "qwm/runtime.h"
 #include "search/adapters.h"
 #include "search/latency_budget.h"
+#include "search/gumbel_search.h"
 #include "search/mppi.h"
 #include "search/pixel_adapters.h"
 #include "search/reference_search.h"
@@ -236,6 +237,7 @@ struct Case {
   SearchParams params;  // the tree's, and for MPPI the tree its samples = 0 is matched to
   PlannerKind planner = PlannerKind::Tree;
   MppiParams mppi = {};
+  GumbelParams gumbel = {};
 };
 
 // Measured sgemm throughput on a matrix the size of a critic hidden layer at B = 16 scale.
@@ -328,6 +330,9 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
     if (!quick) cases.push_back({"mppi-expo-paper-B" + std::to_string(batch), "expo", batch, paper, PlannerKind::Mppi, matched});
   }
   if (!quick) cases.push_back({"mppi-gaussian-tdmpc2-B1", "gaussian", 1, paper, PlannerKind::Mppi, MppiParams{}});
+  // EfficientZero V2's sampled Gumbel search at its defaults (16 arms, 32 simulations) on the same networks.
+  for (int64_t batch : {1, 16})
+    cases.push_back({"gumbel-gaussian-ezv2-B" + std::to_string(batch), "gaussian", batch, paper, PlannerKind::Gumbel});
 
   PixelNetworks pixel_nets;
   const PixelStateLayout layout{2};
@@ -374,7 +379,9 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
     };
     std::unique_ptr<Planner> planner;
     auto mppi = c.mppi;
-    if (c.planner == PlannerKind::Mppi) {
+    if (c.planner == PlannerKind::Gumbel) {
+      planner = std::make_unique<GumbelPlanner>(c.gumbel, models);
+    } else if (c.planner == PlannerKind::Mppi) {
       if (mppi.samples == 0) mppi.samples = matched_samples(mppi, network_rows(c.params, world.is_deterministic()));
       planner = std::make_unique<MppiPlanner>(mppi, models, kActionDim);
     } else {
@@ -391,6 +398,29 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
     batched_rate[c.name] = batched_per_s;
     const double gflops = flops * (1.0 / batched_seconds) / 1e9;
     const bool mppi_case = c.planner == PlannerKind::Mppi;
+    if (c.planner == PlannerKind::Gumbel) {  // no one-node-at-a-time reference either
+      results.push_back({{"name", c.name},
+                         {"planner", "gumbel"},
+                         {"sampler", c.sampler},
+                         {"b", c.batch},
+                         {"root_samples", c.gumbel.root_samples},
+                         {"simulations", c.gumbel.simulations},
+                         {"inner_samples", c.gumbel.inner_samples},
+                         {"batched_per_s", batched_per_s},
+                         {"network_calls_per_search", calls},
+                         {"gflop_per_decision", flops / c.batch / 1e9},
+                         {"gflops", gflops},
+                         {"sgemm_gflops", sgemm},
+                         {"gflops_over_sgemm", gflops / sgemm}});
+      if (!json_output) {
+        fmt::print("{:<32} batched {:9.2f}/s  {} arms, {} simulations  calls/search {:4d}  GFLOP/decision {:6.3f}  "
+                   "GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
+                   c.name, batched_per_s, c.gumbel.root_samples, c.gumbel.simulations, calls, flops / c.batch / 1e9, gflops,
+                   gflops / sgemm);
+        std::fflush(stdout);
+      }
+      continue;
+    }
     const int64_t rows = mppi_case ? network_rows(mppi) : network_rows(c.params, world.is_deterministic());
     if (mppi_case) {  // no one-node-at-a-time reference: MPPI is batched by definition
       results.push_back({{"name", c.name},

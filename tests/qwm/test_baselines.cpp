@@ -199,13 +199,33 @@ TEST(Baselines, MppiRunsOnTopOfEachBaseline) {
   EXPECT_THROW(QwmPolicy(*agent, search, world, 1), std::invalid_argument);
 }
 
+// And with EfficientZero V2's sampled Gumbel search (search.planner = gumbel), small.
+TEST(Baselines, GumbelSearchRunsOnTopOfEachBaseline) {
+  models::DynamicsModelOptions world_options;
+  world_options.state_dim = 2, world_options.action_dim = 1, world_options.hidden_sizes = {16};
+  auto world = std::make_shared<search::DynamicsWorldModel>(models::DynamicsModel(world_options));
+  SearchConfig search;
+  search.at = SearchAt::Both;
+  search.planner = search::PlannerKind::Gumbel;
+  search.gumbel.root_samples = 4, search.gumbel.policy_samples = 2, search.gumbel.simulations = 8;
+  for (const std::string kind : {"rlpd", "idql", "fql", "awr", "dsrl", "qsm", "qam"}) {
+    auto agent = make_agent(small_config(kind), 2, 1);
+    QwmPolicy policy(*agent, search, world, 1);
+    const auto actions = policy.act(torch::randn({3, 2}), ActMode::Sample);
+    EXPECT_EQ(actions.sizes(), (torch::IntArrayRef{3, 1})) << kind;
+    EXPECT_LE(actions.abs().max().item<float>(), 1.f) << kind;
+  }
+}
+
 // The planner's keys: a bad value or a setting only the tree has is a one-line error naming it.
 TEST(Baselines, BadPlannerSettingsNameTheKey) {
   for (const std::vector<std::string>& overrides :
        {std::vector<std::string>{"search.planner=beam"}, {"search.planner=mppi", "search.budget_ms=5"},
         {"search.planner=mppi", "search.margin=1"}, {"search.mppi.horizon=0"}, {"search.mppi.temperature=-1"},
         {"search.planner=mppi", "search.mppi.samples=8", "search.mppi.policy_samples=8"},
-        {"search.planner=mppi", "search.mppi.min_std=0.5", "search.mppi.max_std=0.1"}}) {
+        {"search.planner=mppi", "search.mppi.min_std=0.5", "search.mppi.max_std=0.1"},
+        {"search.planner=gumbel", "search.budget_ms=5"}, {"search.gumbel.simulations=0"},
+        {"search.planner=gumbel", "search.gumbel.root_samples=4", "search.gumbel.policy_samples=5"}}) {
     const auto message = test_util::error_of<config::ConfigError>([&] { load_run_config({}, overrides); });
     const auto& last = overrides.back();
     const auto key = last.substr(last.rfind('.') + 1, last.find('=') - last.rfind('.') - 1);

@@ -1,0 +1,45 @@
+#pragma once
+// EfficientZero V2's sampled Gumbel search (Wang et al. 2024; Shengjiewang-Jason/EfficientZeroV2
+// ez/mcts), docs/search.md "Planners", batched over the B root states and run over the four
+// ingredients of search/interfaces.h, like the tree search and MPPI.
+//   - The root's arms: root_samples draws of the policy; the first policy_samples are kept, the
+//     others are widened about the draws' mean by `widen` (EZ-V2 draws them from the policy's
+//     Gaussian at 3x its std).
+//   - Sequential halving with Gumbel noise (search/sequential_halving.h) spends `simulations` on
+//     them. Sampled actions come from the policy itself, so their prior logits are uniform.
+//   - One simulation of an arm walks down its subtree to a node never evaluated and evaluates it:
+//     s' = world_model(s, a), r(s, a), and V(s') = Q(s', a'), a' one policy draw. A node is expanded
+//     with inner_samples policy draws the first time a walk passes it; below the root a child is
+//     chosen by Gumbel MuZero's deterministic rule, argmax pi'(c) - N(c) / (1 + sum N) with
+//     pi' = softmax(sigma(completed Q)), an unvisited child's Q completed by the node's own V.
+//   - The walk's return r_1 + gamma r_2 + ... + gamma^d V is backed up along it; the arm's return is
+//     what sequential halving sees.
+// Collecting (context.explore) draws the Gumbel noise; evaluating uses none, as EZ-V2 does.
+#include <ATen/core/Generator.h>
+#include <torch/types.h>
+
+#include <cstdint>
+
+#include "search/params.h"
+#include "search/planner.h"
+
+namespace qwm::search {
+
+class GumbelPlanner : public Planner {
+ public:
+  // `models.sampler`, `world_model` and `critic` are required, `reward` optional.
+  GumbelPlanner(const GumbelParams& params, const SearchModels& models);
+
+  // candidates [B, m, A] are the arms, scores [B, m] sequential halving's final scores (-inf for
+  // arms halved away), q [B, m] their mean simulated returns, index the chosen arm.
+  // context.anchor replaces arm 0.
+  SearchResult plan(const State& root, at::Generator& generator, const PlanContext& context) override;
+
+  const GumbelParams& params() const { return params_; }
+
+ private:
+  GumbelParams params_;
+  SearchModels models_;
+};
+
+}  // namespace qwm::search

@@ -1,0 +1,144 @@
+// EfficientZero V2's sampled Gumbel search (search/gumbel_search.h) on toys whose answer is known
+// by hand: the best arm of a reward bandit, the value an arm's first simulation backs up, the
+// widened root samples, and roots searched together as they are searched alone.
+#include <gtest/gtest.h>
+
+#include <torch/torch.h>
+
+#include <vector>
+
+#include "search/gumbel_search.h"
+#include "toy_models.h"
+
+namespace qwm::search {
+namespace {
+
+using toy::kDim;
+
+// r(s, a) = -|a - target|^2 whatever the state.
+struct QuadraticReward : RewardModel {
+  std::vector<double> target{0.5, -0.3};
+  torch::Tensor reward(const State&, const torch::Tensor& a) override {
+    return -(a - torch::tensor(target, a.options())).pow(2).sum(1);
+  }
+};
+
+// The root arms are these table rows, in order (policy_samples = m: none widened).
+toy::TableSampler table_of_arms() {
+  toy::TableSampler sampler;
+  sampler.table = {{-0.9, 0.9}, {0.4, -0.2}, {0.1, 0.1}, {0.5, -0.3}, {-0.2, -0.6}, {0.8, 0.0}};
+  return sampler;
+}
+
+GumbelParams params_for(int64_t arms) {
+  GumbelParams p;
+  p.root_samples = arms;
+  p.policy_samples = arms;
+  p.simulations = 16;
+  return p;
+}
+
+// Discount 0: every simulation of an arm returns r(s, a), so halving keeps the best reward:
+// arm 3 = (0.5, -0.3), the target itself.
+TEST(GumbelSearch, PicksTheBestArmOfARewardBandit) {
+  auto sampler = table_of_arms();
+  toy::LinearWorldModel world;
+  toy::GoalValue critic;
+  QuadraticReward reward;
+  auto params = params_for(6);
+  params.discount = 0;
+  GumbelPlanner planner(params, {&sampler, &world, &critic, &reward});
+  auto generator = toy::make_generator(0);
+  const auto result = planner.plan(State(toy::root_states(2)), generator, {});
+  EXPECT_TRUE(torch::equal(result.index, torch::full({2}, 3, torch::kLong)));
+  EXPECT_TRUE(torch::allclose(result.action[1], torch::tensor({0.5, -0.3}, toy::options())));
+  // Every arm was simulated; the first arm's mean return is its reward, -(1.4^2 + 1.2^2).
+  EXPECT_NEAR(result.q[0][0].item<double>(), -(1.4 * 1.4 + 1.2 * 1.2), 1e-9);
+}
+
+// An arm's first simulation evaluates it: r = 0, V(s + a) = -|s + a - g|^2, return gamma V. The
+// first halving (6 arms, one simulation each) drops the 3 worst by that value, and they keep it
+// as their q; the survivor is the arm whose next state is nearest the goal.
+TEST(GumbelSearch, AFirstSimulationBacksUpTheDiscountedValueOfTheNextState) {
+  auto sampler = table_of_arms();
+  toy::LinearWorldModel world;
+  toy::GoalValue critic;
+  GumbelPlanner planner(params_for(6), {&sampler, &world, &critic, nullptr});
+  auto generator = toy::make_generator(0);
+  const auto s = toy::root_states(1);
+  const auto result = planner.plan(State(s), generator, {});
+  const auto g = torch::tensor(critic.goal, toy::options());
+  const auto by_hand = 0.99 * -(s[0].unsqueeze(0) + result.candidates[0] - g).pow(2).sum(1);  // [m]
+  const auto worst = std::get<1>(by_hand.sort()).narrow(0, 0, 3);
+  for (int64_t i = 0; i < 3; ++i) {
+    const int64_t j = worst[i].item<int64_t>();
+    EXPECT_TRUE(std::isinf(result.scores[0][j].item<double>())) << "arm " << j;
+    EXPECT_NEAR(result.q[0][j].item<double>(), by_hand[j].item<double>(), 1e-9) << "arm " << j;
+  }
+  EXPECT_EQ(result.index[0].item<int64_t>(), by_hand.argmax().item<int64_t>());
+  // Each simulation evaluates one node, one world-model row: 6 x 1, then 3 x 1, then 2 x 3
+  // (what is left of the 16).
+  EXPECT_EQ(world.rows, 6 + 3 + 6);
+}
+
+// Arms past policy_samples are the draws spread `widen` times about their mean, clipped to [-1, 1].
+TEST(GumbelSearch, WidensTheArmsPastThePolicySamples) {
+  auto sampler = table_of_arms();
+  toy::LinearWorldModel world;
+  toy::GoalCritic critic;
+  auto params = params_for(6);
+  params.policy_samples = 2;
+  params.widen = 3;
+  GumbelPlanner planner(params, {&sampler, &world, &critic, nullptr});
+  auto generator = toy::make_generator(0);
+  const auto result = planner.plan(State(toy::root_states(1)), generator, {});
+  std::vector<double> flat;
+  for (const auto& row : sampler.table) flat.insert(flat.end(), row.begin(), row.end());
+  const auto draws = torch::tensor(flat, toy::options()).view({6, kDim});
+  const auto centre = draws.mean(0, true);
+  const auto widened = (centre + 3 * (draws - centre)).clamp(-1, 1);
+  EXPECT_TRUE(torch::allclose(result.candidates[0].narrow(0, 0, 2), draws.narrow(0, 0, 2)));
+  EXPECT_TRUE(torch::allclose(result.candidates[0].narrow(0, 2, 4), widened.narrow(0, 2, 4)));
+}
+
+// Without Gumbel noise every root's search is its own: three roots together decide as each alone,
+// subtrees included (the table sampler's children depend on the state).
+TEST(GumbelSearch, RootsSearchedTogetherDecideAsEachAlone) {
+  toy::TableSampler sampler;  // state-dependent candidates
+  toy::LinearWorldModel world;
+  toy::WavyCritic critic;
+  toy::ToyReward reward;
+  auto params = params_for(8);
+  params.simulations = 40;
+  GumbelPlanner planner(params, {&sampler, &world, &critic, &reward});
+  auto generator = toy::make_generator(0);
+  const auto roots = toy::root_states(3);
+  const auto together = planner.plan(State(roots), generator, {});
+  for (int64_t b = 0; b < 3; ++b) {
+    const auto alone = planner.plan(State(roots.narrow(0, b, 1)), generator, {});
+    EXPECT_EQ(alone.index[0].item<int64_t>(), together.index[b].item<int64_t>()) << "root " << b;
+    EXPECT_TRUE(torch::allclose(alone.q[0], together.q[b])) << "root " << b;
+  }
+}
+
+// Collecting draws Gumbel noise from the generator: the same seed decides the same; the anchor
+// replaces arm 0.
+TEST(GumbelSearch, ExploresWithSeededNoiseAndTakesTheAnchorAsArmZero) {
+  toy::TableSampler sampler;
+  toy::LinearWorldModel world;
+  toy::GoalCritic critic;
+  GumbelPlanner planner(params_for(8), {&sampler, &world, &critic, nullptr});
+  const auto roots = State(toy::root_states(4));
+  PlanContext explore;
+  explore.explore = true;
+  auto g1 = toy::make_generator(5), g2 = toy::make_generator(5);
+  EXPECT_TRUE(torch::equal(planner.plan(roots, g1, explore).action, planner.plan(roots, g2, explore).action));
+  PlanContext anchored;
+  anchored.anchor = torch::full({4, kDim}, 0.25, toy::options());
+  const auto result = planner.plan(roots, g1, anchored);
+  EXPECT_TRUE(torch::equal(result.candidates.select(1, 0), anchored.anchor));
+  EXPECT_THROW(GumbelPlanner(GumbelParams{0}, {&sampler, &world, &critic, nullptr}), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace qwm::search
