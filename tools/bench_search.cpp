@@ -398,20 +398,22 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
     batched_rate[c.name] = batched_per_s;
     const double gflops = flops * (1.0 / batched_seconds) / 1e9;
     const bool mppi_case = c.planner == PlannerKind::Mppi;
+    // What every case reports beside its own settings.
+    const nlohmann::json timing{{"batched_per_s", batched_per_s},     {"network_calls_per_search", calls},
+                                {"gflop_per_decision", flops / c.batch / 1e9}, {"gflops", gflops},
+                                {"sgemm_gflops", sgemm},              {"gflops_over_sgemm", gflops / sgemm}};
+    auto with_timing = [&](nlohmann::json item) {
+      item.update(timing);
+      return item;
+    };
     if (c.planner == PlannerKind::Gumbel) {  // no one-node-at-a-time reference either
-      results.push_back({{"name", c.name},
-                         {"planner", "gumbel"},
-                         {"sampler", c.sampler},
-                         {"b", c.batch},
-                         {"root_samples", c.gumbel.root_samples},
-                         {"simulations", c.gumbel.simulations},
-                         {"inner_samples", c.gumbel.inner_samples},
-                         {"batched_per_s", batched_per_s},
-                         {"network_calls_per_search", calls},
-                         {"gflop_per_decision", flops / c.batch / 1e9},
-                         {"gflops", gflops},
-                         {"sgemm_gflops", sgemm},
-                         {"gflops_over_sgemm", gflops / sgemm}});
+      results.push_back(with_timing({{"name", c.name},
+                                     {"planner", "gumbel"},
+                                     {"sampler", c.sampler},
+                                     {"b", c.batch},
+                                     {"root_samples", c.gumbel.root_samples},
+                                     {"simulations", c.gumbel.simulations},
+                                     {"inner_samples", c.gumbel.inner_samples}}));
       if (!json_output) {
         fmt::print("{:<32} batched {:9.2f}/s  {} arms, {} simulations  calls/search {:4d}  GFLOP/decision {:6.3f}  "
                    "GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
@@ -423,23 +425,17 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
     }
     const int64_t rows = mppi_case ? network_rows(mppi) : network_rows(c.params, world.is_deterministic());
     if (mppi_case) {  // no one-node-at-a-time reference: MPPI is batched by definition
-      results.push_back({{"name", c.name},
-                         {"planner", "mppi"},
-                         {"sampler", c.sampler},
-                         {"b", c.batch},
-                         {"horizon", mppi.horizon},
-                         {"iterations", mppi.iterations},
-                         {"samples", mppi.samples},
-                         {"policy_samples", mppi.policy_samples},
-                         {"elites", std::min(mppi.elites, mppi.samples)},
-                         {"network_rows_per_decision", rows},
-                         {"tree_network_rows_per_decision", network_rows(c.params, world.is_deterministic())},
-                         {"batched_per_s", batched_per_s},
-                         {"network_calls_per_search", calls},
-                         {"gflop_per_decision", flops / c.batch / 1e9},
-                         {"gflops", gflops},
-                         {"sgemm_gflops", sgemm},
-                         {"gflops_over_sgemm", gflops / sgemm}});
+      results.push_back(with_timing({{"name", c.name},
+                                     {"planner", "mppi"},
+                                     {"sampler", c.sampler},
+                                     {"b", c.batch},
+                                     {"horizon", mppi.horizon},
+                                     {"iterations", mppi.iterations},
+                                     {"samples", mppi.samples},
+                                     {"policy_samples", mppi.policy_samples},
+                                     {"elites", std::min(mppi.elites, mppi.samples)},
+                                     {"network_rows_per_decision", rows},
+                                     {"tree_network_rows_per_decision", network_rows(c.params, world.is_deterministic())}}));
       if (!json_output) {
         fmt::print("{:<32} batched {:9.2f}/s  samples {:4d} x {} iterations, H {}  rows/decision {:6d}  calls/search {:3d}  "
                    "GFLOP/decision {:6.3f}  GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
@@ -479,17 +475,11 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
                         {"lambda", c.params.lambda},
                         {"collapse", c.params.collapse_deterministic},
                         {"network_rows_per_decision", rows},
-                        {"batched_per_s", batched_per_s},
                         {"reference_per_s", reference_per_s},
                         {"speedup", batched_per_s / reference_per_s},
-                        {"network_calls_per_search", calls},
                         {"network_calls_per_decision", static_cast<double>(calls) / c.batch},
-                        {"reference_calls_per_decision", reference_calls},
-                        {"gflop_per_decision", flops / c.batch / 1e9},
-                        {"gflops", gflops},
-                        {"sgemm_gflops", sgemm},
-                        {"gflops_over_sgemm", gflops / sgemm}};
-    results.push_back(item);
+                        {"reference_calls_per_decision", reference_calls}};
+    results.push_back(with_timing(item));
     if (!json_output) {
       fmt::print(
           "{:<32} batched {:9.2f}/s  reference {:8.3f}/s  speedup {:7.1f}  calls/search {:3d}  "

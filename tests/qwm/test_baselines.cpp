@@ -146,6 +146,13 @@ RunConfig small_config(const std::string& agent) {
   return config;
 }
 
+// An untrained world model of the reach toy's sizes (state 2, action 1).
+std::shared_ptr<search::DynamicsWorldModel> reach_world_model() {
+  models::DynamicsModelOptions options;
+  options.state_dim = 2, options.action_dim = 1, options.hidden_sizes = {16};
+  return std::make_shared<search::DynamicsWorldModel>(models::DynamicsModel(options));
+}
+
 // awr has no Q: q_estimate is V(s) whatever the action, with no spread.
 TEST(Baselines, AwrScoresStatesNotActions) {
   auto agent = make_agent(small_config("awr"), 2, 1);
@@ -161,9 +168,7 @@ TEST(Baselines, AwrScoresStatesNotActions) {
 // QWM on top of each baseline: the search draws from the agent's own sampler, scores with its
 // search critic (V for awr) and returns actions in bounds.
 TEST(Baselines, TheSearchRunsOnTopOfEachBaseline) {
-  models::DynamicsModelOptions world_options;
-  world_options.state_dim = 2, world_options.action_dim = 1, world_options.hidden_sizes = {16};
-  auto world = std::make_shared<search::DynamicsWorldModel>(models::DynamicsModel(world_options));
+  const auto world = reach_world_model();
   search::SearchParams params;
   params.n = 4, params.k = 1, params.depth = 2, params.beam = 1, params.n_leaf = 2;
   for (const std::string kind : {"idql", "fql", "awr", "dsrl", "qsm", "qam"}) {
@@ -178,9 +183,7 @@ TEST(Baselines, TheSearchRunsOnTopOfEachBaseline) {
 
 // The same with MPPI as the planner (search.planner = mppi), its samples matched to that tree.
 TEST(Baselines, MppiRunsOnTopOfEachBaseline) {
-  models::DynamicsModelOptions world_options;
-  world_options.state_dim = 2, world_options.action_dim = 1, world_options.hidden_sizes = {16};
-  auto world = std::make_shared<search::DynamicsWorldModel>(models::DynamicsModel(world_options));
+  const auto world = reach_world_model();
   SearchConfig search;
   search.at = SearchAt::Both;
   search.params.n = 8, search.params.k = 1, search.params.depth = 2, search.params.beam = 1, search.params.n_leaf = 8;
@@ -201,9 +204,7 @@ TEST(Baselines, MppiRunsOnTopOfEachBaseline) {
 
 // And with EfficientZero V2's sampled Gumbel search (search.planner = gumbel), small.
 TEST(Baselines, GumbelSearchRunsOnTopOfEachBaseline) {
-  models::DynamicsModelOptions world_options;
-  world_options.state_dim = 2, world_options.action_dim = 1, world_options.hidden_sizes = {16};
-  auto world = std::make_shared<search::DynamicsWorldModel>(models::DynamicsModel(world_options));
+  const auto world = reach_world_model();
   SearchConfig search;
   search.at = SearchAt::Both;
   search.planner = search::PlannerKind::Gumbel;
@@ -248,7 +249,7 @@ TEST(Baselines, BadValuesOfTheirKeysNameTheKey) {
   }
 }
 
-// A short training with 20 expert demos of the reach toy: each method ends at >= 85 % success and
+// A short training with 20 expert demos of the reach toy (tdmpc2 included): each method ends at >= 85 % success and
 // >= 20 points above its untrained policy (measured: idql 0.17 -> 1.0, fql 0.33 -> 0.9,
 // awr 0.5 -> 1.0, dsrl -> 0.9, qam 0.67 -> 0.93; an untrained policy that keeps pushing one way
 // often reaches this toy's goal).
@@ -268,14 +269,17 @@ TEST_P(BaselineTraining, LearnsTheReachToy) {
   config.runs_dir = ::testing::TempDir() + "qwm_runs";
   fs::remove_all(fs::path(config.runs_dir) / config.name);
   TrainOptions options;
-  options.demos = reach_expert_demos(20, 100).transitions;
+  const auto demos = reach_expert_demos(20, 100);
+  options.demos = demos.transitions;
+  options.demo_lengths = demos.episode_lengths;  // tdmpc2 learns from windows of them
   const auto summary = train(config, options);
   ASSERT_TRUE(summary.last_eval.has_value());
   EXPECT_GE(summary.last_eval->success_rate, std::max(0.85, before + 0.2))
       << GetParam() << ": success " << before << " untrained";
 }
 
-INSTANTIATE_TEST_SUITE_P(EveryBaseline, BaselineTraining, ::testing::Values("idql", "fql", "awr", "dsrl", "qsm", "qam"));
+INSTANTIATE_TEST_SUITE_P(EveryBaseline, BaselineTraining,
+                         ::testing::Values("idql", "fql", "awr", "dsrl", "qsm", "qam", "tdmpc2"));
 
 }  // namespace
 }  // namespace qwm

@@ -1,21 +1,13 @@
 // TD-MPC2 (agent tdmpc2): its networks' defining properties, the TD target at initialisation and at
 // terminals, losses that fall on fixed windows, the windows it samples, the planner's warm start,
-// checkpoint round trips, and a short training on the reach toy.
+// checkpoint round trips (its reach-toy training is EveryBaseline/BaselineTraining in test_baselines.cpp).
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include <filesystem>
-
 #include "models/tdmpc2_model.h"
 #include "qwm/agent.h"
-#include "qwm/evaluator.h"
-#include "qwm/qwm_policy.h"
-#include "qwm/reach_demos.h"
 #include "qwm/run_config.h"
 #include "qwm/torchscript_export.h"
-#include "qwm/trainer.h"
-
-namespace fs = std::filesystem;
 
 namespace qwm {
 namespace {
@@ -188,30 +180,6 @@ TEST(TdMpc2, CheckpointRoundTripCopiesAndMismatches) {
   auto other_kind = make_agent(rlpd, kState, kAction);
   EXPECT_THROW(load_into(*other_kind), std::runtime_error);
   EXPECT_THROW(agent->export_policy(::testing::TempDir() + "tdmpc2.ts", {}), std::runtime_error);
-}
-
-// A short training with 20 expert demos of the reach toy ends at >= 85 % success and >= 20 points
-// above the untrained planner.
-TEST(TdMpc2, LearnsTheReachToy) {
-  auto config = tiny_config();
-  double before = 0;
-  {
-    auto agent = make_agent(config, 2, 1);
-    auto untrained = make_policy(config, *agent, 2, 1);
-    EvalOptions eval;
-    eval.episodes = 30;
-    before = evaluate(*untrained, [] { return make_task_env("reach1d", 30); }, {}, eval).success_rate;
-  }
-  config.name = "tdmpc2_reach";
-  config.runs_dir = ::testing::TempDir() + "qwm_runs";
-  fs::remove_all(fs::path(config.runs_dir) / config.name);
-  TrainOptions options;
-  const auto demos = reach_expert_demos(20, 100);
-  options.demos = demos.transitions;
-  options.demo_lengths = demos.episode_lengths;
-  const auto summary = train(config, options);
-  ASSERT_TRUE(summary.last_eval.has_value());
-  EXPECT_GE(summary.last_eval->success_rate, std::max(0.85, before + 0.2)) << "success " << before << " untrained";
 }
 
 }  // namespace
