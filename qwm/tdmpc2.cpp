@@ -125,7 +125,7 @@ class TdMpc2 : public detail::AgentBase {
   torch::Tensor td_target(const Batch& minibatch) override {
     torch::NoGradGuard no_grad;
     const Batch b = on_device(minibatch);
-    return target_of(b.rewards, b.next_obs, b.terminals);
+    return target_of(b.rewards, model_->encode(b.next_obs), b.terminals);
   }
 
   search::Critic::Estimate q_estimate(const torch::Tensor& obs, const torch::Tensor& actions) override {
@@ -167,9 +167,8 @@ class TdMpc2 : public detail::AgentBase {
     return torch::pow(cfg_.rho, torch::arange(length, torch::TensorOptions().dtype(torch::kFloat32).device(device_)));
   }
 
-  // r + gamma (1 - done) min-pair target Q at (z', prior(z')), z' = encode(next_obs): [...].
-  torch::Tensor target_of(const torch::Tensor& rewards, const torch::Tensor& next_obs, const torch::Tensor& terminals) {
-    const auto next_z = model_->encode(next_obs);
+  // r + gamma (1 - done) min-pair target Q at (z', prior(z')), z' the encoded next observation: [...].
+  torch::Tensor target_of(const torch::Tensor& rewards, const torch::Tensor& next_z, const torch::Tensor& terminals) {
     const auto next_actions = model_->prior(next_z, generator_).actions;
     return rewards + train_.gamma * (1.0 - terminals) *
                          model_->q_of_random_pair(next_z, next_actions, /*target=*/true, /*take_min=*/true, generator_);
@@ -201,7 +200,7 @@ class TdMpc2 : public detail::AgentBase {
     {
       torch::NoGradGuard no_grad;
       next_z = model_->encode(w.next_obs);
-      targets = target_of(w.rewards, w.next_obs, w.terminals);  // [H, B]
+      targets = target_of(w.rewards, next_z, w.terminals);  // [H, B]
     }
     const auto weights = step_weights(H);
     std::vector<torch::Tensor> zs{model_->encode(w.obs[0])};
