@@ -32,13 +32,13 @@ struct RankResult {
 };
 
 // train(config) on `world_size` ranks, one thread each.
-std::vector<RankResult> train_on_ranks(const RunConfig& config, int world_size) {
+std::vector<RankResult> train_on_ranks(const RunConfig& config, int world_size, int64_t demo_episodes = 5) {
   std::vector<RankResult> results(static_cast<size_t>(world_size));
   const auto errors = on_ranks(world_size, [&](ProcessGroup& group) {
     auto& result = results[static_cast<size_t>(group.rank())];
     TrainOptions options;
     options.group = &group;
-    if (group.rank() == 0) options.demos = reach_expert_demos(5, 100).transitions;
+    if (group.rank() == 0) options.demos = reach_expert_demos(demo_episodes, 100).transitions;
     options.on_env_step = [&result](const Transition& t) { result.transitions.push_back(key_of(t)); };
     options.on_finish = [&result](const ReplayBuffer& replay) { result.replay_insertions = replay.online().insertions(); };
     result.summary = train(config, options);
@@ -82,13 +82,15 @@ TEST(ActorLearner, EveryTransitionAnActorSentIsStoredExactlyOnce) {
 }
 
 // The actors act one round behind the learner, as train.overlap does in one process; the toy is
-// learnt in the same 4,000 env steps that test needs.
+// learnt in the same 4,000 env steps that test needs, from the 20 demos the one-process test uses
+// (with 5, the threads' arrival order decided it: one CI run ended at 0.67; with 20, eight runs
+// two at a time all ended at 0.87).
 TEST(ActorLearner, TwoActorsLearnTheReachToy) {
   auto config = toy_config("learns");
   config.train.num_envs = 2;
   config.train.env_steps = 4000;
   config.train.eval_every = 4000;
-  const auto results = train_on_ranks(config, 3);
+  const auto results = train_on_ranks(config, 3, 20);
   for (const auto& r : results) ASSERT_EQ(r.error, "");
   ASSERT_TRUE(results[0].summary.last_eval.has_value());
   EXPECT_GE(results[0].summary.last_eval->success_rate, 0.7);
