@@ -88,16 +88,28 @@ ProcessGroup::ProcessGroup(const DistributedEnv& env) : env_(env), impl_(std::ma
                                        "(is rank 0 running there, and the port free?): {}",
                                        env.rank, env.world_size, where, seconds, first_line(e)));
   }
-  // Every rank states its world size; a process started with another one is caught here.
-  const std::string key = "qwm/world_size/" + std::to_string(env.rank);
+  // Every rank states its world size, rank 0 checks every other's and the others check rank 0's: a
+  // process started with another one is caught here. A rank reads rank 0's before it writes its
+  // own, so rank 0, which serves the store, cannot have stopped at the mismatch before that read.
   const auto mine = std::to_string(env.world_size);
+  const auto key_of = [](int rank) { return "qwm/world_size/" + std::to_string(rank); };
+  const auto world_size_of = [&](int rank) {
+    const auto value = impl_->store->get(key_of(rank));
+    return std::string(value.begin(), value.end());
+  };
+  const auto mismatch = [&](int rank, const std::string& theirs) {
+    return DistributedError(fmt::format("rank {} has WORLD_SIZE {} but rank {} has {}: start every process with the same one",
+                                        env.rank, mine, rank, theirs));
+  };
   try {
-    impl_->store->set(key, std::vector<uint8_t>(mine.begin(), mine.end()));
-    for (int r = 0; r < env.world_size; ++r) {
-      const auto theirs = impl_->store->get("qwm/world_size/" + std::to_string(r));
-      if (std::string(theirs.begin(), theirs.end()) != mine)
-        throw DistributedError(fmt::format("rank {} has WORLD_SIZE {} but rank {} has {}: start every process with the same one",
-                                           env.rank, mine, r, std::string(theirs.begin(), theirs.end())));
+    if (env.rank == 0) {
+      impl_->store->set(key_of(0), std::vector<uint8_t>(mine.begin(), mine.end()));
+      for (int r = 1; r < env.world_size; ++r)
+        if (const auto theirs = world_size_of(r); theirs != mine) throw mismatch(r, theirs);
+    } else {
+      const auto masters = world_size_of(0);
+      impl_->store->set(key_of(env.rank), std::vector<uint8_t>(mine.begin(), mine.end()));
+      if (masters != mine) throw mismatch(0, masters);
     }
     auto options = c10d::ProcessGroupGloo::Options::create(env.timeout);
     // As torch.distributed: GLOO_SOCKET_IFNAME picks the interface; a loopback master keeps
