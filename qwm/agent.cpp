@@ -19,6 +19,7 @@ std::unique_ptr<Agent> make_dsrl(const RunConfig& config, int64_t state_dim, int
 std::unique_ptr<Agent> make_qsm(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 std::unique_ptr<Agent> make_qam(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 std::unique_ptr<Agent> make_tdmpc2(const RunConfig& config, int64_t state_dim, int64_t action_dim);
+std::unique_ptr<Agent> make_ezv2(const RunConfig& config, int64_t state_dim, int64_t action_dim);
 
 std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, int64_t action_dim) {
   if (config.agent == "rlpd") return make_rlpd(config, state_dim, action_dim);
@@ -30,8 +31,9 @@ std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, in
   if (config.agent == "qsm") return make_qsm(config, state_dim, action_dim);
   if (config.agent == "qam") return make_qam(config, state_dim, action_dim);
   if (config.agent == "tdmpc2") return make_tdmpc2(config, state_dim, action_dim);
+  if (config.agent == "ezv2") return make_ezv2(config, state_dim, action_dim);
   throw std::invalid_argument(fmt::format("agent = '{}' is not known: use one of {}", config.agent,
-                                          fmt::join(detail::agent_kinds(), ", ")));
+                                          fmt::join(agent_kinds(), ", ")));
 }
 
 void copy_networks(Agent& from, Agent& to) {
@@ -50,11 +52,6 @@ void copy_networks(Agent& from, Agent& to) {
 }
 
 namespace detail {
-
-const std::vector<std::string>& agent_kinds() {
-  static const std::vector<std::string> kinds{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam", "qsm", "tdmpc2"};
-  return kinds;
-}
 
 AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim, bool with_q_critic)
     : train_(config.train),

@@ -16,9 +16,6 @@
 
 namespace qwm::detail {
 
-// The kinds a checkpoint can name, in the order of their archive codes (1, 2, ...).
-const std::vector<std::string>& agent_kinds();
-
 class AgentBase : public Agent {
  public:
   // with_q_critic = false: an agent without Q (awr); critic_, its target, its optimiser and

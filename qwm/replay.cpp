@@ -13,15 +13,28 @@
 namespace qwm {
 
 Batch Batch::slice(int64_t start, int64_t length) const {
-  return {obs.narrow(0, start, length), actions.narrow(0, start, length),
-          rewards.narrow(0, start, length), next_obs.narrow(0, start, length),
-          terminals.narrow(0, start, length)};
+  return {obs.narrow(0, start, length),      actions.narrow(0, start, length),
+          rewards.narrow(0, start, length),  next_obs.narrow(0, start, length),
+          terminals.narrow(0, start, length), valid.defined() ? valid.narrow(0, start, length) : torch::Tensor()};
+}
+
+Batch Batch::cat(const std::vector<Batch>& parts) {
+  auto joined = [&](torch::Tensor Batch::*member) {
+    std::vector<torch::Tensor> tensors;
+    for (const auto& p : parts) tensors.push_back(p.*member);
+    return torch::cat(tensors);
+  };
+  const bool with_valid = !parts.empty() && parts[0].valid.defined();
+  for (const auto& p : parts)
+    if (p.valid.defined() != with_valid) throw std::invalid_argument("Batch::cat: some parts have valid rows marked, some not");
+  return {joined(&Batch::obs),       joined(&Batch::actions), joined(&Batch::rewards), joined(&Batch::next_obs),
+          joined(&Batch::terminals), with_valid ? joined(&Batch::valid) : torch::Tensor()};
 }
 
 Batch Batch::to(const torch::Device& device) const {
   if (obs.device() == device) return *this;
-  return {obs.to(device), actions.to(device), rewards.to(device), next_obs.to(device),
-          terminals.to(device)};
+  return {obs.to(device),       actions.to(device), rewards.to(device), next_obs.to(device),
+          terminals.to(device), valid.defined() ? valid.to(device) : torch::Tensor()};
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -244,6 +257,24 @@ torch::Tensor TransitionStore::window_rows(int64_t count, int64_t length, at::Ge
   return torch::cat(kept, 1).narrow(1, 0, count);
 }
 
+torch::Tensor TransitionStore::padded_window_rows(int64_t count, int64_t length, at::Generator& generator,
+                                                 torch::Tensor& valid) const {
+  if (count < 1 || length < 1) throw std::invalid_argument("replay: windows need count >= 1 and length >= 1");
+  if (size_ == 0) throw std::runtime_error("replay: no stored transition to start a window at");
+  const int64_t oldest = size_ < capacity_ ? 0 : next_;
+  std::vector<torch::Tensor> steps{(torch::randint(size_, {count}, generator, torch::TensorOptions().dtype(torch::kLong)) + oldest)
+                                       .remainder(capacity_)};
+  std::vector<torch::Tensor> live{torch::ones({count}, torch::kBool)};
+  for (int64_t t = 1; t < length; ++t) {
+    const auto offset = successor_offset_.index_select(0, steps.back());
+    const auto on = live.back() & offset.gt(0);
+    steps.push_back(torch::where(on, (steps.back() + offset).remainder(capacity_), steps.back()));
+    live.push_back(on);
+  }
+  valid = torch::stack(live);
+  return torch::stack(steps);
+}
+
 Batch TransitionStore::contents() const {
   const int64_t oldest = size_ < capacity_ ? 0 : next_;
   return gather((torch::arange(size_, torch::kLong) + oldest).remainder(std::max<int64_t>(capacity_, 1)));
@@ -309,12 +340,17 @@ Batch interleave(const Batch& a, const Batch& b, int64_t groups) {
     shape_y.insert(shape_y.begin() + 1, b_rows);
     return torch::cat({x.reshape(shape_x), y.reshape(shape_y)}, 1).flatten(0, 1);
   };
-  return {join(a.obs, b.obs), join(a.actions, b.actions), join(a.rewards, b.rewards), join(a.next_obs, b.next_obs),
-          join(a.terminals, b.terminals)};
+  return {join(a.obs, b.obs),
+          join(a.actions, b.actions),
+          join(a.rewards, b.rewards),
+          join(a.next_obs, b.next_obs),
+          join(a.terminals, b.terminals),
+          a.valid.defined() ? join(a.valid, b.valid) : torch::Tensor()};
 }
 
 // Each of `groups` groups of batch_size rows: n_off offline rows first, then online ones, as
-// `draw(store, rows)` gives their row indices ([groups, rows], or [rows, groups] for windows).
+// `draw(store, rows)` gives them (gathered from row indices [groups, rows], or [rows, groups] for
+// windows).
 template <typename Draw>
 Batch sample_split(const TransitionStore& offline, const TransitionStore& online, int64_t n_off, int64_t batch_size,
                    int64_t groups, Draw draw) {
@@ -322,8 +358,8 @@ Batch sample_split(const TransitionStore& offline, const TransitionStore& online
     throw std::runtime_error("replay: cannot sample, both the demos and the online buffer are empty");
   const int64_t n_on = batch_size - n_off;
   std::vector<Batch> parts;
-  if (n_off > 0) parts.push_back(offline.gather(draw(offline, n_off)));
-  if (n_on > 0) parts.push_back(online.gather(draw(online, n_on)));
+  if (n_off > 0) parts.push_back(draw(offline, n_off));
+  if (n_on > 0) parts.push_back(draw(online, n_on));
   if (parts.size() == 1) return parts[0];
   return interleave(parts[0], parts[1], groups);
 }
@@ -350,13 +386,23 @@ int64_t ReplayBuffer::offline_rows(int64_t batch_size) const {
 
 Batch ReplayBuffer::sample(int64_t batch_size, int64_t count, at::Generator& generator) const {
   auto uniform = [&](const TransitionStore& store, int64_t rows) {
-    return torch::randint(store.size(), {count, rows}, generator, torch::TensorOptions().dtype(torch::kLong));
+    return store.gather(torch::randint(store.size(), {count, rows}, generator, torch::TensorOptions().dtype(torch::kLong)));
   };
   return sample_split(offline_, online_, offline_rows(batch_size), batch_size, count, uniform);
 }
 
 Batch ReplayBuffer::sample_windows(int64_t batch_size, int64_t length, at::Generator& generator) const {
-  auto windows = [&](const TransitionStore& store, int64_t rows) { return store.window_rows(rows, length, generator); };
+  auto windows = [&](const TransitionStore& store, int64_t rows) { return store.gather(store.window_rows(rows, length, generator)); };
+  return sample_split(offline_, online_, offline_rows(batch_size), batch_size, length, windows);
+}
+
+Batch ReplayBuffer::sample_padded_windows(int64_t batch_size, int64_t length, at::Generator& generator) const {
+  auto windows = [&](const TransitionStore& store, int64_t rows) {
+    torch::Tensor valid;
+    auto batch = store.gather(store.padded_window_rows(rows, length, generator, valid));
+    batch.valid = valid.reshape({-1}).to(batch.obs.device());
+    return batch;
+  };
   return sample_split(offline_, online_, offline_rows(batch_size), batch_size, length, windows);
 }
 

@@ -28,11 +28,16 @@ struct Batch {
   torch::Tensor rewards;    // [B]
   torch::Tensor next_obs;   // [B, S]
   torch::Tensor terminals;  // [B] 1.0 where the episode ended in a TD terminal (success), else 0
+  // [B] bool, only in windows that may run past an episode's end (sample_padded_windows): false on
+  // the rows that pad a window after its episode's last stored step; undefined elsewhere.
+  torch::Tensor valid;
 
   int64_t size() const { return obs.defined() ? obs.size(0) : 0; }
   // Rows [start, start + length).
   Batch slice(int64_t start, int64_t length) const;
   Batch to(const torch::Device& device) const;
+  // The parts' rows one after the other.
+  static Batch cat(const std::vector<Batch>& parts);
 };
 
 // Demonstrations as flat transitions plus where each demo starts (for multi-step windows).
@@ -89,6 +94,10 @@ class TransitionStore {
   // stored rows that start one: row indices [length, count], time-major. Throws std::runtime_error
   // when too few rows start such a window.
   torch::Tensor window_rows(int64_t count, int64_t length, at::Generator& generator) const;
+  // `count` windows of `length` steps from rows drawn uniformly among all stored ones, running past
+  // an episode's end: after its last stored step a window repeats that row. Row indices
+  // [length, count]; `valid` gets [length, count] bool, false on the repeats.
+  torch::Tensor padded_window_rows(int64_t count, int64_t length, at::Generator& generator, torch::Tensor& valid) const;
   int64_t size() const { return size_; }
   int64_t capacity() const { return capacity_; }
   int64_t insertions() const { return insertions_; }  // every add ever made (not capped)
@@ -129,6 +138,9 @@ class ReplayBuffer {
   // `batch_size` windows of `length` consecutive steps of one episode (offline rows as in
   // sample()), time-major: rows [t * batch_size, (t + 1) * batch_size) are step t of every window.
   Batch sample_windows(int64_t batch_size, int64_t length, at::Generator& generator) const;
+  // As sample_windows, but a window may start at any stored step and run past its episode's end,
+  // where it repeats the last stored row with Batch::valid false (EfficientZero's windows).
+  Batch sample_padded_windows(int64_t batch_size, int64_t length, at::Generator& generator) const;
   // Rows of each minibatch drawn from the offline store.
   int64_t offline_rows(int64_t batch_size) const;
 

@@ -179,18 +179,21 @@ void SearchConfig::describe(config::FieldVisitor& v) {
   v.section("mppi", "MPPI over the world model, policy and critic (search.planner = mppi)",
             [this](config::FieldVisitor& s) { qwm::describe(s, mppi, /*samples_may_match_tree=*/true); });
   v.section("gumbel", "EfficientZero V2's sampled Gumbel search over the world model, policy and critic (search.planner = gumbel)",
-            [this](config::FieldVisitor& s) {
-              s.field("root_samples", gumbel.root_samples, "sampled root actions (the arms of sequential halving)", at_least(1));
-              s.field("policy_samples", gumbel.policy_samples, "root actions kept as the policy drew them; the others are widened",
-                      at_least(0));
-              s.field("widen", gumbel.widen, "spread of the widened root actions about the draws' mean, in multiples of theirs",
-                      between(0, 100));
-              s.field("inner_samples", gumbel.inner_samples, "policy draws at an inner node when it is first expanded", at_least(1));
-              s.field("simulations", gumbel.simulations, "simulations per root (sequential halving's budget)", at_least(1));
-              s.field("c_visit", gumbel.c_visit, "sigma(q) = (c_visit + max visits) c_scale q", between(0, 1e9));
-              s.field("c_scale", gumbel.c_scale, "see c_visit", between(0, 1e9));
-              s.field("discount", gumbel.discount, "discount of the simulated returns", between(0, 1));
-            });
+            [this](config::FieldVisitor& s) { qwm::describe(s, gumbel, /*with_discount=*/true); });
+}
+
+void describe(config::FieldVisitor& s, search::GumbelParams& gumbel, bool with_discount) {
+  s.field("root_samples", gumbel.root_samples, "sampled root actions (the arms of sequential halving)", at_least(1));
+  s.field("policy_samples", gumbel.policy_samples, "root actions kept as the policy drew them; the others are widened",
+          at_least(0));
+  s.field("widen", gumbel.widen, "spread of the widened root actions about the draws' mean, in multiples of theirs",
+          between(0, 100));
+  s.field("inner_samples", gumbel.inner_samples, "policy draws at an inner node when it is first expanded", at_least(1));
+  s.field("simulations", gumbel.simulations, "simulations per root (sequential halving's budget)", at_least(1));
+  s.field("c_visit", gumbel.c_visit, "sigma(q) = (c_visit + max visits) c_scale q", between(0, 1e9));
+  s.field("c_scale", gumbel.c_scale, "see c_visit", between(0, 1e9));
+  if (with_discount) s.field("discount", gumbel.discount, "discount of the simulated returns", between(0, 1));
+  s.field("noise", gumbel.noise, "draw Gumbel noise at the root while collecting (EZ-V2 draws none for continuous actions)");
 }
 
 void describe(config::FieldVisitor& s, search::MppiParams& mppi, bool samples_may_match_tree) {
@@ -244,6 +247,44 @@ void TdMpc2Config::describe(config::FieldVisitor& v) {
             [this](config::FieldVisitor& s) { qwm::describe(s, mppi, /*samples_may_match_tree=*/false); });
 }
 
+void describe(config::FieldVisitor& v, models::EzV2ModelOptions& o) {
+  v.field("latent_dim", o.latent_dim, "size of the latent state", at_least(1));
+  v.field("block_dim", o.block_dim, "hidden width of every residual block", at_least(1));
+  v.field("blocks", o.blocks, "residual blocks of the representation and of the dynamics", at_least(1));
+  v.field("action_embed_dim", o.action_embed_dim, "size of the dynamics' action embedding", at_least(1));
+  v.field("head_dim", o.head_dim, "hidden width of the reward, value and policy heads (2 hidden layers each)", at_least(1));
+  v.field("projection_dim", o.projection_dim, "hidden width of the consistency loss's projection and prediction heads",
+          at_least(1));
+  v.field("min_std", o.min_std, "the policy's std floor", between(1e-6, 10));
+  v.field("bins", o.two_hot.bins, "two-hot bins of the reward and value heads", at_least(2));
+  v.field("vmin", o.two_hot.vmin, "lowest bin, in symlog space", any_value());
+  v.field("vmax", o.two_hot.vmax, "highest bin, in symlog space", any_value());
+}
+
+void EzV2Config::describe(config::FieldVisitor& v) {
+  v.section("model", "EZ-V2's representation, dynamics, reward, value, policy and consistency heads",
+            [this](config::FieldVisitor& s) { qwm::describe(s, model); });
+  v.field("unroll", unroll, "K: dynamics steps of each training window (the losses' horizon)", between(1, 64));
+  v.field("reward_coef", reward_coef, "weight of the reward cross-entropy", at_least(0));
+  v.field("value_coef", value_coef, "weight of the value cross-entropy", at_least(0));
+  v.field("policy_coef", policy_coef, "weight of the policy loss towards the reanalysed search", at_least(0));
+  v.field("consistency_coef", consistency_coef, "weight of the negative cosine consistency loss", at_least(0));
+  v.field("entropy_coef", entropy_coef, "weight of the policy's entropy bonus", at_least(0));
+  v.field("weight_decay", weight_decay, "Adam's L2 weight decay", between(0, 1));
+  v.field("warmup", warmup, "updates of linear learning-rate warm-up (0: none)", at_least(0));
+  v.field("grad_clip", grad_clip, "gradient-norm clip of the joint loss", between(1e-9, 1e9));
+  v.field("target_every", target_every, "updates between copies of the model into the target that bootstraps and reanalyses",
+          at_least(1));
+  v.field("plan", plan, "act by the Gumbel search over the latent model (false: the policy head alone)");
+  v.section("gumbel", "EZ-V2's search over its latent model, for acting and for the reanalysed policy targets",
+            [this](config::FieldVisitor& s) { qwm::describe(s, gumbel, /*with_discount=*/false); });
+}
+
+const std::vector<std::string>& agent_kinds() {
+  static const std::vector<std::string> kinds{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam", "qsm", "tdmpc2", "ezv2"};
+  return kinds;
+}
+
 RunConfig::RunConfig() = default;
 
 void RunConfig::describe(config::FieldVisitor& v) {
@@ -251,7 +292,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.field("task", task,
           "environment: lift | can | square | tool_hang | reach1d (toy) | libero_2 | libero_28 | libero_29 | "
           "libero_60 | libero_79 (pixels)");
-  v.field("agent", agent, "learner (docs/training.md)", std::vector<std::string>{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam", "tdmpc2"});
+  v.field("agent", agent, "learner (docs/training.md)", agent_kinds());
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
   v.field("device", device,
           "torch device of the networks, the search, the replay and train-wm / train-vwm: cpu | cuda | cuda:N "
@@ -275,6 +316,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.section("qsm", qsm, "QSM: the flow's implied score matched to beta grad_a Q");
   v.section("qam", qam, "QAM: a flow fine-tuned by adjoint matching towards base exp(beta Q)");
   v.section("tdmpc2", tdmpc2, "TD-MPC2: latent model, losses and MPPI planner (docs/training.md \"TD-MPC2\")");
+  v.section("ezv2", ezv2, "EfficientZero V2: latent model, losses and Gumbel search (docs/training.md \"EfficientZero V2\")");
   v.section("world_model", world_model, "frozen world model used by the search");
   v.section("search", search, "world-model tree search (docs/search.md)");
   v.section("pixel", pixel, "pixel tasks: cameras, proprioception and the image encoder");
@@ -445,6 +487,14 @@ RunConfig load_run_config(const std::vector<std::string>& files,
       run.search.gumbel.validate();
     } catch (const std::invalid_argument& e) {
       throw config::ConfigError(e.what());
+    }
+  }
+  if (run.agent == "ezv2") {
+    try {
+      run.ezv2.gumbel.validate();
+    } catch (const std::invalid_argument& e) {
+      const std::string message = e.what(), prefix = "search.gumbel.";  // the params' own name for their section
+      throw config::ConfigError("ezv2.gumbel." + (message.rfind(prefix, 0) == 0 ? message.substr(prefix.size()) : message));
     }
   }
   if (run.search.planner == search::PlannerKind::Mppi) {

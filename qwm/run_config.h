@@ -13,6 +13,7 @@
 #include "models/critic_ensemble.h"
 #include "models/dynamics_model.h"
 #include "models/edit_policy.h"
+#include "models/ezv2_model.h"
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
 #include "models/mlp.h"
@@ -129,6 +130,26 @@ struct TdMpc2Config {
   void describe(config::FieldVisitor& v);
 };
 
+// agent: ezv2 (docs/training.md "EfficientZero V2"): its own latent model, losses and Gumbel
+// search; EZ-V2's defaults for state inputs (ez/config/exp/dmc_state.yaml).
+struct EzV2Config {
+  EzV2Config() { gumbel.noise = false; }
+  models::EzV2ModelOptions model;   // dims come from the task
+  int64_t unroll = 5;               // K: dynamics steps of each training window
+  double reward_coef = 1.0;
+  double value_coef = 0.25;         // EZ-V2's 0.5 times the 0.5 inside its value loss
+  double policy_coef = 1.0;
+  double consistency_coef = 2.0;
+  double entropy_coef = 0.05;
+  double weight_decay = 2e-5;       // Adam's L2 term
+  int64_t warmup = 1000;            // updates of linear learning-rate warm-up
+  double grad_clip = 5;
+  int64_t target_every = 200;       // updates between copies of the model into its target
+  bool plan = true;                 // act by the Gumbel search (false: the policy head alone)
+  search::GumbelParams gumbel;      // acting and reanalysis; its discount is train.gamma
+  void describe(config::FieldVisitor& v);
+};
+
 struct WorldModelConfig {
   std::string path;                 // a DynamicsModel checkpoint from `qwm train-wm` ("" = none)
   models::DynamicsModelOptions model;  // architecture for `qwm train-wm` (dims come from the data)
@@ -182,7 +203,7 @@ struct VideoWorldModelConfig {
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
-  std::string agent = "rlpd";       // rlpd | expo | idql | fql | awr | dsrl | qsm | qam | tdmpc2
+  std::string agent = "rlpd";       // one of agent_kinds()
   int64_t seed = 0;
   std::string device = "cpu";       // cpu | cuda
   int64_t threads = 0;              // LibTorch threads (0 = keep the program's --threads)
@@ -202,6 +223,7 @@ struct RunConfig {
   QsmConfig qsm;
   QamConfig qam;
   TdMpc2Config tdmpc2;
+  EzV2Config ezv2;
   WorldModelConfig world_model;
   SearchConfig search;
   PixelConfig pixel;
@@ -225,6 +247,12 @@ void describe(config::FieldVisitor& v, search::SearchParams& params);
 // samples_may_match_tree: samples = 0 means "match the tree search" (search.mppi; not tdmpc2.mppi).
 void describe(config::FieldVisitor& v, search::MppiParams& params, bool samples_may_match_tree);
 void describe(config::FieldVisitor& v, models::TdMpc2ModelOptions& options);
+// with_discount = false: the discount is train.gamma's (ezv2.gumbel).
+void describe(config::FieldVisitor& v, search::GumbelParams& params, bool with_discount);
+void describe(config::FieldVisitor& v, models::EzV2ModelOptions& options);
+
+// The learners config.agent may name, in the order of their checkpoint codes (1, 2, ...).
+const std::vector<std::string>& agent_kinds();
 
 // Loads layered files and overrides into a fresh RunConfig (config::ConfigError on bad input).
 RunConfig load_run_config(const std::vector<std::string>& files,

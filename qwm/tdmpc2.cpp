@@ -22,15 +22,6 @@
 namespace qwm {
 namespace {
 
-Batch cat_batches(const std::vector<Batch>& parts) {
-  auto cat = [&](torch::Tensor Batch::*member) {
-    std::vector<torch::Tensor> tensors;
-    for (const auto& p : parts) tensors.push_back(p.*member);
-    return torch::cat(tensors);
-  };
-  return {cat(&Batch::obs), cat(&Batch::actions), cat(&Batch::rewards), cat(&Batch::next_obs), cat(&Batch::terminals)};
-}
-
 class TdMpc2 : public detail::AgentBase {
  public:
   TdMpc2(const RunConfig& config, int64_t state_dim, int64_t action_dim)
@@ -87,7 +78,7 @@ class TdMpc2 : public detail::AgentBase {
   Batch sample_updates(const ReplayBuffer& replay, int64_t batch_size, int64_t utd) override {
     std::vector<Batch> parts;
     for (int64_t i = 0; i < utd; ++i) parts.push_back(replay.sample_windows(batch_size, cfg_.horizon, generator_));
-    return cat_batches(parts);
+    return Batch::cat(parts);
   }
 
   // `batch` holds utd window batches (each time-major, horizon x batch rows): one model step and

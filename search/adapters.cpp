@@ -186,4 +186,26 @@ torch::Tensor TdMpc2Reward::reward(const State& states, const torch::Tensor& act
   return model_->two_hot().decode(model_->reward_logits(state_vector(states, "TdMpc2Reward"), actions));
 }
 
+torch::Tensor EzV2Sampler::sample(const State& states, int64_t n, at::Generator& generator) {
+  auto z = state_vector(states, "EzV2Sampler");
+  if (observations_) z = model_->represent(z);
+  return model_->policy(z).sample(n, generator);
+}
+
+State EzV2Dynamics::step(const State& states, const torch::Tensor& actions, int64_t k, at::Generator&) {
+  const auto next = model_->next(state_vector(states, "EzV2Dynamics"), actions);
+  return State(next.unsqueeze(1).expand({next.size(0), k, next.size(1)}).contiguous());
+}
+
+torch::Tensor EzV2Critic::q(const State& states, const torch::Tensor& actions) {
+  const auto& x = state_vector(states, "EzV2Critic");
+  if (!observations_) return model_->value(x);
+  const auto next = model_->next(model_->represent(x), actions);
+  return model_->reward(next) + discount_ * model_->value(next);
+}
+
+torch::Tensor EzV2Reward::reward(const State& states, const torch::Tensor& actions) {
+  return model_->reward(model_->next(state_vector(states, "EzV2Reward"), actions));
+}
+
 }  // namespace qwm::search

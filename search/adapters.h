@@ -9,6 +9,7 @@
 #include "models/critic_ensemble.h"
 #include "models/dynamics_model.h"
 #include "models/edit_policy.h"
+#include "models/ezv2_model.h"
 #include "models/flow_policy.h"
 #include "models/gaussian_actor.h"
 #include "models/mlp.h"
@@ -170,6 +171,53 @@ class TdMpc2Reward : public RewardModel {  // the reward head's decoded two-hot,
 
  private:
   models::TdMpc2Model model_;
+};
+
+// EfficientZero V2's latent model as the Gumbel search's ingredients (agent ezv2, docs/training.md
+// "EfficientZero V2"). The search runs over latent states [B, L]; with `observations`, the sampler
+// and the critic take observations [B, S] and represent them first (the Agent's search_sampler and
+// search_critic).
+class EzV2Sampler : public ActionSampler {  // n draws of the policy head
+ public:
+  EzV2Sampler(models::EzV2Model model, bool observations) : model_(std::move(model)), observations_(observations) {}
+  torch::Tensor sample(const State& states, int64_t n, at::Generator& generator) override;
+
+ private:
+  models::EzV2Model model_;
+  bool observations_;
+};
+
+class EzV2Dynamics : public WorldModel {  // z' = next(z, a), deterministic
+ public:
+  explicit EzV2Dynamics(models::EzV2Model model) : model_(std::move(model)) {}
+  State step(const State& states, const torch::Tensor& actions, int64_t k, at::Generator& generator) override;
+  bool is_deterministic() const override { return true; }
+
+ private:
+  models::EzV2Model model_;
+};
+
+// Latent states: q(z, a) = V(z), the value of the node the search evaluates (its action is not
+// read). Observations: Q(s, a) = r(z') + discount V(z') with z' = next(represent(s), a).
+class EzV2Critic : public Critic {
+ public:
+  EzV2Critic(models::EzV2Model model, bool observations, double discount)
+      : model_(std::move(model)), observations_(observations), discount_(discount) {}
+  torch::Tensor q(const State& states, const torch::Tensor& actions) override;
+
+ private:
+  models::EzV2Model model_;
+  bool observations_;
+  double discount_;
+};
+
+class EzV2Reward : public RewardModel {  // r(next(z, a)): EZ-V2 reads the reward off the predicted state
+ public:
+  explicit EzV2Reward(models::EzV2Model model) : model_(std::move(model)) {}
+  torch::Tensor reward(const State& states, const torch::Tensor& actions) override;
+
+ private:
+  models::EzV2Model model_;
 };
 
 }  // namespace qwm::search

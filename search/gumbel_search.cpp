@@ -38,6 +38,14 @@ GumbelPlanner::GumbelPlanner(const GumbelParams& params, const SearchModels& mod
   models_.check();
 }
 
+torch::Tensor improved_policy(const torch::Tensor& q, const torch::Tensor& visits, double c_visit, double c_scale) {
+  const auto n = visits.to(q.dtype());
+  const auto visited = n.gt(0);
+  const auto mean_q = (q * visited).sum(1, true) / visited.sum(1, true).clamp_min(1);
+  const auto completed = torch::where(visited, q, mean_q);
+  return torch::softmax((c_visit + std::get<0>(n.max(1, true))) * c_scale * completed, 1);
+}
+
 SearchResult GumbelPlanner::plan(const State& root, at::Generator& generator, const PlanContext& context) {
   c10::InferenceMode guard;
   root.check();
@@ -164,7 +172,7 @@ SearchResult GumbelPlanner::plan(const State& root, at::Generator& generator, co
   halving.c_visit = params_.c_visit;
   halving.c_scale = params_.c_scale;
   const auto logits = torch::zeros({B, m}, opts);
-  const auto gumbel = context.explore ? gumbel_noise({B, m}, opts, generator) : torch::zeros({B, m}, opts);
+  const auto gumbel = context.explore && params_.noise ? gumbel_noise({B, m}, opts, generator) : torch::zeros({B, m}, opts);
   const auto halved = sequential_halving(logits, gumbel, simulate, halving);
 
   SearchResult result;
@@ -173,6 +181,7 @@ SearchResult GumbelPlanner::plan(const State& root, at::Generator& generator, co
   result.action = arms.gather(1, halved.chosen.view({B, 1, 1}).expand({B, 1, A})).squeeze(1);
   result.scores = halved.score;
   result.q = halved.q;
+  result.visits = halved.visits;
   result.all_nan = torch::zeros({B}, opts.dtype(torch::kBool));
   return result;
 }

@@ -14,7 +14,7 @@
 //     pi' = softmax(sigma(completed Q)), an unvisited child's Q completed by the node's own V.
 //   - The walk's return r_1 + gamma r_2 + ... + gamma^d V is backed up along it; the arm's return is
 //     what sequential halving sees.
-// Collecting (context.explore) draws the Gumbel noise; evaluating uses none, as EZ-V2 does.
+// Collecting (context.explore) draws the Gumbel noise when params.noise is on; evaluating uses none.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 
@@ -25,13 +25,20 @@
 
 namespace qwm::search {
 
+// EfficientZero V2's improved policy over a search's arms, its policy target for one action
+// dimension: softmax((c_visit + max N) c_scale q^), q^ the arms' Q completed (an arm never simulated
+// takes the mean of the simulated ones). Like the planner's sigma it does not min-max normalise Q
+// (docs/search.md, "The Gumbel search"). q, visits [B, m] (a SearchResult's) -> [B, m].
+torch::Tensor improved_policy(const torch::Tensor& q, const torch::Tensor& visits, double c_visit, double c_scale);
+
 class GumbelPlanner : public Planner {
  public:
   // `models.sampler`, `world_model` and `critic` are required, `reward` optional.
   GumbelPlanner(const GumbelParams& params, const SearchModels& models);
 
   // candidates [B, m, A] are the arms, scores [B, m] sequential halving's final scores (-inf for
-  // arms halved away), q [B, m] their mean simulated returns, index the chosen arm.
+  // arms halved away), q [B, m] their mean simulated returns, visits [B, m] their simulations,
+  // index the chosen arm.
   // context.anchor replaces arm 0.
   SearchResult plan(const State& root, at::Generator& generator, const PlanContext& context) override;
 

@@ -132,6 +132,7 @@ struct GumbelParams {
   double c_visit = 50;         // sigma(q) = (c_visit + max visits) c_scale q
   double c_scale = 0.1;
   double discount = 0.99;      // of the simulated returns
+  bool noise = true;           // Gumbel noise at the root while collecting (EZ-V2 draws none for continuous actions)
   // Throws std::invalid_argument naming the first bad field.
   void validate() const;
 };

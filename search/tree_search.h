@@ -19,6 +19,7 @@ struct SearchResult {
   torch::Tensor q;           // [B, N]: the plain Q(s_0, a_0^n) (diagnostics)
   torch::Tensor spread;      // [B, N]: the critic's spread at the root (undefined if it has none)
   torch::Tensor all_nan;     // [B] bool: every score NaN, so index 0 was taken (see docs)
+  torch::Tensor visits;      // [B, N] int64: simulations of each candidate (the gumbel planner; else undefined)
 };
 
 // The ingredients of one search. Non-owning; `reward` may be null (r = 0).

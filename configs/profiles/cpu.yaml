@@ -51,3 +51,12 @@ tdmpc2:                   # agent tdmpc2 (configs/tdmpc2/): TD-MPC2's 5M model a
     samples: 128          # 512 -> 128
     policy_samples: 8     # 24 -> 8
     elites: 16            # 64 -> 16
+ezv2:                     # agent ezv2 (configs/ezv2/): EZ-V2's model and search scaled down (docs/training.md "EfficientZero V2")
+  model:
+    block_dim: 128        # 256 -> 128, as the critic
+    head_dim: 128         # 256 -> 128
+    projection_dim: 128   # 512 -> 128
+  gumbel:                 # 16 arms x 32 simulations -> 8 x 16, at every decision and at the 6 reanalysed states of every window
+    root_samples: 8
+    policy_samples: 2
+    simulations: 16

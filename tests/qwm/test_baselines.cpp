@@ -249,7 +249,7 @@ TEST(Baselines, BadValuesOfTheirKeysNameTheKey) {
   }
 }
 
-// A short training with 20 expert demos of the reach toy (tdmpc2 included): each method ends at >= 85 % success and
+// A short training with 20 expert demos of the reach toy (tdmpc2 and ezv2 included): each method ends at >= 85 % success and
 // >= 20 points above its untrained policy (measured: idql 0.17 -> 1.0, fql 0.33 -> 0.9,
 // awr 0.5 -> 1.0, dsrl -> 0.9, qam 0.67 -> 0.93; an untrained policy that keeps pushing one way
 // often reaches this toy's goal).
@@ -271,7 +271,7 @@ TEST_P(BaselineTraining, LearnsTheReachToy) {
   TrainOptions options;
   const auto demos = reach_expert_demos(20, 100);
   options.demos = demos.transitions;
-  options.demo_lengths = demos.episode_lengths;  // tdmpc2 learns from windows of them
+  options.demo_lengths = demos.episode_lengths;  // tdmpc2 and ezv2 learn from windows of them
   const auto summary = train(config, options);
   ASSERT_TRUE(summary.last_eval.has_value());
   EXPECT_GE(summary.last_eval->success_rate, std::max(0.85, before + 0.2))
@@ -279,7 +279,7 @@ TEST_P(BaselineTraining, LearnsTheReachToy) {
 }
 
 INSTANTIATE_TEST_SUITE_P(EveryBaseline, BaselineTraining,
-                         ::testing::Values("idql", "fql", "awr", "dsrl", "qsm", "qam", "tdmpc2"));
+                         ::testing::Values("idql", "fql", "awr", "dsrl", "qsm", "qam", "tdmpc2", "ezv2"));
 
 }  // namespace
 }  // namespace qwm

@@ -151,6 +151,35 @@ TEST(Replay, DemoAndOnlineWindowsAreTimeMajorAndSurviveACheckpoint) {
   EXPECT_EQ(window_starts(restored.online(), 3, generator), (std::set<int>{100, 101, 102, 103}));
 }
 
+// EfficientZero's windows: any stored step starts one, and past its episode's end a window repeats
+// the last row with valid false. Demos 0-3 and 4-9, windows of 3: a window at row 3 is [3, 3, 3] with
+// valid [1, 0, 0], one at row 8 is [8, 9, 9] with [1, 1, 0]; every row starts some window.
+TEST(Replay, PaddedWindowsStartAnywhereAndMarkThePaddingPastTheEnd) {
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(7);
+  ReplayBuffer replay(8, 2, 1, 1.0);
+  replay.set_offline(rows_with_reward(10, 1.f), {4, 6});
+  const auto batch = replay.sample_padded_windows(400, 3, generator);
+  ASSERT_EQ(batch.size(), 1200);
+  ASSERT_TRUE(batch.valid.defined());
+  const auto obs = batch.obs.select(1, 0).reshape({3, 400});
+  const auto valid = batch.valid.reshape({3, 400});
+  std::set<int> starts;
+  for (int64_t b = 0; b < 400; ++b) {
+    const int start = static_cast<int>(obs[0][b].item<float>());
+    const int last = start < 4 ? 3 : 9;  // the start's demo ends there
+    starts.insert(start);
+    for (int64_t t = 0; t < 3; ++t) {
+      EXPECT_EQ(obs[t][b].item<float>(), static_cast<float>(std::min<int>(start + static_cast<int>(t), last))) << b;
+      EXPECT_EQ(valid[t][b].item<bool>(), start + t <= last) << b;
+    }
+  }
+  EXPECT_EQ(starts, (std::set<int>{0, 1, 2, 3, 4, 5, 6, 7, 8, 9}));
+  // Slices and concatenations keep the marks; plain windows have none.
+  EXPECT_TRUE(torch::equal(Batch::cat({batch.slice(0, 5), batch.slice(5, 5)}).valid, batch.valid.narrow(0, 0, 10)));
+  EXPECT_FALSE(replay.sample_windows(4, 3, generator).valid.defined());
+  EXPECT_THROW(Batch::cat({batch.slice(0, 2), replay.sample_windows(1, 2, generator)}), std::invalid_argument);
+}
+
 TEST(Replay, RobomimicFileRoundTripWithFilterKey) {
   const auto demos = reach_expert_demos(4, 11);
   const std::string path = ::testing::TempDir() + "qwm_demos.hdf5";

@@ -32,12 +32,7 @@ Batch toy_windows(int64_t n, int64_t H) {
     steps.push_back({s, a, (next.select(1, 0) > 0).to(torch::kFloat32), next, torch::zeros({n})});
     s = next;
   }
-  auto cat = [&](torch::Tensor Batch::*m) {
-    std::vector<torch::Tensor> parts;
-    for (const auto& b : steps) parts.push_back(b.*m);
-    return torch::cat(parts);
-  };
-  return {cat(&Batch::obs), cat(&Batch::actions), cat(&Batch::rewards), cat(&Batch::next_obs), cat(&Batch::terminals)};
+  return Batch::cat(steps);
 }
 
 double metric(const Metrics& metrics, const std::string& name) {

@@ -1,6 +1,7 @@
 // EfficientZero V2's sampled Gumbel search (search/gumbel_search.h) on toys whose answer is known
 // by hand: the best arm of a reward bandit, the value an arm's first simulation backs up, the
-// widened root samples, and roots searched together as they are searched alone.
+// widened root samples, roots searched together as they are searched alone, collecting without
+// noise, and EfficientZero V2's improved policy.
 #include <gtest/gtest.h>
 
 #include <torch/torch.h>
@@ -138,6 +139,37 @@ TEST(GumbelSearch, ExploresWithSeededNoiseAndTakesTheAnchorAsArmZero) {
   const auto result = planner.plan(roots, g1, anchored);
   EXPECT_TRUE(torch::equal(result.candidates.select(1, 0), anchored.anchor));
   EXPECT_THROW(GumbelPlanner(GumbelParams{0}, {&sampler, &world, &critic, nullptr}), std::invalid_argument);
+}
+
+// EZ-V2 draws no Gumbel noise for continuous actions (params.noise = false): collecting then decides
+// as evaluating does. The visits add up to the budget: 8 arms x 1, 4 x 1, 2 x 2 = 16.
+TEST(GumbelSearch, WithoutNoiseCollectingDecidesAsEvaluating) {
+  toy::TableSampler sampler;
+  toy::LinearWorldModel world;
+  toy::GoalCritic critic;
+  auto params = params_for(8);
+  params.noise = false;
+  GumbelPlanner planner(params, {&sampler, &world, &critic, nullptr});
+  const auto roots = State(toy::root_states(4));
+  PlanContext explore;
+  explore.explore = true;
+  auto g1 = toy::make_generator(5), g2 = toy::make_generator(6);
+  const auto collected = planner.plan(roots, g1, explore), evaluated = planner.plan(roots, g2, {});
+  EXPECT_TRUE(torch::equal(collected.action, evaluated.action));
+  EXPECT_TRUE(torch::equal(collected.scores, evaluated.scores));
+  EXPECT_TRUE(torch::equal(collected.visits.sum(1), torch::full({4}, 16, torch::kLong)));
+  EXPECT_TRUE(torch::equal(collected.visits.gather(1, collected.index.unsqueeze(1)).squeeze(1), std::get<0>(collected.visits.max(1))));
+}
+
+// q = [0, 1, 0.4] with visits [1, 3, 0]: the unvisited arm is completed by the visited mean 0.5,
+// sigma = (50 + 3) 0.1 [0, 1, 0.5] = [0, 5.3, 2.65], then a softmax. Q is not rescaled: nearly
+// equal values give nearly equal weights (sigma 5.1 x [0.2, 0.201]).
+TEST(GumbelSearch, ImprovedPolicyByHand) {
+  const auto pi = improved_policy(torch::tensor({{0.0, 1.0, 0.4}}), torch::tensor({{1, 3, 0}}), 50, 0.1);
+  const auto expected = torch::softmax(torch::tensor({{0.0, 5.3, 2.65}}), 1);
+  EXPECT_TRUE(torch::allclose(pi, expected, 1e-6, 1e-9)) << pi;
+  const auto close = improved_policy(torch::tensor({{0.2, 0.201}}), torch::tensor({{1, 1}}), 50, 0.1);
+  EXPECT_TRUE(torch::allclose(close, torch::softmax(torch::tensor({{1.02, 1.0251}}), 1), 1e-5, 1e-9)) << close;
 }
 
 }  // namespace

@@ -1,0 +1,28 @@
+# ezv2 on lift: EfficientZero V2's defaults for state inputs (docs/training.md "EfficientZero V2"),
+# with the demos in its replay as for the other agents (half of every batch of windows) and the
+# shared protocol's start, budget and evaluation. Layer configs/profiles/cpu.yaml on top to fit 2
+# CPU cores: qwm train --config configs/ezv2/lift.yaml --config configs/profiles/cpu.yaml
+name: ezv2-lift
+task: lift
+agent: ezv2
+replay:
+  offline_data: data/lift_ph.hdf5   # qwm collect lift --quality ph (200 demos)
+  filter_key: 10_demos             # the paper's Lift setting: a 10-episode subset
+  offline_ratio: 0.5
+train:
+  start_steps: 5000
+  utd: 1                  # EZ-V2: about one update per agent step
+  batch: 256              # windows per update
+  gamma: 0.99
+  lr: 0.0003
+  env_steps: 1000000
+  eval_every: 10000
+  eval_episodes: 50
+ezv2:
+  unroll: 5
+  gumbel:
+    root_samples: 16
+    policy_samples: 4
+    simulations: 32
+search:
+  at: none
