@@ -13,6 +13,7 @@
 // layers of the reward and policy heads start at zero, as EZ-V2's do.
 #include <ATen/core/Generator.h>
 #include <torch/nn/cloneable.h>
+#include <torch/nn/modules/container/modulelist.h>
 #include <torch/nn/modules/linear.h>
 #include <torch/nn/modules/normalization.h>
 #include <torch/nn/pimpl.h>
