@@ -1,7 +1,8 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# One test executable per folder (test_models, test_search, ...): every .cpp in tests/<folder>.
+# One test executable per folder (test_models, test_search, ...): every .cpp in tests/<folder>. Its
+# tests carry the label suite_<folder> (CI's sanitized subset: tools/test --sanitize-subset).
 function(qwm_add_test_suite folder)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp)
   if(NOT sources)
@@ -16,7 +17,7 @@ function(qwm_add_test_suite folder)
   qwm_use_torch_pch(test_${folder})
   qwm_sanitizer_runtime(test_${folder})
   gtest_discover_tests(test_${folder} DISCOVERY_TIMEOUT 120
-    PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1")
+    PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1" LABELS suite_${folder})
 endfunction()
 
 qwm_add_test_suite(models qwm_models)
@@ -60,9 +61,9 @@ set_tests_properties(tools.crash_safety tools.full_disk PROPERTIES LABELS reliab
 add_test(NAME tools.distributed COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/distributed.sh $<TARGET_FILE:qwm>)
 set_tests_properties(tools.distributed PROPERTIES LABELS distributed TIMEOUT 300)
 
-# The sanitizer build's libFuzzer targets (label fuzz). tools.bad_input does not run there: its
-# `ulimit -v` memory cap cannot hold ASan's shadow memory (terabytes of reserved address space).
+# The sanitizer build's libFuzzer targets (label fuzz). tools.bad_input caps memory there with
+# ASan's allocation limit instead of `ulimit -v`, which cannot hold ASan's shadow memory.
 if(QWM_SANITIZE)
-  set_tests_properties(tools.bad_input PROPERTIES DISABLED TRUE)
+  set_property(TEST tools.bad_input APPEND PROPERTY ENVIRONMENT "QWM_SANITIZED=1")
   add_subdirectory(fuzz)
 endif()

@@ -10,7 +10,11 @@
 # The fixtures are built here, in a scratch folder: demos with `qwm collect`, broken copies with
 # /usr/bin/python3 + h5py (tests/tools/bad_input_fixtures.py), checkpoints with tiny trainings.
 # Every case runs under a 4 GB address-space limit (sizes that would exhaust memory must be
-# refused, not attempted) and a 60 s timeout. Usage: bad_input.sh <path to qwm>
+# refused, not attempted) and a 60 s timeout. In the sanitizer build (QWM_SANITIZED=1, set by its
+# ctest) no `ulimit -v` can hold ASan's terabytes of shadow address space: the cap is ASan's own
+# there, 4 GB per allocation, failing as std::bad_alloc as the address-space limit does. The
+# sanitizers then write to log files, not stderr (ASan warns of every refused allocation), and an
+# ASan, UBSan or LeakSanitizer error in them fails the case. Usage: bad_input.sh <path to qwm>
 set -u
 qwm=$(cd "$(dirname "$1")" && pwd)/$(basename "$1")
 root=$(cd "$(dirname "$0")/../.." && pwd)
@@ -22,6 +26,12 @@ failures=0
 cases=0
 mem_kb=4000000
 case_timeout=60
+memory_cap=(ulimit -v "$mem_kb")
+if [ "${QWM_SANITIZED:-0}" = 1 ]; then
+  memory_cap=(:)
+  export ASAN_OPTIONS="${ASAN_OPTIONS:+$ASAN_OPTIONS:}max_allocation_size_mb=$((mem_kb / 1000)):allocator_may_return_null=1:log_path=$scratch/sanitizer"
+  export UBSAN_OPTIONS="${UBSAN_OPTIONS:+$UBSAN_OPTIONS:}log_path=$scratch/sanitizer"
+fi
 
 fail() { echo "FAIL: $*"; failures=$((failures + 1)); }
 
@@ -45,7 +55,7 @@ expect_bad() {
   cases=$((cases + 1))
   for p in "${unchanged[@]}"; do digests+=("$(tree_digest "$p")"); done
   start=$(date +%s%N)
-  (ulimit -v "$mem_kb"; ulimit -c 0; exec timeout -k 5 "$case_timeout" "$qwm" "$@") >"$scratch/case.out" 2>"$scratch/case.err"
+  ("${memory_cap[@]}"; ulimit -c 0; exec timeout -k 5 "$case_timeout" "$qwm" "$@") >"$scratch/case.out" 2>"$scratch/case.err"
   rc=$?
   took=$(( ($(date +%s%N) - start) / 100000000 ))
   took="$((took / 10)).$((took % 10)) s"
@@ -62,9 +72,9 @@ expect_bad() {
   if [ "$lines" -gt 0 ] && ! grep -qE -- "$pattern" "$scratch/case.err"; then
     why+="; the message does not name the input (no match for '$pattern')"
   fi
-  if grep -qE 'Exception raised from|frame #[0-9]|terminate called|Segmentation fault|core dumped|Aborted|what\(\): ' \
+  if grep -qE 'Exception raised from|frame #[0-9]|terminate called|Segmentation fault|core dumped|Aborted|what\(\): |Sanitizer|runtime error: ' \
        "$scratch/case.err" "$scratch/case.out"; then
-    why+="; a stack trace or an abort message"
+    why+="; a stack trace, an abort or a sanitizer report"
   fi
   for p in "${absent[@]}"; do
     for q in "$p" "$p.tmp" "$p.partial"; do [ -e "$q" ] && why+="; left ${q/#$scratch/\$scratch} behind"; done
@@ -72,6 +82,10 @@ expect_bad() {
   for i in "${!unchanged[@]}"; do
     [ "$(tree_digest "${unchanged[$i]}")" = "${digests[$i]}" ] || why+="; changed ${unchanged[$i]/#$scratch/\$scratch}"
   done
+  if compgen -G "$scratch/sanitizer.*" >/dev/null; then
+    grep -qE 'ERROR: |runtime error|SUMMARY: ' "$scratch"/sanitizer.* && why+="; a sanitizer error: $(grep -hE 'ERROR: |runtime error' "$scratch"/sanitizer.* | head -1)"
+    rm -f "$scratch"/sanitizer.*
+  fi
   for p in "${absent[@]}"; do rm -rf "$p" "$p.tmp" "$p.partial"; done
   if [ -n "$why" ]; then
     fail "$label: ${why#; }"
