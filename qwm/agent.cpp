@@ -139,6 +139,24 @@ torch::Tensor AgentBase::temperature_step(const torch::Tensor& log_prob) {
   return entropy;
 }
 
+Metrics AgentBase::update_on_windows(const Batch& batch, int64_t utd, int64_t length,
+                                     const std::function<Metrics(const Batch&)>& step) const {
+  if (utd < 1 || batch.size() % (utd * length) != 0)
+    throw std::invalid_argument(fmt::format("{} update: {} rows are not {} batches of windows of {} steps", kind(),
+                                            batch.size(), utd, length));
+  const Batch all = on_device(batch);
+  const int64_t rows = all.size() / utd;
+  Metrics sum;
+  for (int64_t i = 0; i < utd; ++i) {
+    const auto metrics = step(all.slice(i * rows, rows));
+    if (sum.empty()) sum = metrics;
+    else
+      for (size_t k = 0; k < sum.size(); ++k) sum[k].second += metrics[k].second;
+  }
+  for (auto& m : sum) m.second /= static_cast<double>(utd);
+  return sum;
+}
+
 Metrics AgentBase::update(const Batch& batch, int64_t utd) {
   if (utd < 1 || batch.size() % utd != 0)
     throw std::invalid_argument(fmt::format("update: {} rows cannot be split into {} minibatches", batch.size(), utd));

@@ -38,7 +38,7 @@ using Metrics = std::vector<std::pair<std::string, double>>;
 class Agent {
  public:
   virtual ~Agent() = default;
-  virtual std::string kind() const = 0;  // the config's agent: "rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam", "tdmpc2"
+  virtual std::string kind() const = 0;  // the config's agent: one of agent_kinds() (qwm/run_config.h)
 
   // obs [B, S] (any device/dtype) -> actions [B, A] in [-1, 1] on the agent's device.
   virtual torch::Tensor act(const torch::Tensor& obs, ActMode mode) = 0;
@@ -52,7 +52,8 @@ class Agent {
   virtual void reset_plans() {}
 
   // What one env step's update() learns from: `utd` minibatches of `batch_size` transitions; for
-  // tdmpc2, `utd` batches of windows of consecutive steps (ReplayBuffer::sample_windows).
+  // tdmpc2 and ezv2, `utd` batches of windows of steps (ReplayBuffer::sample_windows and
+  // sample_padded_windows).
   virtual Batch sample_updates(const ReplayBuffer& replay, int64_t batch_size, int64_t utd) {
     return replay.sample(batch_size, utd, generator());
   }

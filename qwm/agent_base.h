@@ -3,6 +3,7 @@
 // its target, the SAC temperature, archive helpers. Includes torch: only for qwm/*.cpp.
 #include <torch/torch.h>
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -54,6 +55,11 @@ class AgentBase : public Agent {
   torch::Tensor temperature_step(const torch::Tensor& log_prob);
   torch::Tensor temperature() const { return log_temperature_.exp().detach(); }
   Batch on_device(const Batch& batch) const { return batch.to(device_); }
+  // update() of the agents that learn from windows (tdmpc2, ezv2): `batch` holds utd batches of
+  // windows of `length` steps, time-major; `step` learns from each on the device, and the metrics
+  // are averaged over them.
+  Metrics update_on_windows(const Batch& batch, int64_t utd, int64_t length,
+                            const std::function<Metrics(const Batch&)>& step) const;
   // The TD target r + gamma (1 - terminal) next_value of a minibatch: a success terminal stops the
   // bootstrap, a horizon truncation does not (it is not a terminal in the replay).
   torch::Tensor bootstrap(const Batch& b, const torch::Tensor& next_value) const {

@@ -91,22 +91,8 @@ class EzV2 : public detail::AgentBase {
     return Batch::cat(parts);
   }
 
-  // `batch` holds utd window batches (each time-major, unroll x batch rows): one step on each.
   Metrics update(const Batch& batch, int64_t utd) override {
-    if (utd < 1 || batch.size() % (utd * cfg_.unroll) != 0)
-      throw std::invalid_argument(fmt::format("ezv2 update: {} rows are not {} batches of windows of {} steps",
-                                              batch.size(), utd, cfg_.unroll));
-    const Batch all = on_device(batch);
-    const int64_t rows = all.size() / utd;
-    Metrics sum;
-    for (int64_t i = 0; i < utd; ++i) {
-      const auto metrics = learn_step(all.slice(i * rows, rows));
-      if (sum.empty()) sum = metrics;
-      else
-        for (size_t k = 0; k < sum.size(); ++k) sum[k].second += metrics[k].second;
-    }
-    for (auto& m : sum) m.second /= static_cast<double>(utd);
-    return sum;
+    return update_on_windows(batch, utd, cfg_.unroll, [this](const Batch& windows) { return learn_step(windows); });
   }
 
   // The value, reward, policy and consistency terms are one loss: both halves are that one step.

@@ -84,22 +84,11 @@ class TdMpc2 : public detail::AgentBase {
   // `batch` holds utd window batches (each time-major, horizon x batch rows): one model step and
   // one prior step on each.
   Metrics update(const Batch& batch, int64_t utd) override {
-    if (utd < 1 || batch.size() % (utd * cfg_.horizon) != 0)
-      throw std::invalid_argument(fmt::format("tdmpc2 update: {} rows are not {} batches of windows of {} steps",
-                                              batch.size(), utd, cfg_.horizon));
-    const Batch all = on_device(batch);
-    const int64_t rows = all.size() / utd;
-    Metrics sum;
-    for (int64_t i = 0; i < utd; ++i) {
-      const Batch windows = all.slice(i * rows, rows);
+    return update_on_windows(batch, utd, cfg_.horizon, [this](const Batch& windows) {
       auto [metrics, latents] = model_step(windows);
       for (auto& m : prior_step(latents)) metrics.push_back(m);
-      if (sum.empty()) sum = metrics;
-      else
-        for (size_t k = 0; k < sum.size(); ++k) sum[k].second += metrics[k].second;
-    }
-    for (auto& m : sum) m.second /= static_cast<double>(utd);
-    return sum;
+      return metrics;
+    });
   }
 
   Metrics update_critic(const Batch& windows) override { return model_step(on_device(windows)).first; }

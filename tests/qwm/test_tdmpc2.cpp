@@ -8,6 +8,7 @@
 #include "qwm/agent.h"
 #include "qwm/run_config.h"
 #include "qwm/torchscript_export.h"
+#include "toy_windows.h"
 
 namespace qwm {
 namespace {
@@ -20,27 +21,8 @@ RunConfig tiny_config() {
 
 constexpr int64_t kState = 3, kAction = 2;
 
-// n windows of H steps of a toy system s' = s + 0.2 [a, 0], reward 1 where s'_0 > 0, time-major
-// (rows [t n, (t + 1) n) are step t); no terminals.
-Batch toy_windows(int64_t n, int64_t H) {
-  torch::manual_seed(0);
-  auto s = torch::randn({n, kState});
-  std::vector<Batch> steps;
-  for (int64_t t = 0; t < H; ++t) {
-    const auto a = torch::tanh(torch::randn({n, kAction}));
-    const auto next = s + 0.2 * torch::cat({a, torch::zeros({n, 1})}, 1);
-    steps.push_back({s, a, (next.select(1, 0) > 0).to(torch::kFloat32), next, torch::zeros({n})});
-    s = next;
-  }
-  return Batch::cat(steps);
-}
-
-double metric(const Metrics& metrics, const std::string& name) {
-  for (const auto& [key, value] : metrics)
-    if (key == name) return value;
-  ADD_FAILURE() << "no metric " << name;
-  return 0;
-}
+Batch toy_windows(int64_t n, int64_t H) { return test_util::toy_windows(n, H, kState, kAction); }
+using test_util::metric;
 
 TEST(TdMpc2Model, LatentsLieOnTheSimplexAndTheHeadsStartAtZero) {
   models::TdMpc2ModelOptions options;
