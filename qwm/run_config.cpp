@@ -215,6 +215,15 @@ void describe(config::FieldVisitor& s, search::MppiParams& mppi, bool samples_ma
           "start every decision's sampling mean at the first policy sequence (not TD-MPC2's; needs policy_samples >= 1)");
 }
 
+namespace {
+// The two-hot bins of a model's `heads` (tdmpc2.model, ezv2.model).
+void describe_two_hot(config::FieldVisitor& v, models::TwoHot& two_hot, const std::string& heads) {
+  v.field("bins", two_hot.bins, "two-hot bins of the " + heads, at_least(2));
+  v.field("vmin", two_hot.vmin, "lowest bin, in symlog space", any_value());
+  v.field("vmax", two_hot.vmax, "highest bin, in symlog space", any_value());
+}
+}  // namespace
+
 void describe(config::FieldVisitor& v, models::TdMpc2ModelOptions& o) {
   v.field("latent_dim", o.latent_dim, "size of the latent state z", at_least(1));
   v.field("encoder_dim", o.encoder_dim, "hidden width of the encoder", at_least(1));
@@ -223,9 +232,7 @@ void describe(config::FieldVisitor& v, models::TdMpc2ModelOptions& o) {
   v.field("mlp_dim", o.mlp_dim, "hidden width of dynamics, reward, Q heads and prior (2 hidden layers each)", at_least(1));
   v.field("simnorm_group", o.simnorm_group, "SimNorm group size (must divide latent_dim)", at_least(1));
   v.field("q_heads", o.q_heads, "Q heads (stacked weights)", at_least(2));
-  v.field("bins", o.two_hot.bins, "two-hot bins of the reward and Q heads", at_least(2));
-  v.field("vmin", o.two_hot.vmin, "lowest bin, in symlog space", any_value());
-  v.field("vmax", o.two_hot.vmax, "highest bin, in symlog space", any_value());
+  describe_two_hot(v, o.two_hot, "reward and Q heads");
   v.field("log_std_min", o.log_std_min, "lower bound of the prior's log std", any_value());
   v.field("log_std_max", o.log_std_max, "upper bound of the prior's log std", any_value());
 }
@@ -256,9 +263,7 @@ void describe(config::FieldVisitor& v, models::EzV2ModelOptions& o) {
   v.field("projection_dim", o.projection_dim, "hidden width of the consistency loss's projection and prediction heads",
           at_least(1));
   v.field("min_std", o.min_std, "the policy's std floor", between(1e-6, 10));
-  v.field("bins", o.two_hot.bins, "two-hot bins of the reward and value heads", at_least(2));
-  v.field("vmin", o.two_hot.vmin, "lowest bin, in symlog space", any_value());
-  v.field("vmax", o.two_hot.vmax, "highest bin, in symlog space", any_value());
+  describe_two_hot(v, o.two_hot, "reward and value heads");
 }
 
 void EzV2Config::describe(config::FieldVisitor& v) {
