@@ -249,6 +249,9 @@ void TdMpc2Config::describe(config::FieldVisitor& v) {
   v.field("encoder_lr_scale", encoder_lr_scale, "the encoder's learning rate is train.lr times this", between(0, 10));
   v.field("grad_clip", grad_clip, "gradient-norm clip of the model and of the prior", between(1e-9, 1e9));
   v.field("tau", tau, "Polyak rate of the target Q heads and of the running Q scale", between(0, 1));
+  v.field("padded_windows", padded_windows,
+          "windows may start at any step and run past the episode's end, the padding masked out of every loss "
+          "(EfficientZero's windows; TD-MPC2's own lie inside one episode)");
   v.field("plan", plan, "act by MPPI over the latent model (false: the prior alone, TD-MPC2's mpc=false)");
   v.section("mppi", "TD-MPC2's planner over its latent model",
             [this](config::FieldVisitor& s) { qwm::describe(s, mppi, /*samples_may_match_tree=*/false); });

@@ -125,6 +125,7 @@ struct TdMpc2Config {
   double encoder_lr_scale = 0.3;
   double grad_clip = 20;
   double tau = 0.01;                // target Q heads and the running Q scale
+  bool padded_windows = false;      // windows may run past an episode's end, the padding masked
   bool plan = true;                 // act by MPPI (false: the prior alone)
   search::MppiParams mppi;
   void describe(config::FieldVisitor& v);

@@ -9,7 +9,8 @@
 //   prior     maximises rho^t-weighted (Q / running 5-95 % range + entropy_coef scaled entropy)
 //             on the rollout's latents, the model frozen
 // then the target Q heads move by Polyak averaging. Every update is one such step on its own window
-// batch; train.utd of them per env step.
+// batch; train.utd of them per env step. With tdmpc2.padded_windows a window may run past its
+// episode's end (ReplayBuffer::sample_padded_windows) and every loss leaves the padded steps out.
 #include <fmt/format.h>
 
 #include "models/module_utils.h"
@@ -77,7 +78,9 @@ class TdMpc2 : public detail::AgentBase {
 
   Batch sample_updates(const ReplayBuffer& replay, int64_t batch_size, int64_t utd) override {
     std::vector<Batch> parts;
-    for (int64_t i = 0; i < utd; ++i) parts.push_back(replay.sample_windows(batch_size, cfg_.horizon, generator_));
+    for (int64_t i = 0; i < utd; ++i)
+      parts.push_back(cfg_.padded_windows ? replay.sample_padded_windows(batch_size, cfg_.horizon, generator_)
+                                          : replay.sample_windows(batch_size, cfg_.horizon, generator_));
     return Batch::cat(parts);
   }
 
@@ -86,7 +89,7 @@ class TdMpc2 : public detail::AgentBase {
   Metrics update(const Batch& batch, int64_t utd) override {
     return update_on_windows(batch, utd, cfg_.horizon, [this](const Batch& windows) {
       auto [metrics, latents] = model_step(windows);
-      for (auto& m : prior_step(latents)) metrics.push_back(m);
+      for (auto& m : prior_step(latents, windows_of(windows).real)) metrics.push_back(m);
       return metrics;
     });
   }
@@ -94,12 +97,13 @@ class TdMpc2 : public detail::AgentBase {
   Metrics update_critic(const Batch& windows) override { return model_step(on_device(windows)).first; }
 
   Metrics update_policy(const Batch& windows) override {
+    const Batch b = on_device(windows);
     torch::Tensor latents;
     {
       torch::NoGradGuard no_grad;
-      latents = rollout(on_device(windows));
+      latents = rollout(b);
     }
-    return prior_step(latents);
+    return prior_step(latents, windows_of(b).real);
   }
 
   torch::Tensor td_target(const Batch& minibatch) override {
@@ -156,11 +160,13 @@ class TdMpc2 : public detail::AgentBase {
 
   struct Windows {
     torch::Tensor obs, actions, rewards, next_obs, terminals;  // [H, B, ...]
+    torch::Tensor real;  // [H, B] 1 on a stored step, 0 on padding past the episode's end
   };
   Windows windows_of(const Batch& b) const {
     const int64_t H = cfg_.horizon, B = b.size() / H;
+    const auto real = b.valid.defined() ? b.valid.view({H, B}).to(b.rewards.dtype()) : torch::ones({H, B}, b.rewards.options());
     return {b.obs.view({H, B, -1}), b.actions.view({H, B, -1}), b.rewards.view({H, B}), b.next_obs.view({H, B, -1}),
-            b.terminals.view({H, B})};
+            b.terminals.view({H, B}), real};
   }
 
   // The latents z_0 .. z_H of the model's rollout along the windows' actions: [H + 1, B, L].
@@ -187,19 +193,17 @@ class TdMpc2 : public detail::AgentBase {
     torch::Tensor consistency = torch::zeros({}, weights.options());
     for (int64_t t = 0; t < H; ++t) {
       zs.push_back(model_->next(zs.back(), w.actions[t]));
-      consistency = consistency + (zs.back() - next_z[t]).pow(2).mean() * weights[t];
+      consistency = consistency + ((zs.back() - next_z[t]).pow(2).mean(-1) * w.real[t]).mean() * weights[t];
     }
     consistency = consistency / H;
     const auto latents = torch::stack(zs);  // [H + 1, B, L]
     const auto starts = latents.slice(0, 0, H);
     const auto& two_hot = model_->two_hot();
-    const auto reward_loss = (two_hot.cross_entropy(model_->reward_logits(starts, w.actions), w.rewards).mean(1) * weights).sum() / H;
+    const auto reward_ce = two_hot.cross_entropy(model_->reward_logits(starts, w.actions), w.rewards);  // [H, B]
+    const auto reward_loss = ((reward_ce * w.real).mean(1) * weights).sum() / H;
     const auto q_logits = model_->q_logits(starts, w.actions);  // [E, H, B, bins]
-    const auto value_loss =
-        (two_hot.cross_entropy(q_logits, targets.unsqueeze(0).expand({q_logits.size(0), H, targets.size(1)})).mean(2) *
-         weights)
-            .sum() /
-        (H * q_logits.size(0));
+    const auto value_ce = two_hot.cross_entropy(q_logits, targets.unsqueeze(0).expand({q_logits.size(0), H, targets.size(1)}));
+    const auto value_loss = ((value_ce * w.real).mean(2) * weights).sum() / (H * q_logits.size(0));
     const auto total = cfg_.consistency_coef * consistency + cfg_.reward_coef * reward_loss + cfg_.value_coef * value_loss;
     model_optimizer_->zero_grad();
     total.backward();
@@ -217,13 +221,16 @@ class TdMpc2 : public detail::AgentBase {
     return {metrics, latents.detach()};
   }
 
-  // One step of the prior on latents [T, B, L]: Q / scale plus the scaled entropy, weighted rho^t.
-  Metrics prior_step(const torch::Tensor& latents) {
+  // One step of the prior on the rollout's latents [H + 1, B, L]: Q / scale plus the scaled entropy,
+  // weighted rho^t; z_{t+1} counts only where window step t is real ([H, B]).
+  Metrics prior_step(const torch::Tensor& latents, const torch::Tensor& real) {
     const auto drawn = model_->prior(latents, generator_);
     auto q = model_->q_of_random_pair(latents, drawn.actions, /*target=*/false, /*take_min=*/false, generator_);  // [T, B]
     scale_.update(q[0].detach());
     q = scale_(q);
-    const auto loss = (-(cfg_.entropy_coef * drawn.scaled_entropy + q).mean(1) * step_weights(latents.size(0))).mean();
+    const auto counted = torch::cat({torch::ones({1, real.size(1)}, real.options()), real});  // [H + 1, B]
+    const auto loss =
+        (-((cfg_.entropy_coef * drawn.scaled_entropy + q) * counted).mean(1) * step_weights(latents.size(0))).mean();
     prior_optimizer_->zero_grad();
     loss.backward();
     torch::nn::utils::clip_grad_norm_(model_->prior_parameters(), cfg_.grad_clip);

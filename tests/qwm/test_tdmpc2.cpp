@@ -94,6 +94,44 @@ TEST(TdMpc2, SamplesUtdBatchesOfWindowsOfConsecutiveSteps) {
   EXPECT_TRUE(torch::equal(obs.floor_divide(10).select(1, 0), obs.floor_divide(10).select(1, 2)));  // one episode
 }
 
+// tdmpc2.padded_windows: windows start at any stored step, the padding past an episode's end is
+// marked, and no loss sees what the padded rows hold.
+TEST(TdMpc2, PaddedWindowsStartAtEveryStepAndTheirPaddingIsLeftOutOfEveryLoss) {
+  auto config = tiny_config();
+  config.tdmpc2.padded_windows = true;
+  ReplayBuffer replay(100, 1, 1, 0.0);
+  for (int t = 0; t < 4; ++t)
+    replay.add(torch::full({1}, float(t)), torch::zeros({1}), 0, torch::full({1}, t + 1.f), t == 3, {0, t == 3});
+  const auto sampled = make_agent(config, 1, 1)->sample_updates(replay, 64, 1);
+  ASSERT_TRUE(sampled.valid.defined());
+  const auto starts = sampled.obs.view({3, 64}).select(0, 0);
+  EXPECT_TRUE(starts.eq(3).any().item<bool>());  // a window may start at the episode's last step
+  // A window from step 3 holds one real step; from step 2, two; the rest is padding.
+  const auto real = sampled.valid.view({3, 64}).sum(0);
+  EXPECT_TRUE(torch::equal(real, (4 - starts).clamp_max(3).to(real.dtype())));
+
+  auto windows = toy_windows(16, 3);
+  windows.valid = torch::ones({3 * 16}, torch::kBool);
+  windows.valid.slice(0, 2 * 16, 2 * 16 + 8).fill_(false);  // the last step of 8 windows, and
+  windows.valid.slice(0, 16 + 4, 16 + 8).fill_(false);      // the last two steps of 4 of them
+  windows.valid.slice(0, 2 * 16 + 4, 2 * 16 + 8).fill_(false);
+  auto garbled = windows;
+  const auto padding = windows.valid.logical_not();
+  garbled.rewards = torch::where(padding, torch::full_like(windows.rewards, 3.f), windows.rewards);
+  garbled.actions = torch::where(padding.unsqueeze(1), -windows.actions, windows.actions);
+  garbled.next_obs = torch::where(padding.unsqueeze(1), windows.next_obs + 2, windows.next_obs);
+  auto a = make_agent(config, kState, kAction), b = make_agent(config, kState, kAction);
+  for (int i = 0; i < 3; ++i) {
+    const auto on_real = a->update(windows, 1), on_garbled = b->update(garbled, 1);
+    for (const auto* name : {"consistency_loss", "reward_loss", "value_loss", "grad_norm", "prior_loss"})
+      EXPECT_NEAR(metric(on_real, name), metric(on_garbled, name), 1e-5) << name << " update " << i;
+  }
+  // The same windows without their marks do see the padding.
+  windows.valid = torch::Tensor();
+  garbled.valid = torch::Tensor();
+  EXPECT_NE(metric(a->update(windows, 1), "reward_loss"), metric(b->update(garbled, 1), "reward_loss"));
+}
+
 // Within an episode each decision starts from the previous plan shifted by one step; a reset
 // forgets it.
 TEST(TdMpc2, PlansCarryOverWithinAnEpisode) {
