@@ -1,0 +1,46 @@
+# qwm-rlpd on lift with MPPI as the planner instead of the tree search (docs/search.md, "Planners"):
+# the same world model, actor and critic; search.mppi.samples 0 spends the tree's network rows. Layer
+# configs/profiles/cpu.yaml on top to fit 2 CPU cores: qwm train --config configs/qwm-rlpd-mppi/lift.yaml --config configs/profiles/cpu.yaml
+# Issue 14's training row (docs/results.md, "QWM-RLPD with MPPI"); at evaluation MPPI on trained
+# QWM-EXPO agents falls to 0-7 % success ("Tree search against MPPI"): the config is the comparison's, not a recommendation.
+name: qwm-rlpd-mppi-lift
+task: lift
+agent: rlpd
+replay:
+  offline_data: data/lift_ph.hdf5   # qwm collect lift --quality ph (200 demos)
+  filter_key: 10_demos             # the paper's Lift setting: a 10-episode subset
+  offline_ratio: 0.5
+train:
+  start_steps: 5000
+  utd: 20
+  batch: 256
+  gamma: 0.99
+  tau: 0.005
+  lr: 0.0003
+  env_steps: 1000000
+  eval_every: 10000
+  eval_episodes: 50
+  backup_entropy: true
+critic:
+  ensemble_size: 10
+  hidden_sizes: [256, 256]
+  layer_norm: true
+actor:
+  hidden_sizes: [256, 256]
+world_model:
+  path: runs/wm-lift/world_model.pt   # qwm train-wm --data data/lift_ph.hdf5 --out runs/wm-lift --config <this file> (10 demos)
+search:
+  at: both
+  n: 8
+  k: 8
+  depth: 4
+  beam: 1
+  n_leaf: 8
+  lambda: 0.1
+  agg_node: max
+  agg_leaf: mean
+  agg_branch: max
+  combine: sum
+  planner: mppi
+  mppi:
+    samples: 0            # match the tree search above (its network rows)
