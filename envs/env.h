@@ -61,6 +61,9 @@ struct EnvOptions {
   std::vector<std::string> cameras;  // cameras rendered into every observation ("agentview", ...)
   int image_width = 128, image_height = 128;
   bool reset_noise = true;           // joint noise N(0, 0.02) and object placement randomisation
+  // The task's staged reward (docs/envs.md "Dense reward"; dense_reward_tasks()) in place of the
+  // sparse one; success then no longer ends the episode, which runs to its horizon.
+  bool dense_reward = false;
 };
 
 // One episode at a time; not thread-safe: one Env per thread.
@@ -115,5 +118,13 @@ class Env {
 std::unique_ptr<Env> make_env(const std::string& name, const EnvOptions& options = {});
 // {"lift", "can", "square", "tool_hang", "libero_2", "libero_28", "libero_29", "libero_60", "libero_79"}
 std::vector<std::string> env_names();
+// The tasks that define a dense reward (EnvOptions::dense_reward): {"lift"}.
+std::vector<std::string> dense_reward_tasks();
+// The dense reward of `task` on reaching each MuJoCo state of its scene `model_xml` (`count` rows
+// of `width` values: time, qpos, qvel, as Robomimic's `states`), what step() returns on arriving
+// there: for relabelling recorded demos. Throws std::invalid_argument for a task without one or
+// rows of the wrong width, MujocoError for a scene that does not compile.
+std::vector<double> dense_rewards_of_states(const std::string& task, const std::string& model_xml,
+                                            const double* states, std::size_t count, std::size_t width);
 
 }  // namespace qwm::envs

@@ -1,5 +1,6 @@
 #include "envs/env.h"
 
+#include "envs/mujoco_util.h"
 #include "envs/tasks/tasks.h"
 
 #include <fmt/format.h>
@@ -28,6 +29,20 @@ const std::vector<std::pair<std::string, Factory>>& factories() {
   return table;
 }
 
+using DenseReward = std::function<double(const mjModel*, const mjData*)>;
+
+const std::vector<std::pair<std::string, DenseReward>>& dense_rewards() {
+  static const std::vector<std::pair<std::string, DenseReward>> table = {{"lift", tasks::lift_dense_reward}};
+  return table;
+}
+
+const DenseReward& dense_reward_of(const std::string& task) {
+  for (const auto& [key, reward] : dense_rewards())
+    if (key == task) return reward;
+  throw std::invalid_argument(fmt::format("{}: no dense reward is defined for this task (tasks with one: {})", task,
+                                          fmt::join(dense_reward_tasks(), ", ")));
+}
+
 }  // namespace
 
 std::vector<std::string> env_names() {
@@ -36,7 +51,38 @@ std::vector<std::string> env_names() {
   return names;
 }
 
+std::vector<std::string> dense_reward_tasks() {
+  std::vector<std::string> names;
+  for (const auto& entry : dense_rewards()) names.push_back(entry.first);
+  return names;
+}
+
+std::vector<double> dense_rewards_of_states(const std::string& task, const std::string& model_xml,
+                                            const double* states, std::size_t count, std::size_t width) {
+  const auto& reward = dense_reward_of(task);
+  install_mujoco_handlers();
+  const auto model = compile_model(model_xml);
+  const mjModel* m = model.get();
+  const std::size_t expected = 1 + static_cast<std::size_t>(m->nq + m->nv);
+  if (width != expected)
+    throw std::invalid_argument(
+        fmt::format("{}: states rows have {} values, its scene needs {} (time, {} qpos, {} qvel)", task, width, expected, m->nq, m->nv));
+  DataPtr data(mj_makeData(m));
+  mjData* d = data.get();
+  std::vector<double> rewards;
+  for (std::size_t i = 0; i < count; ++i) {
+    const double* row = states + i * width;
+    d->time = row[0];
+    std::copy(row + 1, row + 1 + m->nq, d->qpos);
+    std::copy(row + 1 + m->nq, row + width, d->qvel);
+    mj_forward(m, d);
+    rewards.push_back(reward(m, d));
+  }
+  return rewards;
+}
+
 std::unique_ptr<Env> make_env(const std::string& name, const EnvOptions& options) {
+  if (options.dense_reward) dense_reward_of(name);  // a task without one fails here, before building
   for (const auto& [key, factory] : factories()) {
     if (key == name) return factory(options);
   }

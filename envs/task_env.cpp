@@ -157,9 +157,11 @@ StepResult TaskEnv::step(const std::vector<double>& action) {
   }
   mj_forward(m, d);  // kinematics and contacts of the new state, for observations and success
   result.success = check_success();
-  result.reward = result.success ? 1.0 : 0.0;
-  result.terminated = result.success;
-  result.truncated = !result.success && steps_ >= horizon_;
+  // Sparse: success pays 1 and ends the episode (a TD terminal). Dense: the staged reward, and the
+  // episode runs to its horizon, so holding the success keeps paying.
+  result.reward = options_.dense_reward ? dense_reward() : result.success ? 1.0 : 0.0;
+  result.terminated = result.success && !options_.dense_reward;
+  result.truncated = !result.terminated && steps_ >= horizon_;
   episode_over_ = result.terminated || result.truncated;
   result.obs = observe();
   return result;

@@ -58,6 +58,9 @@ class TaskEnv : public Env {
   // Places the task's objects into data()->qpos (robot already at its reset pose).
   virtual void place_objects(std::mt19937_64& rng, bool randomize) = 0;
   virtual bool check_success() const = 0;
+  // The reward under EnvOptions::dense_reward, in the state just reached (make_env admits the
+  // option only for the tasks of dense_reward_tasks(), which override this).
+  virtual double dense_reward() const { throw std::logic_error(name_ + ": no dense reward"); }
   virtual int object_dim() const = 0;
   virtual void object_observation(double* out) const = 0;  // object_dim() values
   // The observation key of a camera's image ("<camera>_image" as Robomimic names it).

@@ -19,6 +19,7 @@ Collector::Collector(const EnvFactory& make_env, int num_envs, std::vector<std::
   action_dim_ = envs_[0]->action_dim();
   states_.resize(envs_.size());
   live_.assign(envs_.size(), false);
+  succeeded_.assign(envs_.size(), false);
   episodes_.assign(envs_.size(), -1);
 }
 
@@ -33,6 +34,7 @@ void Collector::start_idle_envs() {
     episodes_[i] = next_episode_++;
     states_[i] = observation_vector(envs_[i]->reset(seed_base_ + static_cast<uint64_t>(episodes_[i])), obs_keys_);
     live_[i] = true;
+    succeeded_[i] = false;
   }
 }
 
@@ -79,7 +81,8 @@ std::vector<CollectedStep> Collector::step(const torch::Tensor& actions) {
     step.reward = result.reward;
     step.terminated = result.terminated;
     step.truncated = result.truncated;
-    step.success = result.success;
+    succeeded_[i] = succeeded_[i] || result.success;
+    step.success = succeeded_[i];
     step.unstable = result.unstable;
     if (!result.unstable) step.next_state = observation_vector(result.obs, obs_keys_);
     states_[i] = step.next_state;

@@ -19,7 +19,10 @@ struct CollectedStep {
   int env = 0;
   std::vector<float> state, action, next_state;  // the state the action was chosen at, and after
   double reward = 0;
-  bool terminated = false, truncated = false, success = false, unstable = false;
+  bool terminated = false, truncated = false, unstable = false;
+  // The episode has succeeded at this step or an earlier one (under a dense reward the episode
+  // goes on after its success, and a later step need not hold it).
+  bool success = false;
   bool episode_over() const { return terminated || truncated || unstable; }
 };
 
@@ -52,6 +55,7 @@ class Collector {
   std::vector<std::unique_ptr<envs::Env>> envs_;
   std::vector<std::vector<float>> states_;  // the current state of each env
   std::vector<bool> live_;
+  std::vector<bool> succeeded_;  // each env's episode has reached success
   std::vector<int64_t> episodes_;  // the episode each env plays (or last played)
   std::vector<std::string> obs_keys_;
   uint64_t seed_base_;

@@ -56,7 +56,9 @@ EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& 
         std::vector<double> action(row.data_ptr<double>(), row.data_ptr<double>() + row.numel());
         const int step_index = envs[j]->steps_taken();
         auto step = envs[j]->step(action);
-        const bool done = step.terminated || step.truncated || step.unstable;
+        // An episode is scored at its first success, as Robomimic's rollouts are: under a dense
+        // reward the env itself would run on to its horizon.
+        const bool done = step.terminated || step.truncated || step.unstable || step.success;
         if (observe) observe({wave + j, step_index, obs[j], action, step, done});
         obs[j] = step.obs;
         if (videos[j]) videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
@@ -135,7 +137,9 @@ void apply_search_switch(RunConfig& config, const std::string& search) {
 }
 
 EnvFactory task_env_factory(const RunConfig& config) {
-  return [task = config.task, horizon = static_cast<int>(config.train.horizon)] { return make_task_env(task, horizon); };
+  return [task = config.task, horizon = static_cast<int>(config.train.horizon), dense = config.train.dense_reward] {
+    return make_task_env(task, horizon, dense);
+  };
 }
 
 EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options) {

@@ -42,7 +42,7 @@ struct EpisodeStep {
   std::vector<float> state;        // the state vector the action was chosen at
   std::vector<double> action;
   envs::StepResult result;
-  bool done = false;               // terminated, truncated or unstable: the episode ends here
+  bool done = false;               // success, terminated, truncated or unstable: the episode ends here
 };
 
 // The loop under every evaluation, on whole observations (the pixel tasks use it directly):

@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "envs/dataset/hdf5_dataset.h"
+#include "envs/env.h"  // dense_rewards_of_states
 
 namespace qwm {
 
@@ -123,6 +124,43 @@ DemoData load_robomimic_demos(const std::string& path, const std::string& filter
       !torch::isfinite(data.transitions.next_obs).all().item<bool>())
     throw std::runtime_error(fmt::format("'{}' contains NaN or infinite observations/actions", path));
   return data;
+}
+
+void relabel_dense_rewards(DemoData& demos, const std::string& path, const std::string& task) {
+  const dataset::DatasetReader reader(path);
+  dataset::ReadOptions no_obs;
+  no_obs.obs = no_obs.next_obs = false;
+  auto rewards = demos.transitions.rewards.contiguous();
+  float* reward = rewards.data_ptr<float>();
+  for (size_t k = 0; k < demos.demo_names.size(); ++k) {
+    const auto& name = demos.demo_names[k];
+    const std::string where = fmt::format("{}:data/{}", path, name);
+    const auto demo = reader.read_demo(name, no_obs);
+    const int64_t length = demos.episode_lengths[k];
+    if (demo.model_file.empty())
+      throw std::runtime_error(fmt::format("{} has no model_file: train.dense_reward needs each demo's scene", where));
+    if (static_cast<int64_t>(demo.states.rows()) != length)
+      throw std::runtime_error(
+          fmt::format("{}/states has {} rows, its actions {}: train.dense_reward needs one state per step", where,
+                      demo.states.rows(), length));
+    std::vector<double> dense;
+    try {
+      // The state after step t is row t + 1; the last step is scored at its own start (see above).
+      const std::size_t width = demo.states.row_size();
+      dense = envs::dense_rewards_of_states(task, demo.model_file, demo.states.f64.data() + width,
+                                            static_cast<std::size_t>(length - 1), width);
+      dense.push_back(envs::dense_rewards_of_states(task, demo.model_file,
+                                                    demo.states.f64.data() + (length - 1) * width, 1, width)[0]);
+    } catch (const std::exception& e) {
+      throw std::runtime_error(fmt::format("{}: {}", where, e.what()));
+    }
+    float* row = reward + demos.episode_starts[k];
+    const bool succeeded = row[length - 1] >= 1.0f;
+    for (int64_t t = 0; t < length; ++t) row[t] = static_cast<float>(dense[t]);
+    if (succeeded) row[length - 1] = 1.0f;
+  }
+  demos.transitions.rewards = rewards;
+  demos.transitions.terminals = torch::zeros_like(demos.transitions.terminals);
 }
 
 void save_robomimic_demos(const std::string& path, const DemoData& demos, const std::string& obs_key,

@@ -57,6 +57,13 @@ struct DemoData {
 DemoData load_robomimic_demos(const std::string& path, const std::string& filter_key,
                               const std::vector<std::string>& obs_keys);
 
+// train.dense_reward: replaces the demos' sparse rewards by the task's dense reward on reaching
+// each step's next state (the file's data/<demo>/states row t + 1, in its model_file scene); a last
+// step that succeeded keeps its 1, one that did not takes the reward of its own start state (the
+// state after it is not stored). The terminals become 0: success is no terminal under that reward.
+// Throws std::runtime_error naming the demo when its states or model_file are missing or do not fit.
+void relabel_dense_rewards(DemoData& demos, const std::string& path, const std::string& task);
+
 // Writes demos in the same layout (obs/next_obs hold one key, `obs_key`, with the whole state;
 // dones = terminals; mask/<key> lists for `filters`). For toys, tests and the reach1d quick start.
 void save_robomimic_demos(const std::string& path, const DemoData& demos, const std::string& obs_key,

@@ -1,9 +1,12 @@
 #include "qwm/run_config.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
+#include <algorithm>
 #include <stdexcept>
 
+#include "envs/env.h"  // dense_reward_tasks
 #include "qwm/device.h"
 
 namespace qwm {
@@ -81,6 +84,10 @@ void TrainConfig::describe(config::FieldVisitor& v) {
   v.field("target_entropy_scale", target_entropy_scale,
           "target entropy = -scale * action_dim", any_value());
   v.field("horizon", horizon, "episode length in env steps (0: the task default)", at_least(0));
+  v.field("dense_reward", dense_reward,
+          "the task's staged reward in place of the sparse one (lift: robosuite's reaching + grasping + lifting); "
+          "success then no longer ends a training episode, and the demos' rewards are recomputed from their states "
+          "(docs/envs.md \"Dense reward\")");
   v.field("progress", progress, "draw a progress bar on stderr");
 }
 
@@ -485,6 +492,12 @@ RunConfig load_run_config(const std::vector<std::string>& files,
     run.search.params.validate();
   } catch (const std::invalid_argument& e) {
     throw config::ConfigError(std::string("search: ") + e.what());
+  }
+  if (run.train.dense_reward) {
+    const auto tasks = envs::dense_reward_tasks();
+    if (std::find(tasks.begin(), tasks.end(), run.task) == tasks.end())
+      throw config::ConfigError(fmt::format("train.dense_reward: task '{}' has no dense reward (tasks with one: {})",
+                                            run.task, fmt::join(tasks, ", ")));
   }
   if (run.search.planner != search::PlannerKind::Tree) {
     if (run.search.budget_ms > 0) throw config::ConfigError("search.budget_ms works with search.planner = tree only");

@@ -62,6 +62,7 @@ struct TrainConfig {
   double init_temperature = 1.0;
   double target_entropy_scale = 0.5;  // target entropy = -scale * |A|
   int64_t horizon = 0;              // episode length (0 = the task default)
+  bool dense_reward = false;        // the task's staged reward; success no longer ends an episode
   bool progress = true;             // progress bar on stderr
   void describe(config::FieldVisitor& v);
 };

@@ -32,6 +32,8 @@ class TdMpc2 : public detail::AgentBase {
     options.action_dim = action_dim;
     model_ = models::TdMpc2Model(options);
     model_->to(device_);
+    model_step_parameters_ = model_->encoder_parameters();
+    for (const auto& p : model_->model_parameters()) model_step_parameters_.push_back(p);
     std::vector<torch::optim::OptimizerParamGroup> groups;
     groups.emplace_back(model_->encoder_parameters(),
                         std::make_unique<torch::optim::AdamOptions>(train_.lr * cfg_.encoder_lr_scale));
@@ -207,9 +209,7 @@ class TdMpc2 : public detail::AgentBase {
     const auto total = cfg_.consistency_coef * consistency + cfg_.reward_coef * reward_loss + cfg_.value_coef * value_loss;
     model_optimizer_->zero_grad();
     total.backward();
-    auto parameters = model_->encoder_parameters();
-    for (const auto& p : model_->model_parameters()) parameters.push_back(p);
-    const double grad_norm = torch::nn::utils::clip_grad_norm_(parameters, cfg_.grad_clip);
+    const double grad_norm = torch::nn::utils::clip_grad_norm_(model_step_parameters_, cfg_.grad_clip);
     model_optimizer_->step();
     model_->update_target_q(cfg_.tau);
     Metrics metrics{{"consistency_loss", consistency.item<double>()},
@@ -245,6 +245,7 @@ class TdMpc2 : public detail::AgentBase {
   TdMpc2Config cfg_;
   models::RunningScale scale_;
   models::TdMpc2Model model_{nullptr};
+  std::vector<torch::Tensor> model_step_parameters_;  // encoder and model: what model_step clips
   std::unique_ptr<torch::optim::Adam> model_optimizer_, prior_optimizer_;
   std::unique_ptr<search::TdMpc2Prior> latent_prior_, observed_prior_;
   std::unique_ptr<search::TdMpc2Critic> latent_critic_, observed_critic_;

@@ -24,9 +24,10 @@ namespace fs = std::filesystem;
 
 namespace qwm {
 
-std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon) {
+std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon, bool dense_reward) {
   envs::EnvOptions options;
   options.horizon = horizon;
+  options.dense_reward = dense_reward;
   return envs::make_env(task, options);
 }
 
@@ -117,7 +118,8 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
   if (options.demos) {
     replay.set_offline(*options.demos, options.demo_lengths);
   } else if (!config.replay.offline_data.empty()) {
-    const auto demos = load_robomimic_demos(config.replay.offline_data, config.replay.filter_key, config.replay.obs_keys);
+    auto demos = load_robomimic_demos(config.replay.offline_data, config.replay.filter_key, config.replay.obs_keys);
+    if (config.train.dense_reward) relabel_dense_rewards(demos, config.replay.offline_data, config.task);
     if (demos.state_dim() != state_dim || demos.action_dim() != action_dim)
       throw std::runtime_error(fmt::format(
           "demos '{}' have state/action dims {}/{} but task {} has {}/{}: check replay.obs_keys and the task",
@@ -296,7 +298,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
 LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides) {
   LoadedRun run;
   run.config = load_run_config_for_resume(run_dir, overrides);
-  auto env = make_task_env(run.config.task, static_cast<int>(run.config.train.horizon));
+  auto env = make_task_env(run.config.task, static_cast<int>(run.config.train.horizon), run.config.train.dense_reward);
   run.state_dim = static_cast<int64_t>(observation_vector(env->reset(0), run.config.replay.obs_keys).size());
   run.action_dim = env->action_dim();
   run.agent = make_agent(run.config, run.state_dim, run.action_dim);

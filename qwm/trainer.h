@@ -28,7 +28,7 @@ namespace qwm {
 class ProcessGroup;
 
 // envs::make_env(task) with the run's horizon (0 = the task default).
-std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon);
+std::unique_ptr<envs::Env> make_task_env(const std::string& task, int horizon, bool dense_reward = false);
 // The state vector of an observation: obs_keys concatenated ([S] float). reach1d ignores the keys
 // and uses its only entry "state".
 std::vector<float> observation_vector(const envs::Observation& obs, const std::vector<std::string>& keys);
@@ -41,7 +41,7 @@ struct Transition {
 };
 
 struct TrainOptions {
-  EnvFactory make_env;              // empty: make_task_env(config.task, config.train.horizon)
+  EnvFactory make_env;              // empty: make_task_env with the config's task, horizon and reward
   bool resume = false;              // continue <runs_dir>/<name> from its checkpoint
   std::optional<Batch> demos;       // tests: demos in memory instead of replay.offline_data
   std::vector<int64_t> demo_lengths;  // their episodes' lengths, in order (empty: not linked; tdmpc2 needs them)

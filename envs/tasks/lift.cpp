@@ -16,6 +16,16 @@ namespace {
 constexpr double kTableTop = 0.8;
 constexpr double kNominalHalfSize = 0.021;
 
+bool cube_lifted(const mjData* data, int cube_body) { return data->xpos[3 * cube_body + 2] > kTableTop + 0.04; }
+
+bool touches(const mjModel* model, const mjData* data, int body_a, int body_b) {
+  for (int i = 0; i < data->ncon; ++i) {
+    const int b1 = model->geom_bodyid[data->contact[i].geom1], b2 = model->geom_bodyid[data->contact[i].geom2];
+    if ((b1 == body_a && b2 == body_b) || (b1 == body_b && b2 == body_a)) return true;
+  }
+  return false;
+}
+
 std::string lift_xml(double cube_half) {
   std::string world = table_xml(kTableTop) + fmt::format(R"(
     <body name="cube" pos="0 0 {z}">
@@ -47,7 +57,8 @@ class Lift final : public TaskEnv {
     set_free_pose(cube_, {x, y, kTableTop + half_size_}, yaw_quat(yaw));
   }
 
-  bool check_success() const override { return data()->xpos[3 * cube_.body + 2] > kTableTop + 0.04; }
+  bool check_success() const override { return cube_lifted(data(), cube_.body); }
+  double dense_reward() const override { return lift_dense_reward(model(), data()); }
 
   int object_dim() const override { return 10; }
 
@@ -83,6 +94,19 @@ class Lift final : public TaskEnv {
 };
 
 }  // namespace
+
+double lift_dense_reward(const mjModel* model, const mjData* data) {
+  const int cube = require_id(model, mjOBJ_BODY, "cube");
+  if (cube_lifted(data, cube)) return 1.0;
+  const double* grip = data->site_xpos + 3 * require_id(model, mjOBJ_SITE, kGripSite);
+  const double* centre = data->xpos + 3 * cube;
+  const double distance = std::sqrt(std::pow(grip[0] - centre[0], 2) + std::pow(grip[1] - centre[1], 2) +
+                                    std::pow(grip[2] - centre[2], 2));
+  // robosuite's _check_grasp: both fingers (pads included here) touch the cube.
+  bool grasped = true;
+  for (const char* finger : kFingerBodies) grasped = grasped && touches(model, data, require_id(model, mjOBJ_BODY, finger), cube);
+  return (1.0 - std::tanh(10.0 * distance) + (grasped ? 0.25 : 0.0)) / 2.25;
+}
 
 std::unique_ptr<Env> make_lift(const EnvOptions& options) { return std::make_unique<Lift>(options); }
 

@@ -7,6 +7,9 @@
 namespace qwm::envs::tasks {
 
 std::unique_ptr<Env> make_lift(const EnvOptions& options);
+// Lift's dense reward in a state of its scene (kinematics and contacts computed): robosuite's staged
+// reward, 1 once the cube is lifted, else (1 - tanh(10 d) + 0.25 grasp) / 2.25 (docs/envs.md).
+double lift_dense_reward(const mjModel* model, const mjData* data);
 std::unique_ptr<Env> make_can(const EnvOptions& options);
 std::unique_ptr<Env> make_square(const EnvOptions& options);
 std::unique_ptr<Env> make_tool_hang(const EnvOptions& options);

@@ -7,6 +7,9 @@
 
 #include <set>
 
+#include "envs/dataset/hdf5_dataset.h"
+#include "envs/env.h"
+#include "envs/experts/expert.h"
 #include "qwm/reach_demos.h"
 #include "qwm/replay.h"
 #include "error_of.h"
@@ -200,6 +203,58 @@ TEST(Replay, RobomimicFileRoundTripWithFilterKey) {
             std::string::npos);
   EXPECT_NE(error_of([&] { load_robomimic_demos("/nonexistent/x.hdf5", "", {"state"}); }).find("/nonexistent/x.hdf5"),
             std::string::npos);
+}
+
+// train.dense_reward: a Lift demo recorded under the sparse reward gets, from its states, exactly
+// the rewards a dense-reward env pays along the same actions, and no terminal.
+TEST(Replay, DenseRelabelOfALiftDemoIsWhatADenseEnvPaysAlongItsActions) {
+  auto sparse = envs::make_env("lift");
+  auto expert = envs::make_expert("lift", "ph", 3);
+  envs::dataset::Demo demo;
+  std::vector<double> states, actions;
+  envs::Observation obs = sparse->reset(3);
+  demo.model_file = sparse->model_xml();
+  for (;;) {
+    const auto state = sparse->get_state();
+    const auto action = expert->act(obs, *sparse);
+    const auto step = sparse->step(action);
+    states.insert(states.end(), state.begin(), state.end());
+    actions.insert(actions.end(), action.begin(), action.end());
+    demo.rewards.push_back(step.reward);
+    demo.dones.push_back(step.terminated || step.truncated);
+    obs = step.obs;
+    if (step.terminated || step.truncated) break;
+  }
+  ASSERT_EQ(demo.rewards.back(), 1.0);  // the demo succeeded
+  const std::size_t steps = demo.rewards.size();
+  demo.states = envs::dataset::Array::float64({steps, states.size() / steps}, states);
+  demo.actions = envs::dataset::Array::float64({steps, 7}, actions);
+  demo.obs["state"] = demo.next_obs["state"] = envs::dataset::Array::float64({steps, 1}, std::vector<double>(steps, 0.0));
+  const std::string path = ::testing::TempDir() + "qwm_dense_lift.hdf5";
+  {
+    envs::dataset::DatasetWriter writer(path, "{}");
+    writer.write_demo(demo);
+    writer.commit();
+  }
+  envs::EnvOptions dense_options;
+  dense_options.dense_reward = true;
+  auto dense = envs::make_env("lift", dense_options);
+  dense->reset(3);
+  std::vector<float> paid;
+  for (std::size_t t = 0; t < steps; ++t)
+    paid.push_back(static_cast<float>(dense->step({actions.begin() + 7 * t, actions.begin() + 7 * (t + 1)}).reward));
+
+  auto demos = load_robomimic_demos(path, "", {"state"});
+  relabel_dense_rewards(demos, path, "lift");
+  EXPECT_TRUE(torch::allclose(demos.transitions.rewards, torch::tensor(paid), 0, 1e-6));
+  EXPECT_EQ(demos.transitions.terminals.sum().item<float>(), 0.f);
+  EXPECT_GT(demos.transitions.rewards.slice(0, 0, -1).max().item<float>(), 0.25f / 2.25f);  // it grasped first
+
+  // A file without the demos' scenes cannot be relabelled.
+  const std::string toy = ::testing::TempDir() + "qwm_dense_toy.hdf5";
+  save_robomimic_demos(toy, reach_expert_demos(1, 2), "state");
+  auto toy_demos = load_robomimic_demos(toy, "", {"state"});
+  EXPECT_NE(error_of([&] { relabel_dense_rewards(toy_demos, toy, "lift"); }).find("no model_file"), std::string::npos);
 }
 
 }  // namespace

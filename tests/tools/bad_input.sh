@@ -212,6 +212,7 @@ train_bad "override: no '='"                         'train\.utd'       train.ut
 train_bad "override: a word for an int"              'train\.utd'       train.utd=two
 train_bad "override: malformed list"                 'critic\.hidden_sizes' 'critic.hidden_sizes=[16,'
 train_bad "override: unknown task"                   'lfit'             task=lfit
+train_bad "override: dense reward on a task without one" 'train\.dense_reward.*can' task=can train.dense_reward=true
 train_bad "override: runs_dir cannot be created"     '/proc/nope'       runs_dir=/proc/nope
 expect_bad "option: --config without a value"        '--config'         train --config
 expect_bad -u "$S/rr/good" "option: --resume with --config" '--resume|--config' \
