@@ -143,14 +143,15 @@ void relabel_dense_rewards(DemoData& demos, const std::string& path, const std::
       throw std::runtime_error(
           fmt::format("{}/states has {} rows, its actions {}: train.dense_reward needs one state per step", where,
                       demo.states.rows(), length));
+    // The state after step t is row t + 1; the last step is scored at its own start (see above).
+    const auto& states = demo.states.f64;
+    const auto width = static_cast<std::ptrdiff_t>(demo.states.row_size());
+    std::vector<double> arrived(states.begin() + width, states.end());
+    arrived.insert(arrived.end(), states.end() - width, states.end());
     std::vector<double> dense;
     try {
-      // The state after step t is row t + 1; the last step is scored at its own start (see above).
-      const std::size_t width = demo.states.row_size();
-      dense = envs::dense_rewards_of_states(task, demo.model_file, demo.states.f64.data() + width,
-                                            static_cast<std::size_t>(length - 1), width);
-      dense.push_back(envs::dense_rewards_of_states(task, demo.model_file,
-                                                    demo.states.f64.data() + (length - 1) * width, 1, width)[0]);
+      dense = envs::dense_rewards_of_states(task, demo.model_file, arrived.data(), static_cast<std::size_t>(length),
+                                            static_cast<std::size_t>(width));
     } catch (const std::exception& e) {
       throw std::runtime_error(fmt::format("{}: {}", where, e.what()));
     }
