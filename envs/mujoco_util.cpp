@@ -81,6 +81,14 @@ std::shared_ptr<const mjModel> compile_model(const std::string& xml) {
   return model;
 }
 
+bool bodies_in_contact(const mjModel* model, const mjData* data, int body_a, int body_b) {
+  for (int i = 0; i < data->ncon; ++i) {
+    const int b1 = model->geom_bodyid[data->contact[i].geom1], b2 = model->geom_bodyid[data->contact[i].geom2];
+    if ((b1 == body_a && b2 == body_b) || (b1 == body_b && b2 == body_a)) return true;
+  }
+  return false;
+}
+
 int require_id(const mjModel* model, mjtObj type, const std::string& name) {
   int id = mj_name2id(model, type, name.c_str());
   if (id < 0) {

@@ -38,5 +38,7 @@ std::shared_ptr<const mjModel> compile_model(const std::string& xml);
 
 // Object id by name; throws std::invalid_argument naming the object if it does not exist.
 int require_id(const mjModel* model, mjtObj type, const std::string& name);
+// True if a contact in `data` joins a geom of body_a with a geom of body_b.
+bool bodies_in_contact(const mjModel* model, const mjData* data, int body_a, int body_b);
 
 }  // namespace qwm::envs

@@ -243,13 +243,7 @@ void TaskEnv::set_state(const std::vector<double>& state) {
 }
 
 bool TaskEnv::bodies_touch(int body_a, int body_b) const {
-  const mjData* d = data_.get();
-  for (int i = 0; i < d->ncon; ++i) {
-    int b1 = model_->geom_bodyid[d->contact[i].geom1];
-    int b2 = model_->geom_bodyid[d->contact[i].geom2];
-    if ((b1 == body_a && b2 == body_b) || (b1 == body_b && b2 == body_a)) return true;
-  }
-  return false;
+  return bodies_in_contact(model_.get(), data_.get(), body_a, body_b);
 }
 
 bool TaskEnv::fingers_touch(int body) const {

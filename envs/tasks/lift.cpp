@@ -18,14 +18,6 @@ constexpr double kNominalHalfSize = 0.021;
 
 bool cube_lifted(const mjData* data, int cube_body) { return data->xpos[3 * cube_body + 2] > kTableTop + 0.04; }
 
-bool touches(const mjModel* model, const mjData* data, int body_a, int body_b) {
-  for (int i = 0; i < data->ncon; ++i) {
-    const int b1 = model->geom_bodyid[data->contact[i].geom1], b2 = model->geom_bodyid[data->contact[i].geom2];
-    if ((b1 == body_a && b2 == body_b) || (b1 == body_b && b2 == body_a)) return true;
-  }
-  return false;
-}
-
 std::string lift_xml(double cube_half) {
   std::string world = table_xml(kTableTop) + fmt::format(R"(
     <body name="cube" pos="0 0 {z}">
@@ -104,7 +96,7 @@ double lift_dense_reward(const mjModel* model, const mjData* data) {
                                     std::pow(grip[2] - centre[2], 2));
   // robosuite's _check_grasp: both fingers (pads included here) touch the cube.
   bool grasped = true;
-  for (const char* finger : kFingerBodies) grasped = grasped && touches(model, data, require_id(model, mjOBJ_BODY, finger), cube);
+  for (const char* finger : kFingerBodies) grasped = grasped && bodies_in_contact(model, data, require_id(model, mjOBJ_BODY, finger), cube);
   return (1.0 - std::tanh(10.0 * distance) + (grasped ? 0.25 : 0.0)) / 2.25;
 }
 
