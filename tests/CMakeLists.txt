@@ -43,6 +43,9 @@ add_test(NAME tools.cli_errors COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_err
 set(QWM_TEST_PYTHON /usr/bin/python3 CACHE FILEPATH "python3 with h5py and numpy for the interop tests")
 add_test(NAME envs.libero_info
          COMMAND ${QWM_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/envs/test_libero_info.py $<TARGET_FILE:qwm>)
+# tools/lift_goal_table.py's sums (resumed segments, the budget, partial runs) on hand-made metrics.
+add_test(NAME tools.lift_goal_table COMMAND ${QWM_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/tools/test_lift_goal_table.py)
+set_tests_properties(tools.lift_goal_table PROPERTIES PASS_REGULAR_EXPRESSION "lift_goal_table ok")
 # qwm collect -> qwm info round trip through the program, and its input errors.
 add_test(NAME tools.collect_info
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/collect_info.sh $<TARGET_FILE:qwm>)
