@@ -54,8 +54,7 @@ def success_over_time(evaluations, budget_s):
 def mean_std(values):
     if not values:
         return "-"
-    std = statistics.pstdev(values) if len(values) > 1 else 0.0
-    return f"{statistics.mean(values):.3f} +- {std:.3f}"
+    return f"{statistics.mean(values):.3f} +- {statistics.pstdev(values):.3f}"
 
 
 def main():
