@@ -59,4 +59,16 @@ void set_requires_grad(torch::nn::Module& module, bool requires_grad) {
   for (auto& p : module.parameters(/*recurse=*/true)) p.set_requires_grad(requires_grad);
 }
 
+FrozenParameters::FrozenParameters(torch::nn::Module& module) {
+  for (auto& p : module.parameters(/*recurse=*/true))
+    if (p.requires_grad()) {
+      p.set_requires_grad(false);
+      frozen_.push_back(p);
+    }
+}
+
+FrozenParameters::~FrozenParameters() {
+  for (auto& p : frozen_) p.set_requires_grad(true);
+}
+
 }  // namespace qwm::models

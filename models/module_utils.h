@@ -6,6 +6,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace qwm::models {
 
@@ -29,5 +30,19 @@ int64_t parameter_count(const torch::nn::Module& module);
 
 // Sets requires_grad on every parameter (e.g. false for target networks and frozen models).
 void set_requires_grad(torch::nn::Module& module, bool requires_grad);
+
+// requires_grad off on the module's trainable parameters while it lives, back on after: a loss
+// through the module that only its inputs learn from (an actor's Q objective through the critic)
+// then skips the module's weight gradients, which nothing would use.
+class FrozenParameters {
+ public:
+  explicit FrozenParameters(torch::nn::Module& module);
+  ~FrozenParameters();
+  FrozenParameters(const FrozenParameters&) = delete;
+  FrozenParameters& operator=(const FrozenParameters&) = delete;
+
+ private:
+  std::vector<torch::Tensor> frozen_;
+};
 
 }  // namespace qwm::models

@@ -56,6 +56,11 @@ void StackedMLPImpl::reset() {
   biases_.clear();
   gains_.clear();
   shifts_.clear();
+  weight_index_.clear();
+  bias_index_.clear();
+  gain_index_.clear();
+  shift_index_.clear();
+  size_t registered = 0;
   const int64_t members = options_.ensemble_size;
   std::vector<int64_t> sizes{options_.input_dim};
   sizes.insert(sizes.end(), options_.hidden_sizes.begin(), options_.hidden_sizes.end());
@@ -68,12 +73,16 @@ void StackedMLPImpl::reset() {
     const std::string suffix = std::to_string(l);
     weights_.push_back(register_parameter(
         "weight_" + suffix, torch::empty({members, in, out}).uniform_(-bound, bound)));
+    weight_index_.push_back(registered++);
     biases_.push_back(register_parameter(
         "bias_" + suffix, torch::empty({members, 1, out}).uniform_(-bound, bound)));
+    bias_index_.push_back(registered++);
     const bool hidden = l + 2 < sizes.size();
     if (hidden && options_.layer_norm) {
       gains_.push_back(register_parameter("norm_weight_" + suffix, torch::ones({members, 1, out})));
+      gain_index_.push_back(registered++);
       shifts_.push_back(register_parameter("norm_bias_" + suffix, torch::zeros({members, 1, out})));
+      shift_index_.push_back(registered++);
     }
   }
 }
@@ -121,6 +130,71 @@ torch::Tensor StackedMLPImpl::forward_members(const torch::Tensor& x, const torc
     return chosen;
   };
   return run(x, select(weights_), select(biases_), select(gains_), select(shifts_));
+}
+
+namespace {
+constexpr double kLayerNormEps = 1e-5;  // torch::layer_norm's default, as run() uses it
+}  // namespace
+
+torch::Tensor StackedMLPImpl::forward_with_tape(const torch::Tensor& x, Tape& tape) const {
+  detail::require(has_manual_backward(),
+                  "StackedMLP::forward_with_tape: the hand-written backward covers ReLU only, this network uses " +
+                      activation_name(options_.activation));
+  detail::require_last_dim(x, options_.input_dim, "StackedMLP input");
+  const int64_t members = options_.ensemble_size;
+  detail::require(x.dim() == 2 || (x.dim() == 3 && x.size(0) == members),
+                  "StackedMLP::forward_with_tape: expected [B, in] or [E, B, in], got " + detail::shape_string(x));
+  torch::NoGradGuard no_grad;
+  tape = Tape{};
+  tape.input = x.dim() == 2 ? x.unsqueeze(0).expand({members, x.size(0), x.size(1)}) : x;
+  torch::Tensor h = tape.input;
+  for (size_t l = 0; l + 1 < weights_.size(); ++l) {
+    torch::Tensor z = torch::baddbmm(biases_[l], h, weights_[l]);
+    if (options_.layer_norm) {
+      auto [normalized, mean, rstd] = at::native_layer_norm(z, {z.size(-1)}, {}, {}, kLayerNormEps);
+      tape.pre_norm.push_back(z);
+      tape.normalized.push_back(normalized);
+      tape.mean.push_back(mean);
+      tape.rstd.push_back(rstd);
+      z = torch::addcmul(shifts_[l], normalized, gains_[l]);
+    }
+    h = z.relu_();
+    tape.outputs.push_back(h);
+  }
+  return torch::baddbmm(biases_.back(), h, weights_.back());
+}
+
+void StackedMLPImpl::backward(const Tape& tape, const torch::Tensor& output_gradient,
+                              const std::vector<torch::Tensor>& gradients) const {
+  const size_t layers = weights_.size();
+  detail::require(tape.outputs.size() + 1 == layers &&
+                      gradients.size() == weights_.size() + biases_.size() + gains_.size() + shifts_.size(),
+                  "StackedMLP::backward: the tape or the gradient list does not fit this network");
+  torch::NoGradGuard no_grad;
+  const int64_t batch_dim[] = {1};
+  // Each gradient is summed over the batch (dim 1) or a bmm, written in place into its slot.
+  const auto sum_into = [&](size_t index, const torch::Tensor& value) {
+    torch::Tensor slot = gradients[index];
+    at::sum_out(slot, value, at::IntArrayRef(batch_dim), /*keepdim=*/true);
+  };
+  torch::Tensor grad = output_gradient;  // d loss / d (pre-activation output of layer l)
+  for (size_t l = layers; l-- > 0;) {
+    if (l + 1 < layers) {
+      grad = at::threshold_backward(grad, tape.outputs[l], 0);  // ReLU
+      if (options_.layer_norm) {
+        sum_into(gain_index_[l], grad * tape.normalized[l]);
+        sum_into(shift_index_[l], grad);
+        grad = std::get<0>(at::native_layer_norm_backward(grad * gains_[l], tape.pre_norm[l],
+                                                          {grad.size(-1)}, tape.mean[l], tape.rstd[l], {}, {},
+                                                          {true, false, false}));
+      }
+    }
+    const torch::Tensor& input = l == 0 ? tape.input : tape.outputs[l - 1];
+    torch::Tensor weight_slot = gradients[weight_index_[l]];
+    at::bmm_out(weight_slot, input.transpose(1, 2), grad);
+    sum_into(bias_index_[l], grad);
+    if (l > 0) grad = torch::bmm(grad, weights_[l].transpose(1, 2));  // d loss / d (output of layer l - 1)
+  }
 }
 
 MLP StackedMLPImpl::member(int64_t e) const {

@@ -43,6 +43,22 @@ class StackedMLPImpl : public torch::nn::Cloneable<StackedMLPImpl> {
   // x [B, in] or [M, B, in] -> [M, B, out]. Cheaper than forward() + index_select.
   torch::Tensor forward_members(const torch::Tensor& x, const torch::Tensor& members);
 
+  // The activations that backward() needs, kept by forward_with_tape().
+  struct Tape {
+    torch::Tensor input;                         // [E, B, in] (a 2-D input expanded, not copied)
+    std::vector<torch::Tensor> outputs;          // per hidden layer: after the activation
+    std::vector<torch::Tensor> pre_norm, normalized, mean, rstd;  // per hidden layer, with layer_norm
+  };
+  // forward() that also fills `tape`, without building an autograd graph.
+  torch::Tensor forward_with_tape(const torch::Tensor& x, Tape& tape) const;
+  // The hand-written backward of forward_with_tape (ReLU only, see has_manual_backward): given
+  // d loss / d output [E, B, out], writes d loss / d parameter into `gradients`, one tensor per
+  // entry of parameters() in its order and shape (views into a flat buffer are fine). The same
+  // kernels autograd runs (bmm, layer-norm backward, threshold backward), less its bookkeeping.
+  void backward(const Tape& tape, const torch::Tensor& output_gradient,
+                const std::vector<torch::Tensor>& gradients) const;
+  bool has_manual_backward() const { return options_.activation == Activation::ReLU; }
+
   // Copies of member e as a plain MLP / overwrite member e from an MLP of member_options() shape.
   MLP member(int64_t e) const;
   void set_member(int64_t e, const MLP& mlp);
@@ -59,6 +75,8 @@ class StackedMLPImpl : public torch::nn::Cloneable<StackedMLPImpl> {
   StackedMLPOptions options_;
   std::vector<torch::Tensor> weights_, biases_;   // per layer, hidden layers then output
   std::vector<torch::Tensor> gains_, shifts_;     // per hidden layer when layer_norm
+  // Where each of the above sits in parameters() order (backward's `gradients`).
+  std::vector<size_t> weight_index_, bias_index_, gain_index_, shift_index_;
 };
 TORCH_MODULE(StackedMLP);
 

@@ -77,8 +77,8 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
   target_critic_ = critic_->clone_target();
   search_critic_ = std::make_unique<search::EnsembleCritic>(critic_, config.search.critic, &generator_);
   target_critic_->to(device_);
-  critic_optimizer_ = std::make_unique<torch::optim::Adam>(critic_->parameters(),
-                                                           torch::optim::AdamOptions(config.train.lr));
+  critic_trainer_ = std::make_unique<models::CriticTrainer>(critic_, target_critic_,
+                                                            torch::optim::AdamOptions(config.train.lr));
 }
 
 models::FlowPolicy AgentBase::make_flow(models::FlowPolicyOptions options) const {
@@ -120,13 +120,8 @@ search::Critic::Estimate AgentBase::q_estimate(const torch::Tensor& obs, const t
 
 std::pair<torch::Tensor, torch::Tensor> AgentBase::critic_step(const Batch& minibatch,
                                                                const torch::Tensor& target) {
-  const auto q = critic_->forward(minibatch.obs, minibatch.actions);  // [E, B]
-  const auto loss = (q - target.unsqueeze(0)).pow(2).mean();
-  critic_optimizer_->zero_grad();
-  loss.backward();
-  critic_optimizer_->step();
-  models::polyak_update(target_critic_, critic_, train_.tau);
-  return {loss.detach(), q.detach().mean()};
+  const auto step = critic_trainer_->step(minibatch.obs, minibatch.actions, target, train_.tau);
+  return {step.loss, step.q_mean};
 }
 
 torch::Tensor AgentBase::temperature_step(const torch::Tensor& log_prob) {
@@ -182,7 +177,7 @@ void AgentBase::save(torch::serialize::OutputArchive& archive) const {
   if (critic_) {
     write_module(archive, "agent/critic", *critic_);
     write_module(archive, "agent/target_critic", *target_critic_);
-    write_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
+    write_optimizer(archive, "agent/critic_optimizer", critic_trainer_->optimizer());
   }
   archive.write("agent/log_temperature", log_temperature_.detach().cpu());
   write_optimizer(archive, "agent/temperature_optimizer", *temperature_optimizer_);
@@ -209,7 +204,7 @@ void AgentBase::load(torch::serialize::InputArchive& archive) {
   if (critic_) {
     read_module(archive, "agent/critic", *critic_);
     read_module(archive, "agent/target_critic", *target_critic_);
-    read_optimizer(archive, "agent/critic_optimizer", *critic_optimizer_);
+    read_optimizer(archive, "agent/critic_optimizer", critic_trainer_->optimizer());
   }
   torch::Tensor log_temperature;
   archive.read("agent/log_temperature", log_temperature);

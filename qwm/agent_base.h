@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "models/critic_ensemble.h"
+#include "models/critic_trainer.h"
 #include "models/flow_policy.h"
 #include "models/value_net.h"
 #include "qwm/agent.h"
@@ -19,7 +20,7 @@ namespace qwm::detail {
 
 class AgentBase : public Agent {
  public:
-  // with_q_critic = false: an agent without Q (awr); critic_, its target, its optimiser and
+  // with_q_critic = false: an agent without Q (awr); critic_, its target, critic_trainer_ and
   // search_critic_ stay empty and the agent supplies its own update, q_estimate and search critic.
   AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_dim, bool with_q_critic = true);
 
@@ -48,8 +49,8 @@ class AgentBase : public Agent {
   virtual std::pair<torch::Tensor, torch::Tensor> value_step(const Batch& minibatch) {
     return critic_step(minibatch, td_target(minibatch));
   }
-  // One critic step towards `target` ([B], no gradient) on `minibatch`, then the Polyak update.
-  // Returns the loss and the mean Q (undetached scalars are avoided: both detached tensors).
+  // One critic step towards `target` ([B], no gradient) on `minibatch`, then the Polyak update
+  // (models::CriticTrainer). Returns the loss and the mean Q, both detached scalars.
   std::pair<torch::Tensor, torch::Tensor> critic_step(const Batch& minibatch, const torch::Tensor& target);
   // The SAC temperature step on the policy's log-probabilities (detached inside).
   torch::Tensor temperature_step(const torch::Tensor& log_prob);
@@ -88,7 +89,8 @@ class AgentBase : public Agent {
   double target_entropy_;
   models::CriticEnsemble critic_{nullptr}, target_critic_{nullptr};
   torch::Tensor log_temperature_;
-  std::unique_ptr<torch::optim::Adam> critic_optimizer_, temperature_optimizer_;
+  std::unique_ptr<models::CriticTrainer> critic_trainer_;  // critic_'s Adam and the target's Polyak
+  std::unique_ptr<torch::optim::Adam> temperature_optimizer_;
   std::unique_ptr<search::EnsembleCritic> search_critic_;  // search.critic over critic_
 };
 

@@ -94,10 +94,13 @@ class EXPO : public detail::AgentBase {
       base = flow_->sample(b.obs, 1, generator_).squeeze(1);
     }
     const auto drawn = edit_->edit(b.obs, base, generator_);
-    const auto q = critic_->mean(b.obs, drawn.edited);
-    const auto edit_loss = (temperature() * drawn.log_prob - q).mean();
-    edit_optimizer_->zero_grad();
-    edit_loss.backward();
+    torch::Tensor edit_loss;
+    {
+      const models::FrozenParameters critic_weights(*critic_);  // only the edit policy learns from Q here
+      edit_loss = (temperature() * drawn.log_prob - critic_->mean(b.obs, drawn.edited)).mean();
+      edit_optimizer_->zero_grad();
+      edit_loss.backward();
+    }
     edit_optimizer_->step();
     const auto entropy = temperature_step(drawn.log_prob);
     return {{"flow_loss", flow_loss.item<double>()},

@@ -60,6 +60,7 @@ class FQL : public detail::AgentBase {
       flow_actions = flow_->sample_from_noise(b.obs, z.unsqueeze(1)).squeeze(1);
     }
     const auto actions = one_step(b.obs, z);
+    const models::FrozenParameters critic_weights(*critic_);  // only the one-step policy learns from Q here
     const auto loss = fql_policy_loss(actions, flow_actions, critic_->mean(b.obs, actions.clamp(-1.0, 1.0)),
                                       fql_.alpha, fql_.normalize_q);
     policy_optimizer_->zero_grad();

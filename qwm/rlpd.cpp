@@ -48,10 +48,13 @@ class RLPD : public detail::AgentBase {
     const auto drawn = actor_->sample(b.obs, 1, generator_);
     const auto actions = drawn.actions.squeeze(1);
     const auto log_prob = drawn.log_prob.squeeze(1);
-    const auto q = critic_->mean(b.obs, actions);
-    const auto loss = (temperature() * log_prob - q).mean();
-    actor_optimizer_->zero_grad();
-    loss.backward();
+    torch::Tensor loss;
+    {
+      const models::FrozenParameters critic_weights(*critic_);  // only the actor learns from Q here
+      loss = (temperature() * log_prob - critic_->mean(b.obs, actions)).mean();
+      actor_optimizer_->zero_grad();
+      loss.backward();
+    }
     actor_optimizer_->step();
     const auto entropy = temperature_step(log_prob);
     return {{"actor_loss", loss.item<double>()},

@@ -1,6 +1,6 @@
-// qwm bench update: one critic-ensemble TD update (EXPO/RLPD sizes) with the stacked ensemble
-// (one baddbmm per layer) against the same math done by E separate MLP modules in a loop, plus
-// one large sgemm as the machine's matmul ceiling (docs/performance.md, "Critic update").
+// qwm bench update: one critic-ensemble TD update (EXPO/RLPD sizes): the agents' CriticTrainer,
+// the same stacked ensemble through autograd and torch::optim::Adam, and the same math done by E
+// separate MLP modules in a loop, plus one large sgemm as the machine's matmul ceiling (docs/performance.md, "Critic update").
 #ifdef QWM_BUILD_BENCH
 #include <ATen/CPUGeneratorImpl.h>
 #include <fmt/format.h>
@@ -10,6 +10,7 @@
 
 
 #include <algorithm>
+#include <array>
 #include <cstdio>
 #include <chrono>
 #include <functional>
@@ -20,6 +21,7 @@
 #include <vector>
 
 #include "models/critic_ensemble.h"
+#include "models/critic_trainer.h"
 #include "models/gaussian_actor.h"
 #include "models/mlp.h"
 #include "models/module_utils.h"
@@ -31,7 +33,7 @@ namespace {
 
 struct BenchOptions {
   bool json = false;
-  int iters = 20;          // timed updates per round and variant
+  int iters = 20;          // timed updates per round and variant, in one block
   int rounds = 2;          // rounds x iters updates per variant, each timed on its own
   int64_t state_dim = 19;  // lift; 19..44 across the Robomimic tasks
   int64_t action_dim = 7;
@@ -44,6 +46,7 @@ struct BenchOptions {
   uint64_t seed = 0;
   std::vector<std::string> cases{"paper", "cpu"};  // paper | cpu | custom (the size flags)
   bool compare_eager = false;
+  bool phases = false;     // also time the phases of the CriticTrainer update (and of the eager one)
   std::string python = "/usr/bin/python3";  // Debian's, with python3-torch
   std::string eager_script = "tools/bench_update_eager.py";
 };
@@ -95,32 +98,68 @@ double member_flops_per_row(int64_t in, int64_t hidden, int64_t layers, int64_t 
   return flops + 2.0 * width * out;
 }
 
-// The stacked update: target from the actor's a' and the min of 2 random target members, MSE over
-// all E members, backward, Adam, Polyak.
+// The TD target of every variant: a' from the actor at s', the min of 2 random target members.
+torch::Tensor td_target(const Batch& b, GaussianActor& actor, CriticEnsemble& target, at::Generator& generator) {
+  torch::NoGradGuard no_grad;
+  const torch::Tensor a_next = actor->sample(b.s_next, 1, generator).actions.squeeze(1);
+  const torch::Tensor q_next = target->min_of_random_subset(b.s_next, a_next, 2, generator);
+  return b.r + kGamma * (1 - b.done) * q_next;
+}
+
+CriticEnsemble make_critic(const BenchOptions& o) {
+  CriticEnsembleOptions c;
+  c.state_dim = o.state_dim;
+  c.action_dim = o.action_dim;
+  c.ensemble_size = o.ensemble;
+  c.hidden_sizes.assign(o.layers, o.hidden);
+  return CriticEnsemble(c);
+}
+
+// The agents' update (models::CriticTrainer): MSE over all E members with the hand-written
+// backward, one Adam over the flat parameters, Polyak as one lerp.
 struct StackedUpdate {
+  CriticEnsemble online{nullptr}, target{nullptr};
+  std::unique_ptr<CriticTrainer> trainer;
+
+  StackedUpdate(const BenchOptions& o) : online(make_critic(o)), target(online->clone_target()) {
+    trainer = std::make_unique<CriticTrainer>(online, target, torch::optim::AdamOptions(kLearningRate));
+  }
+
+  void step(const Batch& b, GaussianActor& actor, at::Generator& generator) {
+    trainer->step(b.s, b.a, td_target(b, actor, target, generator), kTau);
+  }
+
+  // The same update, each phase timed: milliseconds of the target, the gradients, Adam + Polyak.
+  std::array<double, 3> timed_step(const Batch& b, GaussianActor& actor, at::Generator& generator) {
+    auto start = std::chrono::steady_clock::now();
+    std::array<double, 3> ms{};
+    const auto lap = [&](double& into) {
+      into = 1000 * seconds_since(start);
+      start = std::chrono::steady_clock::now();
+    };
+    const torch::Tensor y = td_target(b, actor, target, generator);
+    lap(ms[0]);
+    trainer->compute_gradients(b.s, b.a, y);
+    lap(ms[1]);
+    trainer->apply(kTau);
+    lap(ms[2]);
+    return ms;
+  }
+};
+
+// The same stacked ensemble trained the plain LibTorch way: autograd, torch::optim::Adam over the
+// parameters one by one, polyak_update (the update before CriticTrainer).
+struct AutogradUpdate {
   CriticEnsemble online{nullptr}, target{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer;
 
-  StackedUpdate(const BenchOptions& o) {
-    CriticEnsembleOptions c;
-    c.state_dim = o.state_dim;
-    c.action_dim = o.action_dim;
-    c.ensemble_size = o.ensemble;
-    c.hidden_sizes.assign(o.layers, o.hidden);
-    online = CriticEnsemble(c);
-    target = online->clone_target();
+  AutogradUpdate(const BenchOptions& o) : online(make_critic(o)), target(online->clone_target()) {
     optimizer = std::make_unique<torch::optim::Adam>(online->parameters(),
                                                      torch::optim::AdamOptions(kLearningRate));
   }
 
   void step(const Batch& b, GaussianActor& actor, at::Generator& generator) {
-    torch::Tensor y;
-    {
-      torch::NoGradGuard no_grad;
-      const torch::Tensor a_next = actor->sample(b.s_next, 1, generator).actions.squeeze(1);
-      const torch::Tensor q_next = target->min_of_random_subset(b.s_next, a_next, 2, generator);
-      y = b.r + kGamma * (1 - b.done) * q_next;
-    }
+    const torch::Tensor y = td_target(b, actor, target, generator);
     const torch::Tensor loss = (online->forward(b.s, b.a) - y.unsqueeze(0)).square().mean();
     optimizer->zero_grad();
     loss.backward();
@@ -174,28 +213,22 @@ struct LoopUpdate {
   }
 };
 
-// Seconds of every single update, the two variants interleaved update by update so that load
-// from other processes on a shared machine hits both alike.
-struct Timings {
-  std::vector<double> stacked, loop;
-};
-
-Timings time_interleaved(const std::function<void(int)>& stacked, const std::function<void(int)>& loop,
-                         int updates) {
-  for (int i = 0; i < 3; ++i) {   // warm-up: allocator, BLAS buffers, Adam state
-    stacked(i);
-    loop(i);
-  }
-  Timings t;
-  for (int i = 0; i < updates; ++i) {
-    auto start = std::chrono::steady_clock::now();
-    stacked(i);
-    t.stacked.push_back(seconds_since(start));
-    start = std::chrono::steady_clock::now();
-    loop(i);
-    t.loop.push_back(seconds_since(start));
-  }
-  return t;
+// Seconds of every single update of each variant. The variants take turns in blocks of `iters`
+// updates, `rounds` times, so that load from other processes on a shared machine hits them alike
+// while each block runs with its own weights and Adam state in the caches.
+std::vector<std::vector<double>> time_in_turns(const std::vector<std::function<void(int)>>& variants, int iters,
+                                               int rounds) {
+  for (int i = 0; i < 3; ++i)   // warm-up: allocator, BLAS buffers, Adam state
+    for (const auto& variant : variants) variant(i);
+  std::vector<std::vector<double>> seconds(variants.size());
+  for (int round = 0; round < rounds; ++round)
+    for (size_t v = 0; v < variants.size(); ++v)
+      for (int i = 0; i < iters; ++i) {
+        const auto start = std::chrono::steady_clock::now();
+        variants[v](round * iters + i);
+        seconds[v].push_back(seconds_since(start));
+      }
+  return seconds;
 }
 
 double median(std::vector<double> values) {
@@ -221,16 +254,17 @@ double sgemm_gflops(int64_t n, int rounds) {
   return 2.0 * n * n * n / best_seconds / 1e9;
 }
 
-// The eager script's rate (updates/s) for the sizes of `o`, as installed or with glibc's
-// allocator tuned the way `qwm` tunes its own (qwm/runtime.h).
-double eager_updates_per_s(const BenchOptions& o, bool tuned_allocator) {
+// The eager script's report (updates_per_s, best_updates_per_s, with --phases the phase medians)
+// for the sizes of `o`, as installed or with glibc's allocator tuned the way `qwm` tunes its own
+// (qwm/runtime.h).
+nlohmann::json eager_report(const BenchOptions& o, bool tuned_allocator) {
   const std::string environment = tuned_allocator ? "env MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824"
                                                   : "env -u MALLOC_MMAP_MAX_ -u MALLOC_TRIM_THRESHOLD_";
   const std::string command = fmt::format(
       "{} '{}' '{}' --json --ensemble {} --hidden {} --layers {} --actor-hidden {} --batch {} --state-dim {} "
-      "--action-dim {} --iters {} --rounds {} --threads {} --seed {}",
+      "--action-dim {} --iters {} --rounds {} --threads {} --seed {}{}",
       environment, o.python, o.eager_script, o.ensemble, o.hidden, o.layers, o.actor_hidden, o.batch, o.state_dim,
-      o.action_dim, o.iters, o.rounds, thread_count(), o.seed);
+      o.action_dim, o.iters, o.rounds, thread_count(), o.seed, o.phases ? " --phases" : "");
   FILE* pipe = popen(command.c_str(), "r");
   if (!pipe) throw std::runtime_error(fmt::format("bench update --compare-eager: cannot run {}", o.python));
   std::string output;
@@ -242,7 +276,10 @@ double eager_updates_per_s(const BenchOptions& o, bool tuned_allocator) {
         "bench update --compare-eager: `{} {}` failed (status {}): it needs Debian's python3-torch (--python) and "
         "the script (--eager-script, run from the repository root)", o.python, o.eager_script, status));
   try {
-    return nlohmann::json::parse(output).at("updates_per_s").get<double>();
+    nlohmann::json report = nlohmann::json::parse(output);
+    report.at("updates_per_s").get<double>();
+    report.at("best_updates_per_s").get<double>();
+    return report;
   } catch (const nlohmann::json::exception&) {
     throw std::runtime_error(fmt::format("bench update --compare-eager: {} printed no updates_per_s: '{}'",
                                          o.eager_script, output.substr(0, 200)));
@@ -260,15 +297,18 @@ nlohmann::json measure_case(const BenchOptions& o, const std::string& name, doub
   const std::vector<Batch> batches = make_batches(o, 8);
 
   StackedUpdate stacked(o);
+  AutogradUpdate autograd(o);
   LoopUpdate loop(o);
-  const auto stacked_step = [&](int i) { stacked.step(batches[i % batches.size()], actor, generator); };
-  const auto loop_step = [&](int i) { loop.step(batches[i % batches.size()], actor, generator); };
-  const Timings timings = time_interleaved(stacked_step, loop_step, o.iters * o.rounds);
+  const auto timings = time_in_turns(
+      {[&](int i) { stacked.step(batches[i % batches.size()], actor, generator); },
+       [&](int i) { autograd.step(batches[i % batches.size()], actor, generator); },
+       [&](int i) { loop.step(batches[i % batches.size()], actor, generator); }},
+      o.iters, o.rounds);
   // Rates from the median update (robust to a shared machine); best = the fastest single update.
-  const double stacked_rate = 1.0 / median(timings.stacked);
-  const double loop_rate = 1.0 / median(timings.loop);
-  const double stacked_best = 1.0 / minimum(timings.stacked);
-  const double loop_best = 1.0 / minimum(timings.loop);
+  const double stacked_rate = 1.0 / median(timings[0]), autograd_rate = 1.0 / median(timings[1]);
+  const double loop_rate = 1.0 / median(timings[2]);
+  const double stacked_best = 1.0 / minimum(timings[0]), autograd_best = 1.0 / minimum(timings[1]);
+  const double loop_best = 1.0 / minimum(timings[2]);
 
   // Analytic FLOPs per update: online forward over E members, backward ~2x forward, target forward
   // over the 2 drawn members, the actor's forward for a'. Norms, activations and Adam not counted.
@@ -278,12 +318,15 @@ nlohmann::json measure_case(const BenchOptions& o, const std::string& name, doub
   const double gflops = flops_per_update * stacked_rate / 1e9;
   nlohmann::json result{{"name", name},
                         {"stacked_updates_per_s", stacked_rate},
+                        {"autograd_updates_per_s", autograd_rate},
                         {"loop_updates_per_s", loop_rate},
                         {"stacked_best_updates_per_s", stacked_best},
+                        {"autograd_best_updates_per_s", autograd_best},
                         {"loop_best_updates_per_s", loop_best},
                         {"best_speedup", stacked_best / loop_best},
                         {"best_gflops", flops_per_update * stacked_best / 1e9},
                         {"speedup", stacked_rate / loop_rate},
+                        {"speedup_vs_autograd", stacked_rate / autograd_rate},
                         {"gflops", gflops},
                         {"gflops_fraction_of_sgemm", gflops / sgemm},
                         {"flops_per_update", flops_per_update},
@@ -293,12 +336,32 @@ nlohmann::json measure_case(const BenchOptions& o, const std::string& name, doub
                         {"batch", o.batch},
                         {"state_dim", o.state_dim},
                         {"action_dim", o.action_dim}};
+  if (o.phases) {
+    std::array<std::vector<double>, 3> ms;
+    for (int i = 0; i < o.iters * o.rounds; ++i) {
+      const auto phase = stacked.timed_step(batches[i % batches.size()], actor, generator);
+      for (size_t k = 0; k < ms.size(); ++k) ms[k].push_back(phase[k]);
+    }
+    result["phases_ms"] = {{"target", median(ms[0])}, {"gradients", median(ms[1])}, {"adam_polyak", median(ms[2])}};
+  }
   if (o.compare_eager) {
-    const double eager = eager_updates_per_s(o, false), tuned = eager_updates_per_s(o, true);
-    result["eager_updates_per_s"] = eager;
-    result["eager_tuned_updates_per_s"] = tuned;
-    result["speedup_vs_eager"] = stacked_rate / eager;
-    result["speedup_vs_eager_tuned"] = stacked_rate / tuned;
+    const nlohmann::json eager = eager_report(o, false), tuned = eager_report(o, true);
+    const double eager_rate = eager["updates_per_s"], tuned_rate = tuned["updates_per_s"];
+    const double eager_best = eager["best_updates_per_s"], tuned_best = tuned["best_updates_per_s"];
+    result["eager_updates_per_s"] = eager_rate;
+    result["eager_tuned_updates_per_s"] = tuned_rate;
+    result["eager_best_updates_per_s"] = eager_best;
+    result["eager_tuned_best_updates_per_s"] = tuned_best;
+    result["speedup_vs_eager"] = stacked_rate / eager_rate;
+    result["speedup_vs_eager_tuned"] = stacked_rate / tuned_rate;
+    result["best_speedup_vs_eager"] = stacked_best / eager_best;
+    result["best_speedup_vs_eager_tuned"] = stacked_best / tuned_best;
+    if (o.phases) {
+      nlohmann::json phases;
+      for (const char* name : {"target_ms", "forward_ms", "backward_ms", "adam_ms", "polyak_ms"})
+        phases[name] = tuned.value(name, 0.0);
+      result["eager_tuned_phases_ms"] = phases;
+    }
   }
   return result;
 }
@@ -329,32 +392,48 @@ void run_benchmark(const BenchOptions& o) {
     return;
   }
   std::cout << fmt::format(
-      "critic-ensemble TD update, batch {} state {} action {} ({} updates per variant, interleaved; median update, "
+      "critic-ensemble TD update, batch {} state {} action {} ({} updates per variant, in turns of {}; median update, "
       "best in brackets); sgemm {}^3: {:.1f} GFLOP/s\n",
-      o.batch, o.state_dim, o.action_dim, o.iters * o.rounds, o.sgemm_size, sgemm);
+      o.batch, o.state_dim, o.action_dim, o.iters * o.rounds, o.iters, o.sgemm_size, sgemm);
   for (const auto& c : cases) {
     std::cout << fmt::format("{}: E={} hidden={} actor {}\n", c["name"].get<std::string>(), c["ensemble"].get<int64_t>(),
                              fmt::join(c["hidden"].get<std::vector<int64_t>>(), "x"), c["actor_hidden"].get<int64_t>());
-    std::cout << fmt::format("  stacked ensemble (baddbmm) : {:8.1f} updates/s  ({:.1f})\n",
+    std::cout << fmt::format("  stacked, CriticTrainer     : {:8.1f} updates/s  ({:.1f})\n",
                              c["stacked_updates_per_s"].get<double>(), c["stacked_best_updates_per_s"].get<double>());
+    std::cout << fmt::format("  stacked, autograd + Adam   : {:8.1f} updates/s  ({:.1f}), CriticTrainer {:.2f}x\n",
+                             c["autograd_updates_per_s"].get<double>(), c["autograd_best_updates_per_s"].get<double>(),
+                             c["speedup_vs_autograd"].get<double>());
     std::cout << fmt::format("  loop of MLP modules        : {:8.1f} updates/s  ({:.1f}), stacked {:.2f}x\n",
                              c["loop_updates_per_s"].get<double>(), c["loop_best_updates_per_s"].get<double>(),
                              c["speedup"].get<double>());
     std::cout << fmt::format("  stacked GFLOP/s            : {:8.1f}  ({:.2f} of sgemm, {:.3f} GFLOP per update)\n",
                              c["gflops"].get<double>(), c["gflops_fraction_of_sgemm"].get<double>(),
                              c["flops_per_update"].get<double>() / 1e9);
+    if (c.contains("phases_ms"))
+      std::cout << fmt::format("  CriticTrainer phases (ms)  : target {:.3f}, gradients {:.3f}, Adam + Polyak {:.3f}\n",
+                               c["phases_ms"]["target"].get<double>(), c["phases_ms"]["gradients"].get<double>(),
+                               c["phases_ms"]["adam_polyak"].get<double>());
     if (c.contains("eager_updates_per_s"))
       std::cout << fmt::format(
-          "  eager PyTorch              : {:8.1f} updates/s as installed ({:.2f}x), {:.1f} allocator tuned ({:.2f}x)\n",
+          "  eager PyTorch              : {:8.1f} updates/s as installed ({:.2f}x), {:.1f} allocator tuned ({:.2f}x); "
+          "best {:.1f} ({:.2f}x) and {:.1f} ({:.2f}x)\n",
           c["eager_updates_per_s"].get<double>(), c["speedup_vs_eager"].get<double>(),
-          c["eager_tuned_updates_per_s"].get<double>(), c["speedup_vs_eager_tuned"].get<double>());
+          c["eager_tuned_updates_per_s"].get<double>(), c["speedup_vs_eager_tuned"].get<double>(),
+          c["eager_best_updates_per_s"].get<double>(), c["best_speedup_vs_eager"].get<double>(),
+          c["eager_tuned_best_updates_per_s"].get<double>(), c["best_speedup_vs_eager_tuned"].get<double>());
+    if (c.contains("eager_tuned_phases_ms")) {
+      const auto& p = c["eager_tuned_phases_ms"];
+      std::cout << fmt::format("  eager tuned phases (ms)    : target {:.3f}, forward {:.3f}, backward {:.3f}, Adam {:.3f}, "
+                               "Polyak {:.3f}\n", p["target_ms"].get<double>(), p["forward_ms"].get<double>(),
+                               p["backward_ms"].get<double>(), p["adam_ms"].get<double>(), p["polyak_ms"].get<double>());
+    }
   }
   std::cout << fmt::format("BLAS: {}\nthreads: {}\nkeep freed memory: {}\n", loaded_blas_library(), thread_count(),
                            keeps_freed_memory() ? "yes" : "no (--default-malloc)");
 }
 
 const qwm::cli::Command bench_update_command(
-    "bench update", "time one critic-ensemble TD update: stacked ensemble vs a loop of MLPs",
+    "bench update", "time one critic-ensemble TD update: CriticTrainer vs autograd vs a loop of MLPs",
     [](CLI::App& cmd) {
       auto options = std::make_shared<BenchOptions>();
       cmd.add_flag("--json", options->json, "print one JSON object instead of the table");
@@ -382,6 +461,9 @@ const qwm::cli::Command bench_update_command(
           ->capture_default_str();
       cmd.add_flag("--compare-eager", options->compare_eager,
                    "also time tools/bench_update_eager.py (eager PyTorch) as installed and with the allocator tuned");
+      cmd.add_flag("--phases", options->phases,
+                   "also time the phases of the CriticTrainer update (target, gradients, Adam + Polyak), and with "
+                   "--compare-eager those of the tuned eager update");
       cmd.add_option("--python", options->python, "the Python with torch for --compare-eager")->capture_default_str();
       cmd.add_option("--eager-script", options->eager_script, "the eager script for --compare-eager")
           ->capture_default_str();

@@ -128,6 +128,25 @@ TEST(CriticEnsemble, PolyakUpdateOnKnownNumbers) {
   EXPECT_THROW(polyak_update(target, other, 0.1), std::invalid_argument);
 }
 
+TEST(CriticEnsemble, FrozenParametersLetOnlyTheInputsLearn) {
+  CriticEnsemble critic(small_critic(2));
+  CriticEnsemble target = critic->clone_target();  // frozen already: must stay so
+  const torch::Tensor a = torch::zeros({3, 3}).requires_grad_(true);
+  {
+    const FrozenParameters frozen(*critic);
+    const FrozenParameters frozen_target(*target);
+    critic->mean(torch::randn({3, 5}), a).sum().backward();
+    for (const auto& p : critic->parameters()) {
+      EXPECT_FALSE(p.requires_grad());
+      EXPECT_FALSE(p.grad().defined());
+    }
+  }
+  ASSERT_TRUE(a.grad().defined());
+  EXPECT_GT(a.grad().abs().sum().item<double>(), 0.0);
+  for (const auto& p : critic->parameters()) EXPECT_TRUE(p.requires_grad());
+  for (const auto& p : target->parameters()) EXPECT_FALSE(p.requires_grad());
+}
+
 TEST(CriticEnsemble, RejectsBadShapesWithAClearError) {
   CriticEnsemble critic(small_critic());
   try {
