@@ -30,7 +30,7 @@ struct Batch {
   torch::Tensor terminals;  // [B] 1.0 where the episode ended in a TD terminal (success), else 0
   // [B] bool, only in windows that may run past an episode's end (sample_padded_windows): false on
   // the rows that pad a window after its episode's last stored step; undefined elsewhere.
-  torch::Tensor valid;
+  torch::Tensor valid{};  // {}: Batch{obs, actions, ...} may leave it out without a warning
 
   int64_t size() const { return obs.defined() ? obs.size(0) : 0; }
   // Rows [start, start + length).
