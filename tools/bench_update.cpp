@@ -1,6 +1,7 @@
 // qwm bench update: one critic-ensemble TD update (EXPO/RLPD sizes): the agents' CriticTrainer,
 // the same stacked ensemble through autograd and torch::optim::Adam, and the same math done by E
-// separate MLP modules in a loop, plus one large sgemm as the machine's matmul ceiling (docs/performance.md, "Critic update").
+// separate MLP modules in a loop, plus one large sgemm as the machine's matmul ceiling
+// (docs/performance.md, "Critic update").
 #ifdef QWM_BUILD_BENCH
 #include <ATen/CPUGeneratorImpl.h>
 #include <fmt/format.h>
