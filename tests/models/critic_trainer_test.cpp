@@ -71,16 +71,11 @@ void expect_same_parameters(const torch::nn::Module& actual, const torch::nn::Mo
         << what << " parameter " << i << ": largest difference " << (a[i] - e[i]).abs().max().item<double>();
 }
 
-std::string saved(const torch::optim::Optimizer& optimizer) {
+// A module's or an optimizer's archive as bytes, and back.
+template <class Saveable>
+std::string saved(const Saveable& what) {
   torch::serialize::OutputArchive archive;
-  optimizer.save(archive);
-  std::ostringstream bytes;
-  archive.save_to(bytes);
-  return bytes.str();
-}
-std::string saved(const torch::nn::Module& module) {
-  torch::serialize::OutputArchive archive;
-  module.save(archive);
+  what.save(archive);
   std::ostringstream bytes;
   archive.save_to(bytes);
   return bytes.str();
