@@ -97,7 +97,7 @@ torch::Tensor OneStepPolicySampler::sample(const State& states, int64_t n, at::G
 
 torch::Tensor ValueCritic::q(const State& states, const torch::Tensor& actions) {
   const auto& s = state_vector(states, "ValueCritic");
-  if (actions.dim() != 2 || actions.size(0) != s.size(0))
+  if (actions.defined() && (actions.dim() != 2 || actions.size(0) != s.size(0)))  // undefined: reads_actions()
     throw std::invalid_argument(fmt::format("ValueCritic: expected actions [{}, A], got {} rows", s.size(0),
                                             actions.dim() > 0 ? actions.size(0) : 0));
   return value_->forward(s);
@@ -206,6 +206,10 @@ torch::Tensor EzV2Critic::q(const State& states, const torch::Tensor& actions) {
 
 torch::Tensor EzV2Reward::reward(const State& states, const torch::Tensor& actions) {
   return model_->reward(model_->next(state_vector(states, "EzV2Reward"), actions));
+}
+
+torch::Tensor EzV2Reward::reward_given_next(const State&, const torch::Tensor&, const State& next) {
+  return model_->reward(state_vector(next, "EzV2Reward"));
 }
 
 }  // namespace qwm::search

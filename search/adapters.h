@@ -121,6 +121,7 @@ class ValueCritic : public Critic {
  public:
   explicit ValueCritic(models::ValueNet value) : value_(std::move(value)) {}
   torch::Tensor q(const State& states, const torch::Tensor& actions) override;
+  bool reads_actions() const override { return false; }
 
  private:
   models::ValueNet value_;
@@ -204,6 +205,7 @@ class EzV2Critic : public Critic {
   EzV2Critic(models::EzV2Model model, bool observations, double discount)
       : model_(std::move(model)), observations_(observations), discount_(discount) {}
   torch::Tensor q(const State& states, const torch::Tensor& actions) override;
+  bool reads_actions() const override { return observations_; }
 
  private:
   models::EzV2Model model_;
@@ -215,6 +217,8 @@ class EzV2Reward : public RewardModel {  // r(next(z, a)): EZ-V2 reads the rewar
  public:
   explicit EzV2Reward(models::EzV2Model model) : model_(std::move(model)) {}
   torch::Tensor reward(const State& states, const torch::Tensor& actions) override;
+  // r(next): `next` must come from the same model's dynamics (EzV2Dynamics), as in the agent's search.
+  torch::Tensor reward_given_next(const State& states, const torch::Tensor& actions, const State& next) override;
 
  private:
   models::EzV2Model model_;

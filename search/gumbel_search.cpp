@@ -137,8 +137,11 @@ SearchResult GumbelPlanner::plan(const State& root, at::Generator& generator, co
     const State parents(std::move(parent_members));
     const auto actions = tree.action.index({b, node});
     const State next = models_.world_model->step(parents, actions, 1, generator).flatten_batch(2);
-    const auto reward = models_.reward ? models_.reward->reward(parents, actions) : torch::zeros({R}, opts);
-    const auto value = models_.critic->q(next, models_.sampler->sample(next, 1, generator).select(1, 0));
+    const auto reward = models_.reward ? models_.reward->reward_given_next(parents, actions, next) : torch::zeros({R}, opts);
+    // A state value (EZ-V2's V(z')) reads no action, so none is drawn for it.
+    const auto leaf_actions =
+        models_.critic->reads_actions() ? models_.sampler->sample(next, 1, generator).select(1, 0) : torch::Tensor();
+    const auto value = models_.critic->q(next, leaf_actions);
     if (tree.states.empty())
       for (size_t i = 0; i < next.size(); ++i) {
         auto shape = next[i].sizes().vec();

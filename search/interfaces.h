@@ -43,6 +43,10 @@ class Critic {
   virtual Estimate q_with_spread(const State& states, const torch::Tensor& actions) {
     return {q(states, actions), torch::Tensor()};
   }
+
+  // False for a state value V(s), which ignores its actions: a kernel may then skip drawing them
+  // and pass an undefined tensor (the Gumbel search does at every node it evaluates).
+  virtual bool reads_actions() const { return true; }
 };
 
 // Optional reward model; absent means r = 0 everywhere (the sparse setting).
@@ -51,6 +55,13 @@ class RewardModel {
   virtual ~RewardModel() = default;
   // states [B, ...], actions [B, A] -> [B].
   virtual torch::Tensor reward(const State& states, const torch::Tensor& actions) = 0;
+
+  // The same, given `next`, the search's world model's next state of each row (one sample, every
+  // member [B, ...]). A reward read off the predicted state (EZ-V2's r(z')) overrides this to
+  // read it there instead of stepping its model again.
+  virtual torch::Tensor reward_given_next(const State& states, const torch::Tensor& actions, const State& /*next*/) {
+    return reward(states, actions);
+  }
 };
 
 }  // namespace qwm::search

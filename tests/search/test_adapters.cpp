@@ -147,7 +147,33 @@ TEST(SearchAdapters, ValueCriticScoresTheStateForEveryAction) {
   EXPECT_TRUE(torch::equal(q1, q2));
   EXPECT_TRUE(torch::equal(q1, value->forward(s)));
   EXPECT_FALSE(critic.q_with_spread(State(s), torch::ones({3, A})).spread.defined());
+  EXPECT_FALSE(critic.reads_actions());  // so a kernel may pass no actions at all
+  EXPECT_TRUE(torch::equal(critic.q(State(s), torch::Tensor()), q1));
   EXPECT_THROW(critic.q(State(s), torch::ones({2, A})), std::invalid_argument);
+}
+
+// EZ-V2's latent search reads V(z) without an action and r(z') off the state its dynamics just
+// predicted; from observations its critic is r(z') + discount V(z') of the action.
+TEST(SearchAdapters, EzV2ValueReadsNoActionAndItsRewardReadsThePredictedState) {
+  torch::manual_seed(0);
+  models::EzV2ModelOptions o;
+  o.state_dim = S, o.action_dim = A, o.latent_dim = 8, o.block_dim = 16, o.action_embed_dim = 8, o.head_dim = 16,
+  o.projection_dim = 16;
+  models::EzV2Model model(o);
+  c10::InferenceMode guard;
+  const auto s = torch::randn({4, S}), a = torch::rand({4, A}) * 2 - 1;
+  const auto z = model->represent(s);
+  EzV2Critic latent(model, /*observations=*/false, 0.9), observed(model, /*observations=*/true, 0.9);
+  EXPECT_FALSE(latent.reads_actions());
+  EXPECT_TRUE(observed.reads_actions());
+  EXPECT_TRUE(torch::equal(latent.q(State(z), torch::Tensor()), model->value(z)));
+  const auto next = model->next(z, a);
+  EXPECT_TRUE(torch::allclose(observed.q(State(s), a), model->reward(next) + 0.9 * model->value(next)));
+  EzV2Dynamics dynamics(model);
+  EzV2Reward reward(model);
+  auto g = generator(0);
+  const auto stepped = dynamics.step(State(z), a, 1, g).flatten_batch(2);
+  EXPECT_TRUE(torch::equal(reward.reward_given_next(State(z), a, stepped), reward.reward(State(z), a)));
 }
 
 TEST(SearchAdapters, WorldModelAndCritic) {

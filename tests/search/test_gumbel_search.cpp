@@ -1,11 +1,13 @@
 // EfficientZero V2's sampled Gumbel search (search/gumbel_search.h) on toys whose answer is known
 // by hand: the best arm of a reward bandit, the value an arm's first simulation backs up, the
 // widened root samples, roots searched together as they are searched alone, collecting without
-// noise, and EfficientZero V2's improved policy.
+// noise, what a state value and a reward of the predicted state save, and EfficientZero V2's
+// improved policy.
 #include <gtest/gtest.h>
 
 #include <torch/torch.h>
 
+#include <stdexcept>
 #include <vector>
 
 #include "search/gumbel_search.h"
@@ -159,6 +161,46 @@ TEST(GumbelSearch, WithoutNoiseCollectingDecidesAsEvaluating) {
   EXPECT_TRUE(torch::equal(collected.scores, evaluated.scores));
   EXPECT_TRUE(torch::equal(collected.visits.sum(1), torch::full({4}, 16, torch::kLong)));
   EXPECT_TRUE(torch::equal(collected.visits.gather(1, collected.index.unsqueeze(1)).squeeze(1), std::get<0>(collected.visits.max(1))));
+}
+
+// r = -|s' - g|^2 read off the world model's next state; reward(s, a) would step again and must
+// not be called.
+struct NextStateReward : RewardModel {
+  std::vector<double> goal{0.2, 0.1};
+  torch::Tensor reward(const State&, const torch::Tensor&) override { throw std::logic_error("stepped again"); }
+  torch::Tensor reward_given_next(const State&, const torch::Tensor&, const State& next) override {
+    return -(toy::effective(next) - torch::tensor(goal, toy::options())).pow(2).sum(1);
+  }
+};
+
+// The same reward from s + a, which is the deterministic LinearWorldModel's s'.
+struct SumReward : RewardModel {
+  std::vector<double> goal{0.2, 0.1};
+  torch::Tensor reward(const State& s, const torch::Tensor& a) override {
+    return -(toy::effective(s) + a - torch::tensor(goal, toy::options())).pow(2).sum(1);
+  }
+};
+
+// A state value reads no action, so no policy draw is made for it: the same decisions, with one
+// sampler call fewer per call of simulate (6 arms and 16 simulations: 6 x 1, 3 x 1, then 2 x 3,
+// so 5 calls). A reward read off the predicted state is read from the s' just computed.
+TEST(GumbelSearch, AStateValueCostsNoPolicyDrawAndAPredictedStateRewardNoSecondStep) {
+  toy::TableSampler drawing_sampler, sampler;  // state-dependent candidates: the subtrees differ by arm
+  toy::LinearWorldModel world;
+  toy::GoalValue drawing, value;
+  drawing.reads = true;
+  SumReward sum_reward;
+  NextStateReward next_reward;
+  const auto params = params_for(6);
+  GumbelPlanner with_draws(params, {&drawing_sampler, &world, &drawing, &sum_reward});
+  GumbelPlanner without(params, {&sampler, &world, &value, &next_reward});
+  auto generator = toy::make_generator(0);
+  const auto roots = State(toy::root_states(3));
+  const auto a = with_draws.plan(roots, generator, {}), b = without.plan(roots, generator, {});
+  EXPECT_TRUE(torch::equal(a.index, b.index));
+  EXPECT_TRUE(torch::allclose(a.q, b.q, 1e-12, 1e-12));
+  EXPECT_TRUE(torch::equal(a.visits, b.visits));
+  EXPECT_EQ(drawing_sampler.calls - sampler.calls, 5);
 }
 
 // q = [0, 1, 0.4] with visits [1, 3, 0]: the unvisited arm is completed by the visited mean 0.5,

@@ -123,12 +123,15 @@ struct GoalCritic : Critic {
   }
 };
 
-// A state value as the critic (search with V): V(s) = -|s - g|^2, whatever the action.
+// A state value as the critic (search with V): V(s) = -|s - g|^2, whatever the action. It says
+// so (reads_actions() false) unless `reads` is set.
 struct GoalValue : Critic {
   std::vector<double> goal{0.7, -0.4};
+  bool reads = false;
   torch::Tensor q(const State& states, const torch::Tensor&) override {
     return -(effective(states) - torch::tensor(goal, options())).pow(2).sum(1);
   }
+  bool reads_actions() const override { return reads; }
 };
 
 // A Q that is not a function of s + a.
