@@ -187,7 +187,8 @@ class EzV2 : public detail::AgentBase {
     // s_0, then each step's own next observation: real up to the step after the episode's last.
     const auto observations = torch::cat({obs.narrow(0, 0, 1), b.next_obs.view({K, B, -1})});  // [K + 1, B, S]
     const auto targets = targets_of(observations, rewards, terminals, valid);
-    // Masks as EZ-V2's: a step's terms count where it is real, and z_p (p >= 1) where the step into it is.
+    // A step's terms count where it is real, and z_p's (p >= 1) where the step into it is, so the
+    // last transition's reward is learnt, which EZ-V2's mask drops (docs/training.md, EfficientZero V2).
     const auto step_mask = valid.to(rewards.dtype());                                          // [K, B]
     const auto state_mask = torch::cat({torch::ones({1, B}, step_mask.options()), step_mask});  // [K + 1, B]
 
