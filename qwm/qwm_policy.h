@@ -44,7 +44,7 @@ class QwmPolicy {
  public:
   // The planner search.planner names over the agent's search sampler and critic. `world_model`
   // may be null when the search is off or the tree's depth is 0. With the tree, budget_ms > 0
-  // makes each decision shrink N, then D, to fit that many milliseconds (search/latency_budget.h);
+  // makes each decision shrink N, then K and N_leaf, then D, to fit that many milliseconds (search/latency_budget.h);
   // MPPI's samples = 0 is resolved here to match the tree's network rows (search/mppi.h).
   QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<search::WorldModel> world_model,
             int64_t action_dim);

@@ -175,7 +175,7 @@ void SearchConfig::describe(config::FieldVisitor& v) {
          "ensemble reduction scoring search nodes: mean | min | max | min2 (random pair) | "
          "lcb(k) (mean - k std)");
   v.field("budget_ms", budget_ms,
-          "time budget per decision in ms (0: none): N shrinks first, then D, to fit it "
+          "time budget per decision in ms (0: none): N shrinks first, then K and N_leaf, then D, to fit it "
           "(decisions then depend on timing)",
           at_least(0));
   v.text("planner",

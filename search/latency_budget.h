@@ -1,11 +1,15 @@
 #pragma once
 // A time budget per decision (search.budget_ms; docs/search.md, "A time budget per decision"): the
-// search settings of each decision are chosen from a ladder that shrinks N first, then D,
-//   (N, D), (N - 1, D), ..., (2, D), (N, D - 1), ..., (2, D - 1), ..., (N, 0), ..., (2, 0),
-// as the first rung whose predicted time fits the budget (the last one when none does). The
-// prediction is u * cost: cost() counts the (state, action) rows the sampler and the critic see in
-// one decision plus a fixed price per network call, and u, the time per unit, is a running mean
-// over the measured decisions of each batch size, so the choice follows the machine's load.
+// search settings of each decision are chosen from a ladder that keeps D longest, then K and
+// N_leaf (halved together), and shrinks N first:
+//   at each depth from D down to 1, for each width (K, N_leaf), (K/2, N_leaf/2), ..., (1, 1),
+//   N from N down to 2; then depth 0 with N down to 2;
+// as the first rung whose predicted time fits the budget (the last one when none does). A rung's
+// predicted time is its own measured time (the mean of its first uses) times the machine's load
+// now; a rung not measured yet is predicted from the measured rung nearest to it in cost, scaled
+// by cost(): the (state, action) rows the sampler and the critic see plus a price per network call.
+// The load is 1 when the first rung is measured; after that, each decision on a rung measured
+// past its first use moves it (a running mean) towards that rung's time now over its own time.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 
@@ -13,7 +17,7 @@
 #include <map>
 #include <memory>
 #include <optional>
-#include <utility>
+#include <tuple>
 #include <vector>
 
 #include "search/params.h"
@@ -42,12 +46,26 @@ class LatencyBudget {
   // What a network call costs beside its rows, in rows: fitted to the paper search with Gaussian
   // proposals at B = 1 (N 2 D 0 took 0.58 ms, N 3 D 4 17.1 ms: 0.26 ms a call, 0.033 ms a row).
   static constexpr double kRowsPerCall = 8;
+  // Uses of a rung whose times make its own: the first use (which also pays one-time costs such
+  // as allocations) stands until the next kCalibrationUses replace it with their mean.
+  static constexpr int kCalibrationUses = 3;
 
  private:
+  struct RungTime {
+    double ms_at_unit_load = 0;  // its time when the load is 1
+    int uses = 0;
+  };
+  struct BatchTimes {
+    std::vector<RungTime> rungs;  // by ladder index
+    double load = 1;              // now against when the first rung was measured
+    size_t chosen = 0;            // the rung next() returned last
+  };
+  double predicted_ms(const BatchTimes& times, size_t rung) const;
+
   std::vector<SearchParams> ladder_;
+  std::vector<double> costs_;  // cost() of each rung
   double budget_ms_;
-  std::map<int64_t, double> ms_per_unit_;  // per batch size
-  std::map<int64_t, size_t> rung_;         // the rung next() chose last, per batch size
+  std::map<int64_t, BatchTimes> batches_;  // per batch size: training and evaluation envs apart
 };
 
 // The tree planner (search.planner = tree): a TreeSearch of the configured settings, or, with
@@ -70,7 +88,7 @@ class BudgetedSearch : public Planner {
   TreeSearch configured_;
   const SearchParams* last_params_ = &configured_.params();
   std::optional<LatencyBudget> budget_;
-  std::map<std::pair<int64_t, int64_t>, std::unique_ptr<TreeSearch>> rungs_;  // by (N, D)
+  std::map<std::tuple<int64_t, int64_t, int64_t, int64_t>, std::unique_ptr<TreeSearch>> rungs_;  // by (N, D, K, N_leaf)
 };
 
 }  // namespace qwm::search

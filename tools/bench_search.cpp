@@ -547,14 +547,15 @@ void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uin
       roots = State(torch::randn({batch, kStateDim}));
     }
     std::vector<double> times;
-    std::map<std::pair<int64_t, int64_t>, int> rungs;
+    std::map<std::tuple<int64_t, int64_t, int64_t, int64_t>, int> rungs;  // (N, D, K, N_leaf): decisions
     for (int i = 0; i < decisions; ++i) {
       const auto start = std::chrono::steady_clock::now();
       search.search(roots, generator);
       const double ms = 1000.0 * seconds_since(start);
       if (2 * i >= decisions) {
         times.push_back(ms);
-        ++rungs[{search.last_params().n, search.last_params().depth}];
+        const auto& used = search.last_params();
+        ++rungs[{used.n, used.depth, used.k, used.n_leaf}];
       }
     }
     std::vector<double> sorted = times;
@@ -570,17 +571,20 @@ void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uin
                         {"median_ms", median},
                         {"median_over_budget", median / budget_ms},
                         {"within_20pct", static_cast<double>(within) / times.size()},
-                        {"n", common->first.first},
-                        {"depth", common->first.second},
+                        {"n", std::get<0>(common->first)},
+                        {"depth", std::get<1>(common->first)},
+                        {"k", std::get<2>(common->first)},
+                        {"n_leaf", std::get<3>(common->first)},
                         {"configured_n", paper.n},
                         {"configured_depth", paper.depth},
                         {"decisions", times.size()}};
     results.push_back(item);
     if (!json_output)
       fmt::print("{:<22} budget {:6.2f} ms: median {:7.2f} ms ({:.2f} of budget), {:3.0f} % within 20 %, mostly N {} D {} "
-                 "(configured N {} D {})\n",
-                 name, budget_ms, median, median / budget_ms, 100.0 * within / times.size(), common->first.first,
-                 common->first.second, paper.n, paper.depth);
+                 "K {} N_leaf {} (configured N {} D {} K {} N_leaf {})\n",
+                 name, budget_ms, median, median / budget_ms, 100.0 * within / times.size(), std::get<0>(common->first),
+                 std::get<1>(common->first), std::get<2>(common->first), std::get<3>(common->first), paper.n, paper.depth,
+                 paper.k, paper.n_leaf);
   }
   if (json_output)
     std::cout << nlohmann::json{{"benchmark", "search-budget"}, {"threads", thread_count()}, {"cases", results}}.dump(2)
@@ -602,7 +606,7 @@ const cli::Command bench_search(
       auto budget_decisions = std::make_shared<int>(200);
       cmd.add_flag("--json", *json, "print one JSON object instead of the table");
       cmd.add_option("--budget-ms", *budget_ms,
-                     "instead: decisions of the paper search under search.budget_ms = this (N, then D shrink)")
+                     "instead: decisions of the paper search under search.budget_ms = this (N, then K and N_leaf, then D shrink)")
           ->check(CLI::Range(0.001, 1e6));
       cmd.add_option("--budget-decisions", *budget_decisions, "decisions per --budget-ms case (the later half is reported)")
           ->check(CLI::Range(2, 1'000'000));
