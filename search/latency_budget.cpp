@@ -58,7 +58,7 @@ double LatencyBudget::predicted_ms(const BatchTimes& times, size_t rung) const {
     size_t nearest = times.rungs.size();
     double distance = std::numeric_limits<double>::infinity();
     for (size_t r = 0; r < times.rungs.size(); ++r) {
-      const double d = std::abs(std::log(costs_[r] / costs_[rung]));
+      const double d = std::max(costs_[r] / costs_[rung], costs_[rung] / costs_[r]);  // |log ratio|, monotone
       if (times.rungs[r].uses >= uses && d < distance) {
         nearest = r;
         distance = d;
@@ -99,7 +99,7 @@ void LatencyBudget::record(int64_t batch, double milliseconds) {
   if (rung.uses >= 2 && rung.ms_at_unit_load > 0)
     times.load += kLoadRate * (milliseconds / rung.ms_at_unit_load - times.load);
   const double at_unit_load = milliseconds / times.load;
-  if (rung.uses == 0 || rung.uses == 1) {
+  if (rung.uses <= 1) {
     rung.ms_at_unit_load = at_unit_load;  // the first use stands in until the second replaces it
   } else if (rung.uses <= kCalibrationUses) {
     rung.ms_at_unit_load += (at_unit_load - rung.ms_at_unit_load) / rung.uses;  // the mean of uses 2 ..
