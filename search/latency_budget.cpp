@@ -58,8 +58,9 @@ double LatencyBudget::predicted_ms(const BatchTimes& times, size_t rung) const {
     size_t nearest = times.rungs.size();
     double distance = std::numeric_limits<double>::infinity();
     for (size_t r = 0; r < times.rungs.size(); ++r) {
+      if (times.rungs[r].uses < uses) continue;
       const double d = std::max(costs_[r] / costs_[rung], costs_[rung] / costs_[r]);  // |log ratio|, monotone
-      if (times.rungs[r].uses >= uses && d < distance) {
+      if (d < distance) {
         nearest = r;
         distance = d;
       }
