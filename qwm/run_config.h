@@ -169,7 +169,7 @@ struct SearchConfig {
   search::SearchParams params;
   SearchAt at = SearchAt::None;
   search::CriticReduction critic;   // how the ensemble scores search nodes (default: mean)
-  double budget_ms = 0;             // > 0: each decision fits this many ms (N, then D, shrink)
+  double budget_ms = 0;             // > 0: each decision fits this many ms (N, then K and N_leaf, then D, shrink)
   search::PlannerKind planner = search::PlannerKind::Tree;
   search::MppiParams mppi;          // planner = mppi
   search::GumbelParams gumbel;      // planner = gumbel

@@ -5,7 +5,7 @@
 //   at each depth from D down to 1, for each width (K, N_leaf), (K/2, N_leaf/2), ..., (1, 1),
 //   N from N down to 2; then depth 0 with N down to 2;
 // as the first rung whose predicted time fits the budget (the last one when none does). A rung's
-// predicted time is its own measured time (the mean of its first uses) times the machine's load
+// predicted time is its own measured time (the mean of its 2nd to 4th uses) times the machine's load
 // now; a rung not measured yet is predicted from the measured rung nearest to it in cost, scaled
 // by cost(): the (state, action) rows the sampler and the critic see plus a price per network call.
 // The load is 1 when the first rung is measured; after that, each decision on a rung measured
