@@ -59,7 +59,7 @@ double LatencyBudget::predicted_ms(const BatchTimes& times, size_t rung) const {
     double distance = std::numeric_limits<double>::infinity();
     for (size_t r = 0; r < times.rungs.size(); ++r) {
       if (times.rungs[r].uses < uses) continue;
-      const double d = std::max(costs_[r] / costs_[rung], costs_[rung] / costs_[r]);  // |log ratio|, monotone
+      const double d = std::max(costs_[r] / costs_[rung], costs_[rung] / costs_[r]);  // orders rungs as |log ratio| does
       if (d < distance) {
         nearest = r;
         distance = d;
