@@ -4,7 +4,10 @@
 #include <torch/torch.h>
 
 #include <malloc.h>
+#include <signal.h>
 
+#include <atomic>
+#include <csignal>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -88,5 +91,19 @@ void rethrow_naming_out_of_memory(std::exception_ptr error, const char* what_set
   }
   std::abort();  // not reached: every branch throws
 }
+
+namespace {
+std::atomic<bool> stop_signalled{false};
+extern "C" void note_stop_signal(int signal_number) {
+  stop_signalled.store(true);
+  std::signal(signal_number, SIG_DFL);  // a second signal ends the process
+}
+}  // namespace
+
+void stop_on_signals() {
+  std::signal(SIGTERM, note_stop_signal);
+  std::signal(SIGINT, note_stop_signal);
+}
+bool stop_requested() { return stop_signalled.load(); }
 
 }  // namespace qwm

@@ -34,6 +34,13 @@ auto naming_out_of_memory(const char* what_sets_the_size, Allocate&& allocate) {
   }
 }
 
+// A stop asked of a long command from outside (SIGTERM or SIGINT, e.g. `qwm sweep` at its
+// deadline): after stop_on_signals(), the first such signal only sets stop_requested(), which the
+// state trainer reads at its next episode end to checkpoint and return (docs/training.md, "Stopping
+// a run"); a second one ends the process as usual.
+void stop_on_signals();
+bool stop_requested();
+
 // The resolved path of the BLAS shared library mapped into this process (e.g.
 // ".../openblas-openmp/libblas.so.3"), or "unknown".
 std::string loaded_blas_library();

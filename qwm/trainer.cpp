@@ -206,7 +206,11 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
 
   // Checkpoints and the end of the run wait for every env's episode to end, so a checkpoint
   // never cuts an episode and a resumed run starts where the uninterrupted one stood.
-  auto draining = [&] { return env_steps >= tc.env_steps || (next_checkpoint > 0 && env_steps >= next_checkpoint); };
+  // A stop request (qwm/runtime.h) drains like the end of the run; with actors it is not read.
+  auto stopping = [&] { return !actors && stop_requested(); };
+  auto draining = [&] {
+    return stopping() || env_steps >= tc.env_steps || (next_checkpoint > 0 && env_steps >= next_checkpoint);
+  };
   auto checkpoint_between_episodes = [&] {
     save_checkpoint();
     next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
@@ -239,7 +243,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
       if (!draining()) collector.start_idle_envs();
       if (collector.live_envs() == 0) {
         catch_up();
-        if (env_steps >= tc.env_steps) break;
+        if (env_steps >= tc.env_steps || stopping()) break;
         checkpoint_between_episodes();
         continue;
       }
@@ -286,7 +290,8 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     progress.update(env_steps, updates, summary.last_eval ? summary.last_eval->success_rate : -1, episodes);
   }
   progress.finish();
-  if (tc.eval_every == 0) run_eval();
+  summary.stopped = env_steps < tc.env_steps;
+  if (tc.eval_every == 0 && !summary.stopped) run_eval();
   save_checkpoint();
   if (options.on_finish) options.on_finish(replay);
   summary.env_steps = env_steps;

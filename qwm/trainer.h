@@ -55,6 +55,7 @@ struct TrainSummary {
   std::string run_dir;
   int64_t env_steps = 0, updates = 0, episodes = 0;
   std::optional<EvalResult> last_eval;
+  bool stopped = false;  // stop_requested() (qwm/runtime.h) ended it early, checkpointed: resume it
 };
 
 // With options.group, rank 0 runs the loop on its actors' steps (its on_env_step sees what it

@@ -54,6 +54,9 @@ add_test(NAME tools.collect_info
 add_test(NAME tools.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/bad_input.sh $<TARGET_FILE:qwm>)
 set_tests_properties(tools.bad_input PROPERTIES LABELS bad_input TIMEOUT 600
                      ENVIRONMENT "QWM_TEST_PYTHON=${QWM_TEST_PYTHON}")
+# qwm sweep / qwm report on the 1-D reach toy: records, skips, deadlines, resumes (docs/results.md).
+add_test(NAME tools.sweep COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/sweep.sh $<TARGET_FILE:qwm>)
+set_tests_properties(tools.sweep PROPERTIES PASS_REGULAR_EXPRESSION "sweep ok" TIMEOUT 600)
 # Crash safety (docs/reliability.md): train, train-wm and train-vwm killed with SIGKILL and resumed
 # equal uninterrupted runs; full disks, file-size limits and read-only folders give one-line errors.
 add_test(NAME tools.crash_safety COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/crash_safety.sh $<TARGET_FILE:qwm> 3)

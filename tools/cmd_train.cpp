@@ -52,7 +52,13 @@ qwm::cli::Command train_command("train", "train an agent online: qwm train --con
         fmt::print("run {} | task {} | agent {} | search.at {} | seed {} | threads {}{}\n", config.run_name(),
                    config.task, config.agent, qwm::to_string(config.search.at), config.seed, qwm::thread_count(),
                    group ? fmt::format(" | learner and {} actor processes", group->world_size() - 1) : "");
+        if (!pixels && !group) qwm::stop_on_signals();  // SIGTERM: checkpoint at the next episode end, then stop
         const auto summary = pixels ? qwm::train_pixel(config, options) : qwm::train(config, options);
+        if (summary.stopped) {
+          fmt::print("stopped: {} env steps, {} updates, {} episodes, checkpointed -> resume with qwm train --resume {}\n",
+                     summary.env_steps, summary.updates, summary.episodes, summary.run_dir);
+          return;
+        }
         fmt::print("done: {} env steps, {} updates, {} episodes -> {}\n", summary.env_steps, summary.updates,
                    summary.episodes, summary.run_dir);
         if (summary.last_eval)
