@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "models/atomic_file.h"
+#include "models/zip_check.h"
 
 namespace qwm::models {
 
@@ -203,6 +204,11 @@ void load_module(torch::nn::Module& module, const std::string& path, const std::
   if (fnv1a64(payload.data(), payload.size()) != h.payload_checksum)
     throw std::runtime_error("model checkpoint '" + path +
                              "' is corrupt: tensor data checksum mismatch");
+  try {  // the payload is a LibTorch zip: checked before LibTorch parses it (models/zip_check.h)
+    check_zip_bytes(payload.data(), payload.size(), path);
+  } catch (const ZipCheckError& e) {
+    throw std::runtime_error("model checkpoint '" + path + "' is corrupt: tensor data (a zip archive): " + e.detail());
+  }
   c10::IValue loaded;
   try {
     loaded = decode_payload(payload);

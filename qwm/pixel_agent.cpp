@@ -7,6 +7,7 @@
 #include <filesystem>
 
 #include "envs/tasks/libero_language.h"
+#include "models/zip_check.h"
 #include "qwm/agent_base.h"
 
 namespace qwm {
@@ -97,7 +98,7 @@ Metrics PixelAgent::update(const PixelBatch& batch, int64_t utd) {
 void PixelAgent::export_policy(const std::string& path, const ExportMetadata& metadata) {
   const std::string inner_path = path + ".inner.tmp";
   inner_->export_policy(inner_path, metadata);
-  torch::jit::Module inner = torch::jit::load(inner_path);
+  torch::jit::Module inner = models::load_checked_torchscript(inner_path);
   std::filesystem::remove(inner_path);
   TorchScriptWriter writer(inner_->kind() == "expo" ? "PixelExpoPolicy" : "PixelRlpdPolicy");
   writer.add_pixel_encoder("encoder", *encoder_);

@@ -8,6 +8,7 @@
 #include <filesystem>
 
 #include "models/atomic_file.h"
+#include "models/zip_check.h"
 #include "qwm/learning_curves.h"  // read_metrics
 
 namespace fs = std::filesystem;
@@ -142,7 +143,10 @@ RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
         fmt::format("run '{}' has no checkpoint yet ({}): let qwm train write one (train.checkpoint_every)", run_dir, path));
   torch::serialize::InputArchive archive;
   try {
-    archive.load_from(path);
+    models::load_checked_archive(archive, path);
+  } catch (const models::ZipCheckError& e) {  // our zip check: the first bad entry (docs/reliability.md)
+    throw std::runtime_error(fmt::format(
+        "checkpoint {} (delete it and start a new run, or restore a backup)", e.what()));
   } catch (const std::exception&) {  // c10::Error, and torch::jit::ErrorReport from a damaged code/ record
     throw std::runtime_error(fmt::format(
         "checkpoint '{}' is corrupt or not a qwm run checkpoint (delete it and start a new run, or restore a backup)", path));

@@ -13,6 +13,7 @@
 #include <memory>
 
 #include "models/atomic_file.h"
+#include "models/zip_check.h"
 #include "qwm/distributed.h"
 #include "qwm/gradient_buckets.h"
 
@@ -213,14 +214,16 @@ models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const
     torch::serialize::InputArchive archive, model_archive, ae_archive, dynamics_archive;
     torch::Tensor magic, counters, state;
     try {
-      archive.load_from(checkpoint_path);
+      models::load_checked_archive(archive, checkpoint_path);
       archive.read("magic", magic);
       archive.read("counters", counters);
       archive.read("generator", state);
       archive.read("model", model_archive);
       archive.read("autoencoder_optimizer", ae_archive);
       archive.read("optimizer", dynamics_archive);
-    } catch (const c10::Error&) {
+    } catch (const models::ZipCheckError& e) {  // our zip check: the first bad entry (docs/reliability.md)
+      throw std::runtime_error(fmt::format("train-vwm checkpoint {}", e.what()));
+    } catch (const std::exception&) {  // c10::Error, and torch::jit::ErrorReport from a damaged code/ record
       throw std::runtime_error(fmt::format("'{}' is missing, corrupt or not a train-vwm checkpoint", checkpoint_path));
     }
     if (magic.item<int64_t>() != kVideoCheckpointMagic)

@@ -12,6 +12,7 @@
 #include <random>
 
 #include "models/atomic_file.h"
+#include "models/zip_check.h"
 #include "qwm/device.h"
 #include "qwm/distributed.h"
 #include "qwm/gradient_buckets.h"
@@ -151,14 +152,16 @@ models::DynamicsModel train_world_model(const DemoData& demos, const WorldModelT
     torch::serialize::InputArchive archive, model_archive, optimizer_archive;
     torch::Tensor magic, counters, losses, state;
     try {
-      archive.load_from(checkpoint.path);
+      models::load_checked_archive(archive, checkpoint.path);
       archive.read("magic", magic);
       archive.read("counters", counters);
       archive.read("losses", losses);
       archive.read("generator", state);
       archive.read("model", model_archive);
       archive.read("optimizer", optimizer_archive);
-    } catch (const c10::Error&) {
+    } catch (const models::ZipCheckError& e) {  // our zip check: the first bad entry (docs/reliability.md)
+      throw std::runtime_error(fmt::format("train-wm checkpoint {}", e.what()));
+    } catch (const std::exception&) {  // c10::Error, and torch::jit::ErrorReport from a damaged code/ record
       throw std::runtime_error(fmt::format("'{}' is missing, corrupt or not a train-wm checkpoint", checkpoint.path));
     }
     if (magic.numel() != 1 || magic.item<int64_t>() != kCheckpointMagic || counters.numel() != 3 || losses.numel() != 2)
