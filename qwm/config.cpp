@@ -511,6 +511,18 @@ std::string nearest_key(const std::string& key, const std::vector<std::string>& 
     }
   }
   if (!best.empty()) return best;
+  // A dropped suffix, typo or not: critic.hidden or critic.ensembel for critic.hidden_sizes or
+  // critic.ensemble_size (the candidate cut at a '_' of its last segment).
+  for (const auto& candidate : candidates)
+    for (size_t cut = candidate.find('_', candidate.rfind('.') + 1); cut != std::string::npos;
+         cut = candidate.find('_', cut + 1)) {
+      const size_t distance = edit_distance(key, candidate.substr(0, cut));
+      if (distance < best_distance) {
+        best_distance = distance;
+        best = candidate;
+      }
+    }
+  if (!best.empty()) return best;
   // A key in the wrong section: same last segment elsewhere.
   for (const auto& candidate : candidates)
     if (last_segment(candidate) == last_segment(key)) return candidate;

@@ -4,7 +4,7 @@ name: expo-can
 task: can
 agent: expo
 replay:
-  offline_data: data/can_ph.hdf5   # qwm collect can --quality ph (200 demos)
+  offline_data: data/can_ph.hdf5   # qwm collect --task can --quality ph --episodes 200 --out data/can_ph.hdf5
   offline_ratio: 0.5
 train:
   start_steps: 5000

@@ -5,7 +5,7 @@ name: qam-can
 task: can
 agent: qam
 replay:
-  offline_data: data/can_ph.hdf5   # qwm collect can --quality ph (200 demos)
+  offline_data: data/can_ph.hdf5   # qwm collect --task can --quality ph --episodes 200 --out data/can_ph.hdf5
   offline_ratio: 0.5
 train:
   start_steps: 5000

@@ -5,7 +5,7 @@ name: qam-square
 task: square
 agent: qam
 replay:
-  offline_data: data/square_ph.hdf5   # qwm collect square --quality ph (200 demos)
+  offline_data: data/square_ph.hdf5   # qwm collect --task square --quality ph --episodes 200 --out data/square_ph.hdf5
   offline_ratio: 0.5
 train:
   start_steps: 5000

@@ -4,7 +4,7 @@ name: qwm-expo-square
 task: square
 agent: expo
 replay:
-  offline_data: data/square_ph.hdf5   # qwm collect square --quality ph (200 demos)
+  offline_data: data/square_ph.hdf5   # qwm collect --task square --quality ph --episodes 200 --out data/square_ph.hdf5
   offline_ratio: 0.5
 train:
   start_steps: 5000

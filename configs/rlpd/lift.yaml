@@ -4,7 +4,7 @@ name: rlpd-lift
 task: lift
 agent: rlpd
 replay:
-  offline_data: data/lift_ph.hdf5   # qwm collect lift --quality ph (200 demos)
+  offline_data: data/lift_ph.hdf5   # qwm collect --task lift --quality ph --episodes 200 --out data/lift_ph.hdf5
   filter_key: 10_demos             # the paper's Lift setting: a 10-episode subset
   offline_ratio: 0.5
 train:

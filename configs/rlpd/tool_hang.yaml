@@ -4,7 +4,7 @@ name: rlpd-tool_hang
 task: tool_hang
 agent: rlpd
 replay:
-  offline_data: data/tool_hang_ph.hdf5   # qwm collect tool_hang --quality ph (200 demos)
+  offline_data: data/tool_hang_ph.hdf5   # qwm collect --task tool_hang --quality ph --episodes 200 --out data/tool_hang_ph.hdf5
   offline_ratio: 0.5
 train:
   start_steps: 5000

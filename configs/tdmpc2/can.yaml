@@ -6,7 +6,7 @@ name: tdmpc2-can
 task: can
 agent: tdmpc2
 replay:
-  offline_data: data/can_ph.hdf5   # qwm collect can --quality ph (200 demos)
+  offline_data: data/can_ph.hdf5   # qwm collect --task can --quality ph --episodes 200 --out data/can_ph.hdf5
   offline_ratio: 0.5
 train:
   start_steps: 5000

@@ -107,6 +107,12 @@ TEST(Config, UnknownKeyNamesTheNearestValidKey) {
   EXPECT_NE(message.find("did you mean 'critic.ensemble'"), std::string::npos) << message;
 }
 
+TEST(Config, ADroppedSuffixStillFindsTheKey) {
+  EXPECT_EQ(nearest_key("critic.hidden", {"critic.hidden_sizes", "critic.layer_norm"}), "critic.hidden_sizes");
+  EXPECT_EQ(nearest_key("critic.ensembel", {"critic.ensemble_size", "critic.hidden_sizes"}), "critic.ensemble_size");
+  EXPECT_EQ(nearest_key("critic.width", {"critic.ensemble_size", "critic.hidden_sizes"}), "");
+}
+
 TEST(Config, UnknownSectionSuggestsTheLeafKey) {
   ToyConfig config;
   const auto message = error_of([&] { load_yaml_text(describer(config), "critc:\n  hidden: [1]\n"); });
