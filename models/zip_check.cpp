@@ -19,8 +19,10 @@
 
 namespace qwm::models {
 
-ZipCheckError::ZipCheckError(const std::string& label, const std::string& detail)
-    : std::runtime_error("'" + label + "' is damaged: " + detail), detail_(detail) {}
+ZipCheckError::ZipCheckError(const std::string& label, const std::string& detail, bool not_a_zip)
+    : std::runtime_error("'" + label + (not_a_zip ? "' is not a zip archive: " : "' is damaged: ") + detail),
+      detail_(detail),
+      not_a_zip_(not_a_zip) {}
 
 namespace {
 
@@ -41,6 +43,9 @@ constexpr size_t kChunkBytes = size_t{1} << 20;
 // What is wrong, before the archive's label is added (check_zip_* turn it into ZipCheckError).
 struct Damage : std::runtime_error {
   using std::runtime_error::runtime_error;
+};
+struct NotAZip : Damage {
+  using Damage::Damage;
 };
 [[noreturn]] void damaged(const std::string& detail) { throw Damage(detail); }
 
@@ -118,11 +123,22 @@ struct Directory {
   uint64_t limit = 0;  // where the first end record starts: the directory must end by here
 };
 
-// The end-of-central-directory record: the last one whose comment reaches the end of the file.
-uint64_t find_end_record(const ByteSource& source) {
+// A LibTorch archive starts with its first entry's local header; another kind of file does not.
+void check_starts_as_zip(const ByteSource& source) {
   const uint64_t size = source.size();
   if (size == 0) damaged("the file is empty");
   if (size < kEndBytes) damaged(fmt::format("{} bytes are too few for a zip archive (it needs 22 at least)", size));
+  const auto start = source.read_vector(0, 4);
+  if (le32(start.data()) != kLocalHeaderSignature) {
+    std::string shown;
+    for (const uint8_t c : start) shown += (c >= 0x20 && c < 0x7f) ? static_cast<char>(c) : '.';
+    throw NotAZip(fmt::format("it starts with '{}', not with a zip local header", shown));
+  }
+}
+
+// The end-of-central-directory record: the last one whose comment reaches the end of the file.
+uint64_t find_end_record(const ByteSource& source) {
+  const uint64_t size = source.size();
   const uint64_t tail = std::min(size, kEndBytes + kMaxCommentBytes);
   const std::vector<uint8_t> bytes = source.read_vector(size - tail, tail);
   for (uint64_t at = tail - kEndBytes + 1; at-- > 0;) {
@@ -435,6 +451,7 @@ void check_crc(const ByteSource& source, const Entry& e, Buffers& buffers) {
 }
 
 ZipSummary check_source(const ByteSource& source) {
+  check_starts_as_zip(source);
   const Directory directory = read_directory_location(source);
   check_directory_bounds(directory);
   std::vector<Entry> entries = read_central_directory(source, directory);
@@ -457,6 +474,8 @@ ZipSummary check_zip_file(const std::string& path) {
   const FileSource source(path);
   try {
     return check_source(source);
+  } catch (const NotAZip& problem) {
+    throw ZipCheckError(path, problem.what(), /*not_a_zip=*/true);
   } catch (const Damage& damage) {
     throw ZipCheckError(path, damage.what());
   }
@@ -466,6 +485,8 @@ ZipSummary check_zip_bytes(const void* data, size_t size, const std::string& lab
   const MemorySource source(data, size);
   try {
     return check_source(source);
+  } catch (const NotAZip& problem) {
+    throw ZipCheckError(label, problem.what(), /*not_a_zip=*/true);
   } catch (const Damage& damage) {
     throw ZipCheckError(label, damage.what());
   }

@@ -35,12 +35,15 @@ inline constexpr uint64_t kMaxCentralDirectoryBytes = uint64_t{64} << 20;
 
 class ZipCheckError : public std::runtime_error {
  public:
-  // what(): "'<label>' is damaged: <detail>", one line.
-  ZipCheckError(const std::string& label, const std::string& detail);
+  // what(), one line: "'<label>' is damaged: <detail>", or for a file that does not even start
+  // as a zip (another kind of file) "'<label>' is not a zip archive: <detail>".
+  ZipCheckError(const std::string& label, const std::string& detail, bool not_a_zip = false);
   const std::string& detail() const { return detail_; }  // "zip entry 'x' (3 of 9): ..."
+  bool not_a_zip() const { return not_a_zip_; }
 
  private:
   std::string detail_;
+  bool not_a_zip_;
 };
 
 struct ZipSummary {

@@ -162,6 +162,17 @@ TEST_F(ZipCheckTest, ATruncatedFileIsRefused) {
   expect_damaged(damaged(bytes_.substr(0, 10)), {"10 bytes are too few"});
 }
 
+TEST_F(ZipCheckTest, AnotherKindOfFileIsNotAZipArchive) {
+  const std::string file = damaged("QWMMODEL1\n" + std::string(100, ' '));
+  try {
+    check_zip_file(file);
+    ADD_FAILURE() << "a model file passed as a zip archive";
+  } catch (const ZipCheckError& e) {
+    EXPECT_TRUE(e.not_a_zip());
+    EXPECT_EQ(std::string(e.what()), "'" + file + "' is not a zip archive: it starts with 'QWMM', not with a zip local header");
+  }
+}
+
 TEST_F(ZipCheckTest, AnEmptyFileIsRefused) { expect_damaged(damaged(""), {"the file is empty"}); }
 
 TEST_F(ZipCheckTest, AnEntrySizeLargerThanTheFileIsRefusedBeforeAnyAllocation) {
