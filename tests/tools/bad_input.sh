@@ -290,6 +290,45 @@ n=$((n + 1))
 expect_bad -a "$S/bad-runs/c$n" "world model: a state world_model.pt as the video world model" 'wm/world_model\.pt' \
   train "${qwm_pixel[@]}" runs_dir="$S/bad-runs" name="c$n" video_world_model.path="$S/wm/world_model.pt"
 
+# ---------------------------------------------------------------------------------------------
+# Damaged archives (docs/reliability.md, "Checked archives"): every LibTorch zip is checked by
+# models/zip_check.h before LibTorch parses it, so the one line names the file and its first bad
+# entry. Fixtures: tests/tools/zip_fixtures.py (the fuzz reproducers of
+# tests/fuzz/corpus/fuzz_checkpoint/crash_*, and copies of valid files broken in one way each).
+setup "$qwm" collect --task libero_28 --episodes 2 --size 32 --out "$S/l28x2.hdf5"
+vwm_tiny=(--data "$S/l28x2.hdf5" pixel.image_size=32 video_world_model.autoencoder_steps=2 video_world_model.steps=2
+          video_world_model.checkpoint_every=1 video_world_model.eval_every=0 video_world_model.model.width=8
+          video_world_model.model.groups=4)
+setup "$qwm" train-vwm "${vwm_tiny[@]}" --out "$S/vwm"
+setup "$python" "$root/tests/tools/zip_fixtures.py" "$root/tests/fuzz/corpus/fuzz_checkpoint" "$S/runs/rlpd/$ckpt" \
+  "$S/wm/world_model.pt" "$S/wm/checkpoint.pt" "$S/vwm/checkpoint.pt" "$S/zf"
+for z in segv error_escapes flipped entry_4gb cdir_offset empty; do
+  run_copy "zip_$z"; cp "$S/zf/$z.pt" "$S/rr/zip_$z/$ckpt"
+done
+damaged() { echo "$1/checkpoints/latest\\.pt' is damaged: $2"; }  # the pattern for run $1
+resume_bad "zip: fuzz reproducer, TorchScript importer SEGV"  "$(damaged zip_segv 'zip entry 20 of 90')" zip_segv
+resume_bad "zip: fuzz reproducer, ErrorReport escaped"        "$(damaged zip_error_escapes "zip entry '")" zip_error_escapes
+resume_bad "zip: one bit flipped in a tensor"                 "$(damaged zip_flipped "zip entry '.*CRC-32 mismatch")" zip_flipped
+resume_bad "zip: an entry size of 4 GB"                       "$(damaged zip_entry_4gb "zip entry '.*4294967280 bytes")" zip_entry_4gb
+resume_bad "zip: central directory offset past the end"       "$(damaged zip_cdir_offset 'its central directory')" zip_cdir_offset
+resume_bad "zip: an empty checkpoint"                         "$(damaged zip_empty 'the file is empty')" zip_empty
+expect_bad "zip: eval, one bit flipped"                       "$(damaged zip_flipped "zip entry '")" \
+  eval --run "$S/rr/zip_flipped" --episodes 1
+expect_bad -a "$S/export-zip.pt" "zip: export, fuzz reproducer" "$(damaged zip_segv 'zip entry')" \
+  export --run "$S/rr/zip_segv" --out "$S/export-zip.pt"
+n=$((n + 1))
+expect_bad -a "$S/bad-runs/c$n" "zip: fuzz reproducer's payload in a world model (train)" \
+  "zf/crafted_payload\\.pt' is corrupt: tensor data \\(a zip archive\\): zip entry 'archive/data\\.pkl'.*CRC-32" \
+  train "${qwm_lift[@]}" runs_dir="$S/bad-runs" name="c$n" world_model.path="$S/zf/crafted_payload.pt"
+expect_bad "zip: fuzz reproducer's payload in a world model (eval)" "zf/crafted_payload\\.pt.*zip entry 'archive/data\\.pkl'" \
+  eval --run "$S/runs/rlpd" --episodes 1 --search on world_model.path="$S/zf/crafted_payload.pt"
+rm -rf "$S/wmz" "$S/vwmz"; cp -r "$S/wm" "$S/wmz"; cp -r "$S/vwm" "$S/vwmz"
+cp "$S/zf/wm_flipped.pt" "$S/wmz/checkpoint.pt"; cp "$S/zf/vwm_flipped.pt" "$S/vwmz/checkpoint.pt"
+expect_bad -u "$S/wmz" "zip: train-wm --resume, one bit flipped" "train-wm checkpoint '.*wmz/checkpoint\\.pt' is damaged: zip entry" \
+  train-wm --data "$S/lift.hdf5" --out "$S/wmz" --steps 6 --resume
+expect_bad -u "$S/vwmz" "zip: train-vwm --resume, one bit flipped" "train-vwm checkpoint '.*vwmz/checkpoint\\.pt' is damaged: zip entry" \
+  train-vwm "${vwm_tiny[@]}" video_world_model.steps=4 --out "$S/vwmz" --resume
+
 echo "$cases cases in $SECONDS s"
 echo "$failures failed"
 [ "$failures" -eq 0 ]
