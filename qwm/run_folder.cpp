@@ -252,19 +252,30 @@ double ProgressLine::updates_per_second(int64_t updates) const {
   return (updates - updates_at_start_) / std::max(seconds(), 1e-9);
 }
 
+double ProgressLine::recent_steps_per_second(int64_t env_steps) const {
+  if (recent_.size() < 2) return steps_per_second(env_steps);
+  return (env_steps - recent_.front().second) / std::max(seconds() - recent_.front().first, 1e-9);
+}
+
 void ProgressLine::update(int64_t env_steps, int64_t updates, double last_eval_success, int64_t episodes) {
-  if (!enabled_ || std::chrono::steady_clock::now() - last_print_ < std::chrono::milliseconds(500)) return;
+  if (!enabled_) return;
+  const double now = seconds();
+  if (recent_.empty() || now - recent_.back().first >= 1) recent_.emplace_back(now, env_steps);
+  while (recent_.size() > 2 && now - recent_.front().first > 60) recent_.pop_front();
+  if (std::chrono::steady_clock::now() - last_print_ < std::chrono::milliseconds(500)) return;
   last_print_ = std::chrono::steady_clock::now();
   const double fraction = std::min(1.0, static_cast<double>(env_steps) / total_);
   const int filled = static_cast<int>(fraction * 24);
   const std::string last = last_eval_success >= 0 ? fmt::format("{:.2f}", last_eval_success) : "-";
-  fmt::print(stderr, "\r[{}{}] {}/{} steps | {:.1f} upd/s | ETA {} | last eval success {} | episodes {}   ",
-             std::string(filled, '#'), std::string(24 - filled, '.'), env_steps, total_, updates_per_second(updates),
-             format_duration((total_ - env_steps) / std::max(steps_per_second(env_steps), 1e-9)), last, episodes);
+  printer_.print(fmt::format("[{}{}] {}/{} steps | {:.1f} upd/s | ETA {} | last eval success {} | episodes {}",
+                             std::string(filled, '#'), std::string(24 - filled, '.'), env_steps, total_,
+                             updates_per_second(updates),
+                             format_duration((total_ - env_steps) / std::max(recent_steps_per_second(env_steps), 1e-9)),
+                             last, episodes));
 }
 
 void ProgressLine::finish() {
-  if (enabled_) fmt::print(stderr, "\n");
+  if (enabled_) printer_.finish();
 }
 
 }  // namespace qwm

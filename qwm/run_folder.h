@@ -19,6 +19,7 @@
 
 #include "qwm/agent.h"      // Metrics
 #include "qwm/evaluator.h"  // EvalResult
+#include "qwm/progress_printer.h"
 #include "qwm/run_config.h"
 
 namespace qwm {
@@ -100,7 +101,9 @@ class RunMetrics {
   std::deque<double> recent_;
 };
 
-// The progress bar on stderr: steps, update rate, ETA, last evaluation, episodes.
+// The progress bar on stderr (qwm/progress_printer.h): steps, update rate, ETA, last evaluation,
+// episodes. The ETA divides the steps left by the rate of the last minute, not of the whole run:
+// the update-free start steps run many times faster than the rest.
 class ProgressLine {
  public:
   ProgressLine(bool enabled, int64_t total_steps, int64_t steps_at_start, int64_t updates_at_start);
@@ -111,9 +114,12 @@ class ProgressLine {
   double updates_per_second(int64_t updates) const;
 
  private:
+  double recent_steps_per_second(int64_t env_steps) const;
   bool enabled_;
   int64_t total_, steps_at_start_, updates_at_start_;
   std::chrono::steady_clock::time_point started_, last_print_;
+  std::deque<std::pair<double, int64_t>> recent_;  // (seconds, env steps), one a second, the last minute
+  ProgressPrinter printer_;
 };
 
 }  // namespace qwm

@@ -20,6 +20,7 @@
 #include "envs/pixel_tasks.h"
 #include "envs/experts/expert.h"
 #include "envs/render/video_writer.h"
+#include "qwm/progress_printer.h"
 #include "tools/command_registry.h"
 
 namespace {
@@ -161,12 +162,12 @@ qwm::envs::dataset::LiberoMeta libero_meta(const std::string& task) {
   return meta;
 }
 
-void print_progress(int done, int total, int kept, double seconds) {
+void print_progress(qwm::ProgressPrinter& printer, int done, int total, int kept, double seconds) {
   const int width = 30;
   const int filled = total > 0 ? width * done / total : width;
-  std::cerr << fmt::format("\r[{}{}] {}/{} episodes, {} demos kept, {:.1f} s", std::string(filled, '#'),
-                           std::string(width - filled, '.'), done, total, kept, seconds)
-            << std::flush;
+  printer.print(fmt::format("[{}{}] {}/{} episodes, {} demos kept, {:.1f} s", std::string(filled, '#'),
+                            std::string(width - filled, '.'), done, total, kept, seconds),
+                done == total);
 }
 
 void run_collect(const CollectOptions& o) {
@@ -203,6 +204,7 @@ void run_collect(const CollectOptions& o) {
   std::map<std::string, std::vector<std::string>> tag_demos;
   std::vector<std::string> successful, failed;
   const auto start = std::chrono::steady_clock::now();
+  qwm::ProgressPrinter progress;
   int unstable = 0;
   for (int episode = 0; episode < o.episodes; ++episode) {
     const uint64_t episode_seed = o.seed + static_cast<uint64_t>(episode);
@@ -240,11 +242,11 @@ void run_collect(const CollectOptions& o) {
       (success ? successful : failed).push_back(name);
       tag_demos[expert->tag()].push_back(name);
     }
-    print_progress(episode + 1, o.episodes,
+    print_progress(progress, episode + 1, o.episodes,
                    static_cast<int>(demos_written()),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   }
-  std::cerr << "\n";
+  progress.finish();
   if (libero) {
     const size_t written = libero_writer->demos_written(), samples = libero_writer->total_samples();
     libero_writer->commit();

@@ -19,6 +19,7 @@
 #include "models/checkpoint.h"
 #include "qwm/distributed.h"
 #include "qwm/pixel_trainer.h"
+#include "qwm/progress_printer.h"
 #include "qwm/run_config.h"
 #include "qwm/run_folder.h"
 #include "qwm/video_world_model_report.h"
@@ -45,7 +46,7 @@ std::string task_of(const std::string& path) {
                                           reader.instruction()));
 }
 
-// One line per 50 steps on stderr (rate and ETA), one per evaluation on stdout.
+// The progress line on stderr (rate and ETA; qwm/progress_printer.h), one line per evaluation on stdout.
 class VwmProgress {
  public:
   void operator()(const qwm::VideoTrainingProgress& p) {
@@ -58,8 +59,8 @@ class VwmProgress {
     const double seconds = std::chrono::duration<double>(now - started_).count();
     const double rate = seconds > 0 ? static_cast<double>(p.step - first_step_) / seconds : 0;
     if (p.stage != "done")
-      fmt::print(stderr, "\r{:<11} {:>6}/{:<6} loss {:.5f}  {:.1f} steps/s  ETA {:.0f} s   ", p.stage, p.step, p.total,
-                 p.loss, rate, rate > 0 ? static_cast<double>(p.total - p.step) / rate : 0.0);
+      printer_.print(fmt::format("{:<11} {:>6}/{:<6} loss {:.5f}  {:.1f} steps/s  ETA {:.0f} s", p.stage, p.step, p.total,
+                                 p.loss, rate, rate > 0 ? static_cast<double>(p.total - p.step) / rate : 0.0));
     if (p.quality != nullptr) {
       std::string line = fmt::format("\n{} at step {} (PSNR of stream s, horizon h):",
                                      p.stage == "done" ? "held-out, final" : "held-out", p.step);
@@ -75,6 +76,7 @@ class VwmProgress {
   std::string stage_;
   std::chrono::steady_clock::time_point started_;
   int64_t first_step_ = 0;
+  qwm::ProgressPrinter printer_;
 };
 
 qwm::cli::Command train_vwm_command("train-vwm",
