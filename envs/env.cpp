@@ -47,6 +47,12 @@ std::vector<double> Observation::flat() const {
   return out;
 }
 
+void Env::set_hidden_state(const std::vector<double>& hidden) {
+  if (!hidden.empty())
+    throw std::invalid_argument(fmt::format("{}: set_hidden_state got {} values; this env has no hidden state",
+                                            name(), hidden.size()));
+}
+
 std::array<double, 3> Env::body_pos(const std::string& body) const {
   int id = require_id(model(), mjOBJ_BODY, body);
   const double* p = data()->xpos + 3 * id;

@@ -94,8 +94,18 @@ class Env {
 
   // Flattened MuJoCo state as robomimic stores it in "states": [time, qpos..., qvel...].
   virtual std::vector<double> get_state() const = 0;
-  // Restores a state from get_state() (and runs mj_forward). Throws on a size mismatch.
+  // Restores a state from get_state() (and runs mj_forward; qpos stays as given, bit for bit).
+  // Throws on a size mismatch.
   virtual void set_state(const std::vector<double>& state) = 0;
+  // What step() depends on beyond get_state(), which Robomimic's layout leaves out (TaskEnv: the
+  // gripper's commanded state, the controller's nullspace pose, MuJoCo's solver warm start and the
+  // task's per-episode model changes: Lift's cube size, a kitchen scene's cabinet). set_state(s)
+  // then set_hidden_state(h), s and h read from one env, makes the next step() the one that env
+  // would take (the simulator world model, docs/search.md "Bounds"). Empty (the default) for an
+  // env that has none.
+  virtual std::vector<double> get_hidden_state() const { return {}; }
+  // Call after set_state. Throws std::invalid_argument on a size mismatch or a non-finite value.
+  virtual void set_hidden_state(const std::vector<double>& hidden);
   // The MJCF of the whole scene, for the HDF5 model_file attribute.
   virtual std::string model_xml() const = 0;
   // Number of episodes ended by simulator instability since construction.

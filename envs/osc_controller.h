@@ -25,6 +25,8 @@ class OscController {
 
   // Reset pose for the nullspace term (the arm's joint angles after reset).
   void set_nullspace_pose(const mjData* data);
+  const std::array<double, 7>& nullspace_pose() const { return nullspace_q0_; }
+  void restore_nullspace_pose(const std::array<double, 7>& q0) { nullspace_q0_ = q0; }
   // Once per action: goal_pos = p + 0.05 a[0:3], goal_R = exp(0.5 a[3:6]) R. Needs current
   // kinematics in `data` (after mj_forward or mj_step1). `action` is already in [-1, 1].
   void set_goal(const mjData* data, const double* action);

@@ -239,7 +239,49 @@ void TaskEnv::set_state(const std::vector<double>& state) {
   for (double v : state) {
     if (!std::isfinite(v)) throw std::invalid_argument(fmt::format("{}: set_state got NaN or inf", name_));
   }
+  restore_exactly(state);
+}
+
+void TaskEnv::restore_exactly(const std::vector<double>& state) {
   restore_state(state);
+  // mj_forward normalises the free joints' quaternions in qpos, and not idempotently (by an ulp):
+  // keep qpos as given, so that the next step is the one the env it was read from takes.
+  std::copy(state.begin() + 1, state.begin() + 1 + model_->nq, data_->qpos);
+}
+
+std::vector<double> TaskEnv::get_hidden_state() const {
+  const int nv = model_->nv;
+  std::vector<double> hidden{gripper_.state()};
+  const auto& q0 = controller_.nullspace_pose();
+  hidden.insert(hidden.end(), q0.begin(), q0.end());
+  hidden.insert(hidden.end(), data_->qacc_warmstart, data_->qacc_warmstart + nv);
+  const auto parameters = model_parameters();
+  hidden.insert(hidden.end(), parameters.begin(), parameters.end());
+  return hidden;
+}
+
+void TaskEnv::set_hidden_state(const std::vector<double>& hidden) {
+  const size_t nv = static_cast<size_t>(model_->nv), fixed = 1 + 7 + nv;
+  const size_t expected = fixed + model_parameters().size();
+  if (hidden.size() != expected) {
+    throw std::invalid_argument(fmt::format(
+        "{}: set_hidden_state needs {} values (gripper, 7 nullspace, {} warm start, {} model), got {}", name_,
+        expected, nv, expected - fixed, hidden.size()));
+  }
+  for (double v : hidden) {
+    if (!std::isfinite(v)) throw std::invalid_argument(fmt::format("{}: set_hidden_state got NaN or inf", name_));
+  }
+  if (expected > fixed) {
+    const auto state = get_state();
+    set_model_parameters({hidden.begin() + static_cast<std::ptrdiff_t>(fixed), hidden.end()});
+    restore_exactly(state);
+  }
+  gripper_.reset(hidden[0]);
+  std::array<double, 7> q0;
+  std::copy(hidden.begin() + 1, hidden.begin() + 8, q0.begin());
+  controller_.restore_nullspace_pose(q0);
+  // After restore_state's mj_forward, which writes the warm start (qacc_warmstart = qacc).
+  std::copy(hidden.begin() + 8, hidden.begin() + static_cast<std::ptrdiff_t>(fixed), data_->qacc_warmstart);
 }
 
 bool TaskEnv::bodies_touch(int body_a, int body_b) const {

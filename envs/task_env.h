@@ -34,6 +34,9 @@ class TaskEnv : public Env {
   Image render(const std::string& camera, int width, int height) override;
   std::vector<double> get_state() const override;
   void set_state(const std::vector<double>& state) override;
+  // [gripper state, nullspace pose (7), qacc_warmstart (nv), model_parameters()...]
+  std::vector<double> get_hidden_state() const override;
+  void set_hidden_state(const std::vector<double>& hidden) override;
   std::string model_xml() const override { return xml_; }
   // (tasks whose model changes per episode override model_xml)
   int instability_count() const override { return instability_count_; }
@@ -61,6 +64,10 @@ class TaskEnv : public Env {
   // The reward under EnvOptions::dense_reward, in the state just reached (make_env admits the
   // option only for the tasks of dense_reward_tasks(), which override this).
   virtual double dense_reward() const { throw std::logic_error(name_ + ": no dense reward"); }
+  // What place_objects changed in the model this episode (Lift: the cube's half size), as part of
+  // the hidden state; set_model_parameters may lose the MuJoCo state (set_hidden_state restores it).
+  virtual std::vector<double> model_parameters() const { return {}; }
+  virtual void set_model_parameters(const std::vector<double>& parameters) { (void)parameters; }
   virtual int object_dim() const = 0;
   virtual void object_observation(double* out) const = 0;  // object_dim() values
   // The observation key of a camera's image ("<camera>_image" as Robomimic names it).
@@ -90,6 +97,7 @@ class TaskEnv : public Env {
  private:
   bool simulator_unstable() const;
   void restore_state(const std::vector<double>& state);
+  void restore_exactly(const std::vector<double>& state);  // restore_state, qpos bit for bit
 
   std::string name_, xml_;
   EnvOptions options_;

@@ -106,6 +106,13 @@ class KitchenTask final : public LiberoScene {
     if (goal_ == Goal::CloseDrawer) return qpos_of(drawer_joint_) < kDrawerClosedBelow;
     return in(bowl_, drawer_);
   }
+  std::vector<double> model_parameters() const override {
+    return {model_->body_pos[3 * cabinet_body_], model_->body_pos[3 * cabinet_body_ + 1]};
+  }
+  void set_model_parameters(const std::vector<double>& parameters) override {
+    model_->body_pos[3 * cabinet_body_] = parameters.at(0);
+    model_->body_pos[3 * cabinet_body_ + 1] = parameters.at(1);
+  }
 
  private:
   Region cabinet_region_;

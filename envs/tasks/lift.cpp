@@ -51,6 +51,12 @@ class Lift final : public TaskEnv {
 
   bool check_success() const override { return cube_lifted(data(), cube_.body); }
   double dense_reward() const override { return lift_dense_reward(model(), data()); }
+  std::vector<double> model_parameters() const override { return {half_size_}; }
+  void set_model_parameters(const std::vector<double>& parameters) override {
+    if (parameters.at(0) == half_size_) return;  // mj_setConst is the costly part
+    half_size_ = parameters[0];
+    resize_cube(half_size_);
+  }
 
   int object_dim() const override { return 10; }
 
