@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <set>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <sstream>
@@ -160,30 +161,28 @@ std::string world_model_folder(const SweepCell& cell, RunConfig config, const st
   return (fs::path(study_runs) / "world-models" / fmt::format("{}-{}", cell.task, key.substr(8, 8))).string();
 }
 
-int run_input_step(const SweepOptions& o, const std::vector<std::string>& args, const std::string& log) {
-  fmt::print("{}  make {} (log {})\n", utc_now(), args.back(), log);
-  std::fflush(stdout);
-  std::vector<std::string> all{"--threads", std::to_string(o.slots * o.threads)};
-  all.insert(all.end(), args.begin(), args.end());
-  return Child(o.program, all, log).wait();
-}
+// What a cell still needs before it can train: a command that makes it (run as a child, in a
+// slot), the file it makes, and its log.
+struct InputJob {
+  std::vector<std::string> args;
+  std::string target, log;
+};
 
 // data/<task>_<quality>.hdf5: `qwm collect` writes it when it is missing.
-void make_demos(const SweepOptions& o, const SweepPlan& plan, const SweepCell& cell, const std::string& path,
-                const std::string& log) {
+InputJob demos_job(const SweepPlan& plan, const SweepCell& cell, const std::string& path, const std::string& log) {
   const auto stem = fs::path(path).stem().string();
   const auto quality = stem.substr(stem.rfind('_') + 1);
   if (stem != cell.task + "_" + quality || (quality != "ph" && quality != "mh"))
-    throw std::runtime_error(fmt::format("{}: demos '{}' are missing and not named data/<task>_<ph|mh>.hdf5, so the "
-                                         "sweep cannot make them: make them first (qwm collect)", cell.run_dir, path));
+    throw std::runtime_error(fmt::format("demos '{}' are missing and not named data/<task>_<ph|mh>.hdf5, so the "
+                                         "sweep cannot make them: make them first (qwm collect)", path));
   if (!fs::path(path).parent_path().empty()) fs::create_directories(fs::path(path).parent_path());
-  if (run_input_step(o, {"collect", "--task", cell.task, "--quality", quality, "--episodes",
-                         std::to_string(plan.demo_episodes), "--out", path}, log) != 0)
-    throw std::runtime_error(fmt::format("qwm collect for '{}' failed: see {}", path, log));
+  return {{"collect", "--task", cell.task, "--quality", quality, "--episodes", std::to_string(plan.demo_episodes),
+           "--out", path},
+          path, log};
 }
 
-void make_world_model(const SweepOptions& o, const SweepPlan& plan, const SweepCell& cell, const RunConfig& config,
-                      const std::string& folder, const std::string& log) {
+InputJob world_model_job(const SweepPlan& plan, const SweepCell& cell, const RunConfig& config,
+                         const std::string& folder, const std::string& log) {
   fs::create_directories(folder);
   std::vector<std::string> args{"train-wm", "--data", config.replay.offline_data, "--steps",
                                 std::to_string(plan.world_model_steps)};
@@ -191,23 +190,23 @@ void make_world_model(const SweepOptions& o, const SweepPlan& plan, const SweepC
   else
     for (const auto& file : cell.config_files) args.insert(args.end(), {"--config", file});
   args.insert(args.end(), {"world_model.eval_every=1000", "--out", folder});
-  if (run_input_step(o, args, log) != 0)
-    throw std::runtime_error(fmt::format("qwm train-wm into '{}' failed: see {}", folder, log));
+  return {args, (fs::path(folder) / "world_model.pt").string(), log};
 }
 
-// Makes what the cell reads where missing; a searching cell is pointed at its world model.
-void prepare_inputs(const SweepOptions& o, const SweepPlan& plan, SweepCell& cell) {
+// The first input the cell lacks; with none, a searching cell is pointed at its world model.
+std::optional<InputJob> missing_input(const SweepOptions& o, const SweepPlan& plan, SweepCell& cell) {
   const auto study_runs = (fs::path(o.runs_root) / plan.study).string();
   fs::create_directories(study_runs);
   const auto log = (fs::path(study_runs) / "inputs.log").string();
-  auto config = load_run_config(cell.config_files, cell.overrides);
+  const auto config = load_run_config(cell.config_files, cell.overrides);
   const auto& data = config.replay.offline_data;
-  if (!data.empty() && !fs::exists(data)) make_demos(o, plan, cell, data, log);
-  if (config.search.at == SearchAt::None || config.world_model.path.empty()) return;
+  if (!data.empty() && !fs::exists(data)) return demos_job(plan, cell, data, log);
+  if (config.search.at == SearchAt::None || config.world_model.path.empty()) return std::nullopt;
   const auto folder = world_model_folder(cell, config, study_runs);
   const auto path = (fs::path(folder) / "world_model.pt").string();
-  if (!fs::exists(path)) make_world_model(o, plan, cell, config, folder, log);
+  if (!fs::exists(path)) return world_model_job(plan, cell, config, folder, log);
   cell.overrides.push_back("world_model.path=" + path);
+  return std::nullopt;
 }
 
 }  // namespace
@@ -215,9 +214,12 @@ void prepare_inputs(const SweepOptions& o, const SweepPlan& plan, SweepCell& cel
 namespace {
 
 // A cell while the sweep holds it: its child, and the load seen while it ran.
+// A slot while the sweep holds it: a cell's training or final evaluation, or an input being made
+// (for `cell`, which waits in the queue, as may others that need the same input).
 struct Running {
   SweepCell cell;
-  enum class Phase { Train, FinalEval } phase = Phase::Train;
+  enum class Phase { Input, Train, FinalEval } phase = Phase::Train;
+  std::string input;  // Phase::Input: the file being made
   std::unique_ptr<Child> child;
   Clock::time_point eval_started;
   double load_sum = 0, load_max = 0;
@@ -241,6 +243,8 @@ class Sweep {
   }
   double seconds_since_start() const { return std::chrono::duration<double>(Clock::now() - started_).count(); }
   std::deque<SweepCell> pending_cells();
+  void fill_slots(std::deque<SweepCell>& pending);
+  void start_input(const InputJob& job, const SweepCell& cell);
   void start_training(SweepCell cell);
   void advance(Running& r, int status);
   void record(Running& r);
@@ -254,6 +258,7 @@ class Sweep {
   std::vector<RunResult> measured_;
   std::vector<std::unique_ptr<Running>> running_;
   std::vector<std::string> left_;
+  std::set<std::string> making_, failed_inputs_;  // inputs being made, and those that could not be
   SweepSummary summary_;
 };
 
@@ -287,6 +292,57 @@ std::deque<SweepCell> Sweep::pending_cells() {
   return pending;
 }
 
+// Starts what fits in the free slots, in plan order: a cell whose inputs exist, or the making of
+// an input a cell lacks (cells waiting for an input being made are passed over).
+void Sweep::fill_slots(std::deque<SweepCell>& pending) {
+  for (auto it = pending.begin(); it != pending.end() && static_cast<int>(running_.size()) < o_.slots && !past_deadline();) {
+    auto& cell = *it;
+    const double deadline_left = o_.stop_after_seconds - seconds_since_start();
+    std::string failure;
+    std::optional<InputJob> job;
+    if (o_.stop_after_seconds > 0 && expected_seconds(cell) > deadline_left) {
+      fmt::print("{}  not started {}: about {:.0f} min, {:.0f} min left before the deadline\n", utc_now(), cell.run_dir,
+                 expected_seconds(cell) / 60, deadline_left / 60);
+      left_.push_back(cell.run_dir);
+      it = pending.erase(it);
+      continue;
+    }
+    try {
+      job = missing_input(o_, plan_, cell);
+    } catch (const std::exception& e) {
+      failure = e.what();
+    }
+    if (job && failed_inputs_.count(job->target)) failure = fmt::format("its input {} could not be made", job->target);
+    if (!failure.empty()) {
+      fmt::print("{}  FAILED   {}: {}\n", utc_now(), cell.run_dir, failure);
+      ++summary_.failed;
+      left_.push_back(cell.run_dir);
+      it = pending.erase(it);
+      continue;
+    }
+    if (job) {
+      if (!making_.count(job->target)) start_input(*job, cell);
+      ++it;
+      continue;
+    }
+    start_training(std::move(cell));
+    it = pending.erase(it);
+  }
+}
+
+void Sweep::start_input(const InputJob& job, const SweepCell& cell) {
+  auto r = std::make_unique<Running>();
+  r->cell = cell;
+  r->phase = Running::Phase::Input;
+  r->input = job.target;
+  std::vector<std::string> args{"--threads", std::to_string(o_.threads)};
+  args.insert(args.end(), job.args.begin(), job.args.end());
+  fmt::print("{}  make     {} (log {})\n", utc_now(), job.target, job.log);
+  r->child = std::make_unique<Child>(o_.program, args, job.log);
+  making_.insert(job.target);
+  running_.push_back(std::move(r));
+}
+
 void Sweep::start_training(SweepCell cell) {
   auto r = std::make_unique<Running>();
   r->cell = std::move(cell);
@@ -306,6 +362,14 @@ void Sweep::start_training(SweepCell cell) {
 // A child ended: a finished training goes on to its final evaluation, a final evaluation to the store.
 void Sweep::advance(Running& r, int status) {
   const auto& cell = r.cell;
+  if (r.phase == Running::Phase::Input) {
+    r.child.reset();
+    making_.erase(r.input);
+    if (status == 0 || stopping_) return;
+    fmt::print("{}  FAILED   making {} (exit {}; see runs/{}/inputs.log)\n", utc_now(), r.input, status, plan_.study);
+    failed_inputs_.insert(r.input);
+    return;
+  }
   if (r.phase == Running::Phase::Train && status == 0 && finished_training(cell) && !stopping_) {
     r.phase = Running::Phase::FinalEval;
     r.eval_started = Clock::now();
@@ -381,7 +445,7 @@ void Sweep::record(Running& r) {
 void Sweep::stop_all() {
   stopping_ = true;
   stop_sent_ = Clock::now();
-  for (auto& r : running_) r->child->signal(r->phase == Running::Phase::Train ? SIGTERM : SIGKILL);
+  for (auto& r : running_) r->child->signal(r->phase == Running::Phase::FinalEval ? SIGKILL : SIGTERM);
   if (!running_.empty()) fmt::print("{}  deadline: asked {} running cell(s) to checkpoint and stop\n", utc_now(), running_.size());
 }
 
@@ -400,26 +464,7 @@ SweepSummary Sweep::run() {
       r->load_max = std::max(r->load_max, load);
       ++r->load_samples;
     }
-    while (!past_deadline() && static_cast<int>(running_.size()) < o_.slots && !pending.empty()) {
-      auto cell = std::move(pending.front());
-      pending.pop_front();
-      const double deadline_left = o_.stop_after_seconds - seconds_since_start();
-      if (o_.stop_after_seconds > 0 && expected_seconds(cell) > deadline_left) {
-        fmt::print("{}  not started {}: about {:.0f} min, {:.0f} min left before the deadline\n", utc_now(), cell.run_dir,
-                   expected_seconds(cell) / 60, deadline_left / 60);
-        left_.push_back(cell.run_dir);
-        continue;
-      }
-      try {
-        prepare_inputs(o_, plan_, cell);
-      } catch (const std::exception& e) {
-        fmt::print("{}  FAILED   {}: {}\n", utc_now(), cell.run_dir, e.what());
-        ++summary_.failed;
-        left_.push_back(cell.run_dir);
-        continue;
-      }
-      start_training(std::move(cell));
-    }
+    fill_slots(pending);
     if (past_deadline() && !stopping_) stop_all();
     if (stopping_ && std::chrono::duration<double>(Clock::now() - stop_sent_).count() > o_.grace_seconds)
       for (auto& r : running_) r->child->signal(SIGKILL);

@@ -2,8 +2,9 @@
 // `qwm sweep` (docs/results.md, "Sweeps"): runs the cells of a plan that the results store does not
 // hold yet, each as child processes of this program (`qwm train`, or `train --resume` for a cell
 // with a checkpoint, then `qwm eval` for the final evaluation), `slots` at a time, and writes a
-// record into the store when a cell finishes. What every cell reads (the demos, and for the
-// systems that search a world model per task and world-model config) is made first where missing.
+// record into the store when a cell finishes. What a cell reads (the demos, and for the systems
+// that search a world model per task and world-model config) is made where missing, as a child in
+// a slot of its own, while cells that do not wait for it run.
 //
 // With a deadline, a cell starts only when its expected time (from the store's finished runs of
 // the same task and system, else the plan's minutes) fits before it; at the deadline the running

@@ -75,6 +75,20 @@ grep -q "| rlpd | 2/2 |" "$work/report.md" || fail "the report lacks the rlpd ro
 grep -q "rlpd - rlpd-e2\*\* over 2 seeds" "$work/report.md" || fail "the report lacks the pair: $(cat "$work/report.md")"
 [ -s "$work/figures/toy-reach1d.png" ] || fail "no figure"
 
+# Demos that are missing and cannot be made: the cell fails with the reason, the sweep exits 1.
+cat >"$work/nodemos.yaml" <<PLAN
+study: nodemos
+tasks: [reach1d]
+env_steps: [600]
+minutes: [1]
+systems: ["configs/reach1d/rlpd.yaml replay.offline_data=$work/elsewhere.hdf5 as=rlpd"]
+seeds: [0]
+PLAN
+out=$("$qwm" sweep --plan "$work/nodemos.yaml" --store "$work/results" --runs "$work/runs" 2>&1) &&
+  fail "a cell without its demos succeeded: $out"
+grep -q "FAILED .*elsewhere.hdf5' are missing and not named data/<task>_<ph|mh>.hdf5" <<<"$out" ||
+  fail "the missing demos are not named: $out"
+
 # Bad input: one line, non-zero exit.
 out=$("$qwm" sweep --plan "$work/none.yaml" 2>&1) && fail "a missing plan was accepted"
 [ "$(wc -l <<<"$out")" = 1 ] || fail "a missing plan gave more than one line: $out"
