@@ -20,7 +20,7 @@
 namespace qwm::models {
 
 ZipCheckError::ZipCheckError(const std::string& label, const std::string& detail, bool not_a_zip)
-    : std::runtime_error("'" + label + (not_a_zip ? "' is not a zip archive: " : "' is damaged: ") + detail),
+    : std::runtime_error("'" + label + (not_a_zip ? "' is not a zip archive: " : "' is corrupt: ") + detail),
       detail_(detail),
       not_a_zip_(not_a_zip) {}
 

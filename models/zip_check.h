@@ -1,7 +1,7 @@
 #pragma once
 // Our own check of a zip archive before LibTorch parses it (docs/reliability.md, "Checked
 // archives"). LibTorch 1.13 reads checkpoints, world-model payloads and TorchScript files with a
-// miniz built without CRC-32 checks, and trusts every size in the zip directory: a damaged file
+// miniz that checks no CRC-32, and trusts every size in the zip directory: a damaged file
 // can crash its TorchScript importer or make it allocate 4 GB. The check walks what LibTorch's
 // PyTorchStreamWriter writes:
 //   - the end-of-central-directory record, and the zip64 end record and locator that the writer
@@ -35,7 +35,7 @@ inline constexpr uint64_t kMaxCentralDirectoryBytes = uint64_t{64} << 20;
 
 class ZipCheckError : public std::runtime_error {
  public:
-  // what(), one line: "'<label>' is damaged: <detail>", or for a file that does not even start
+  // what(), one line: "'<label>' is corrupt: <detail>", or for a file that does not even start
   // as a zip (another kind of file) "'<label>' is not a zip archive: <detail>".
   ZipCheckError(const std::string& label, const std::string& detail, bool not_a_zip = false);
   const std::string& detail() const { return detail_; }  // "zip entry 'x' (3 of 9): ..."

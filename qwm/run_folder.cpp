@@ -146,7 +146,7 @@ RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
     models::load_checked_archive(archive, path);
   } catch (const models::ZipCheckError& e) {  // our zip check: the first bad entry (docs/reliability.md)
     throw std::runtime_error(
-        e.not_a_zip() ? fmt::format("checkpoint {}: not a qwm run checkpoint", e.what())
+        e.not_a_zip() ? fmt::format("checkpoint {}: corrupt, or not a qwm run checkpoint", e.what())
                       : fmt::format("checkpoint {} (delete it and start a new run, or restore a backup)", e.what()));
   } catch (const std::exception&) {  // c10::Error, and torch::jit::ErrorReport from a damaged code/ record
     throw std::runtime_error(fmt::format(

@@ -108,7 +108,7 @@ void expect_damaged(const std::string& file, const std::vector<std::string>& nee
   } catch (const ZipCheckError& e) {
     const std::string message = e.what();
     EXPECT_EQ(message.find('\n'), std::string::npos) << "one line: " << message;
-    EXPECT_EQ(message.rfind("'" + file + "' is damaged: ", 0), 0u) << message;
+    EXPECT_EQ(message.rfind("'" + file + "' is corrupt: ", 0), 0u) << message;
     for (const auto& needle : needles) EXPECT_NE(message.find(needle), std::string::npos) << message;
   }
 }

@@ -305,7 +305,7 @@ setup "$python" "$root/tests/tools/zip_fixtures.py" "$root/tests/fuzz/corpus/fuz
 for z in segv error_escapes flipped entry_4gb cdir_offset empty; do
   run_copy "zip_$z"; cp "$S/zf/$z.pt" "$S/rr/zip_$z/$ckpt"
 done
-damaged() { echo "$1/checkpoints/latest\\.pt' is damaged: $2"; }  # the pattern for run $1
+damaged() { echo "$1/checkpoints/latest\\.pt' is corrupt: $2"; }  # the pattern for run $1
 resume_bad "zip: fuzz reproducer, TorchScript importer SEGV"  "$(damaged zip_segv 'zip entry 20 of 90')" zip_segv
 resume_bad "zip: fuzz reproducer, ErrorReport escaped"        "$(damaged zip_error_escapes "zip entry '")" zip_error_escapes
 resume_bad "zip: one bit flipped in a tensor"                 "$(damaged zip_flipped "zip entry '.*CRC-32 mismatch")" zip_flipped
@@ -324,9 +324,9 @@ expect_bad "zip: fuzz reproducer's payload in a world model (eval)" "zf/crafted_
   eval --run "$S/runs/rlpd" --episodes 1 --search on world_model.path="$S/zf/crafted_payload.pt"
 rm -rf "$S/wmz" "$S/vwmz"; cp -r "$S/wm" "$S/wmz"; cp -r "$S/vwm" "$S/vwmz"
 cp "$S/zf/wm_flipped.pt" "$S/wmz/checkpoint.pt"; cp "$S/zf/vwm_flipped.pt" "$S/vwmz/checkpoint.pt"
-expect_bad -u "$S/wmz" "zip: train-wm --resume, one bit flipped" "train-wm checkpoint '.*wmz/checkpoint\\.pt' is damaged: zip entry" \
+expect_bad -u "$S/wmz" "zip: train-wm --resume, one bit flipped" "train-wm checkpoint '.*wmz/checkpoint\\.pt' is corrupt: zip entry" \
   train-wm --data "$S/lift.hdf5" --out "$S/wmz" --steps 6 --resume
-expect_bad -u "$S/vwmz" "zip: train-vwm --resume, one bit flipped" "train-vwm checkpoint '.*vwmz/checkpoint\\.pt' is damaged: zip entry" \
+expect_bad -u "$S/vwmz" "zip: train-vwm --resume, one bit flipped" "train-vwm checkpoint '.*vwmz/checkpoint\\.pt' is corrupt: zip entry" \
   train-vwm "${vwm_tiny[@]}" video_world_model.steps=4 --out "$S/vwmz" --resume
 
 echo "$cases cases in $SECONDS s"
