@@ -14,14 +14,6 @@
 
 namespace qwm {
 
-search::State IdentityWorldModel::step(const search::State& states, const torch::Tensor& actions, int64_t k,
-                                       at::Generator& generator) {
-  (void)actions;
-  (void)generator;
-  const auto& s = states[0];
-  return search::State(s.unsqueeze(1).expand({s.size(0), k, s.size(1)}).contiguous());
-}
-
 models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t state_dim, int64_t action_dim,
                                               const torch::Device& device) {
   if (!std::filesystem::exists(path))
@@ -47,6 +39,12 @@ QwmPolicy::QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<s
   search::SearchModels models;
   models.sampler = &agent_.search_sampler();
   models.critic = &agent_.search_critic();
+  if (needs_simulator_states()) {
+    sampler_view_ = std::make_unique<StateVectorSampler>(agent_.search_sampler());
+    critic_view_ = std::make_unique<StateVectorCritic>(agent_.search_critic());
+    models.sampler = sampler_view_.get();
+    models.critic = critic_view_.get();
+  }
   models.world_model = world_model_.get();
   if (search.planner == search::PlannerKind::Tree) {
     planner_ = std::make_unique<search::BudgetedSearch>(params_, models, search.budget_ms);
@@ -78,8 +76,12 @@ bool QwmPolicy::search_active(ActMode mode) const {
   return mode == ActMode::Sample ? search_when_sampling(at_) : search_when_evaluating(at_);
 }
 
+bool QwmPolicy::needs_simulator_states() const {
+  return dynamic_cast<const SimulatorWorldModel*>(world_model_.get()) != nullptr;
+}
+
 Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action,
-                           const std::vector<int64_t>& episodes) {
+                           const std::vector<int64_t>& episodes, const torch::Tensor& simulator_states) {
   Decision decision;
   const bool searching = search_active(mode);
   const bool anchored = searching && params_.anchor;
@@ -102,14 +104,28 @@ Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_pol
   if (anchored) context.anchor = decision.policy_action;
   context.episodes = episodes;
   context.explore = mode == ActMode::Sample;
-  decision.search = planner_->plan(search::State(s), agent_.generator(), context);
+  const auto root = simulator_states.defined()
+                        ? search::State({s, simulator_states.to(agent_.device(), torch::kFloat64)})
+                        : search::State(s);
+  decision.search = planner_->plan(root, agent_.generator(), context);
   decision.action = decision.search->action;
   return decision;
 }
 
 std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, int64_t state_dim,
-                                       int64_t action_dim) {
+                                       int64_t action_dim, const EnvFactory& make_env) {
   std::shared_ptr<search::WorldModel> world_model;
+  if (config.world_model.kind == WorldModelKind::Identity) {
+    world_model = std::make_shared<IdentityWorldModel>();
+  } else if (config.world_model.kind == WorldModelKind::Simulator) {
+    auto env = make_env ? make_env() : task_env_factory(config)();
+    auto simulator = std::make_shared<SimulatorWorldModel>(std::move(env), config.replay.obs_keys);
+    if (simulator->state_dim() != state_dim)
+      throw std::runtime_error(fmt::format("world_model.kind = simulator: its env gives {}-D states, the agent's are {}-D",
+                                           simulator->state_dim(), state_dim));
+    world_model = std::move(simulator);
+  }
+  if (world_model) return std::make_unique<QwmPolicy>(agent, config.search, world_model, action_dim);
   const bool needs_model = config.search.at != SearchAt::None &&
                            (config.search.params.depth > 0 || config.search.planner != search::PlannerKind::Tree);
   if (!config.world_model.path.empty()) {

@@ -13,20 +13,14 @@
 
 #include "models/dynamics_model.h"
 #include "qwm/agent.h"
+#include "qwm/evaluator.h"  // EnvFactory
 #include "qwm/run_config.h"
+#include "qwm/world_model_bounds.h"  // IdentityWorldModel, SimulatorWorldModel
 #include "search/latency_budget.h"
 #include "search/params.h"
 #include "search/planner.h"
 
 namespace qwm {
-
-// The identity "world model" (s' = s): only for depth 0 (best-of-N by Q), which never steps it.
-class IdentityWorldModel : public search::WorldModel {
- public:
-  search::State step(const search::State& states, const torch::Tensor& actions, int64_t k,
-                     at::Generator& generator) override;
-  bool is_deterministic() const override { return true; }
-};
 
 // Loads a `qwm train-wm` checkpoint, frozen (eval mode, no gradients) on `device`; checks its
 // dims against the task. Throws std::runtime_error naming the file and the mismatch.
@@ -55,14 +49,19 @@ class QwmPolicy {
   // obs [B, S] -> actions [B, A]; the search decides when search_active(mode). With
   // search.anchor the agent's own act(mode) is root candidate 0. `episodes` (one per row, or
   // empty) lets a planner carry its plan from step to step of an episode (MPPI's warm start).
-  torch::Tensor act(const torch::Tensor& obs, ActMode mode, const std::vector<int64_t>& episodes = {}) {
-    return decide(obs, mode, false, episodes).action;
+  // `simulator_states` [B, F] float64 (simulator_state of each row's env) are the roots' second
+  // member for world_model.kind = simulator (needs_simulator_states()); leave them undefined otherwise.
+  torch::Tensor act(const torch::Tensor& obs, ActMode mode, const std::vector<int64_t>& episodes = {},
+                    const torch::Tensor& simulator_states = {}) {
+    return decide(obs, mode, false, episodes, simulator_states).action;
   }
   // act with its evidence. with_policy_action: also compute the agent's own action when the
   // search does not need it (on a copy of the generator's state, so the stream is unchanged and
   // the decisions equal act()'s).
   Decision decide(const torch::Tensor& obs, ActMode mode, bool with_policy_action = false,
-                  const std::vector<int64_t>& episodes = {});
+                  const std::vector<int64_t>& episodes = {}, const torch::Tensor& simulator_states = {});
+  // True when the world model is the simulator oracle: callers pass the envs' simulator states.
+  bool needs_simulator_states() const;
   // Forgets what the planner kept across decisions (before and after an evaluation).
   void reset_planner() {
     planner_->reset();
@@ -81,13 +80,17 @@ class QwmPolicy {
   SearchAt at_;
   search::SearchParams params_;
   std::shared_ptr<search::WorldModel> world_model_;
+  std::unique_ptr<search::ActionSampler> sampler_view_;  // the oracle's: the agent's on member 0
+  std::unique_ptr<search::Critic> critic_view_;
   std::unique_ptr<search::Planner> planner_;
   int64_t search_calls_ = 0;
 };
 
-// Builds the policy of a run from its config: loads world_model.path when the search needs it
-// (throws a clear error when search.at is not none, depth > 0 and no world model is given).
+// Builds the policy of a run from its config: world_model.kind learned loads world_model.path when
+// the search needs it (throws a clear error when search.at is not none, depth > 0 and no world model
+// is given); identity and simulator need no file. The simulator's env comes from `make_env` (the
+// run's factory; empty: task_env_factory(config)).
 std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, int64_t state_dim,
-                                       int64_t action_dim);
+                                       int64_t action_dim, const EnvFactory& make_env = {});
 
 }  // namespace qwm

@@ -46,6 +46,22 @@ std::string to_string(SearchAt at) {
   return "none";
 }
 
+WorldModelKind parse_world_model_kind(const std::string& text) {
+  if (text == "learned") return WorldModelKind::Learned;
+  if (text == "identity") return WorldModelKind::Identity;
+  if (text == "simulator") return WorldModelKind::Simulator;
+  throw std::invalid_argument("must be one of learned, identity, simulator");
+}
+
+std::string to_string(WorldModelKind kind) {
+  switch (kind) {
+    case WorldModelKind::Learned: return "learned";
+    case WorldModelKind::Identity: return "identity";
+    case WorldModelKind::Simulator: return "simulator";
+  }
+  return "learned";
+}
+
 void ReplayConfig::describe(config::FieldVisitor& v) {
   v.field("offline_data", offline_data, "Robomimic HDF5 file of demonstrations (empty: online only)");
   v.field("filter_key", filter_key, "demos listed under mask/<filter_key> (empty: every demo)");
@@ -149,6 +165,11 @@ void QamConfig::describe(config::FieldVisitor& v) {
 
 void WorldModelConfig::describe(config::FieldVisitor& v) {
   v.field("path", path, "DynamicsModel checkpoint from `qwm train-wm` (empty: no world model)");
+  v.text("kind",
+         {[this] { return to_string(kind); },
+          [this](const std::string& text) { kind = parse_world_model_kind(text); }},
+         "what the search steps: learned (world_model.path) | identity (s' = s) | simulator (the task's own "
+         "physics, an oracle; docs/search.md \"Bounds\")");
   v.section("model", "dynamics model architecture (train-wm)",
             [this](config::FieldVisitor& s) { qwm::describe(s, model); });
   v.field("steps", steps, "pretraining gradient steps", at_least(1));

@@ -32,6 +32,12 @@ std::string to_string(SearchAt at);
 inline bool search_when_sampling(SearchAt at) { return at == SearchAt::Sample || at == SearchAt::Both; }
 inline bool search_when_evaluating(SearchAt at) { return at == SearchAt::Eval || at == SearchAt::Both; }
 
+// What steps the search's states (world_model.kind; docs/search.md "Bounds: identity and simulator
+// world models"): the learned model of world_model.path, s' = s, or the task's own physics.
+enum class WorldModelKind { Learned, Identity, Simulator };
+WorldModelKind parse_world_model_kind(const std::string& text);  // throws std::invalid_argument
+std::string to_string(WorldModelKind kind);
+
 struct ReplayConfig {
   std::string offline_data;         // Robomimic HDF5 of demonstrations ("" = none: online only)
   std::string filter_key;           // mask/<filter_key> of the HDF5 file ("" = every demo)
@@ -154,6 +160,7 @@ struct EzV2Config {
 
 struct WorldModelConfig {
   std::string path;                 // a DynamicsModel checkpoint from `qwm train-wm` ("" = none)
+  WorldModelKind kind = WorldModelKind::Learned;  // identity / simulator: the diagnostic bounds
   models::DynamicsModelOptions model;  // architecture for `qwm train-wm` (dims come from the data)
   int64_t steps = 100'000;
   int64_t batch = 256;
