@@ -132,7 +132,7 @@ int64_t run_actor(const RunConfig& config, const TrainOptions& options, ProcessG
   Collector collector(make_env, num_envs, config.replay.obs_keys, seed_base, 0);
   const int64_t state_dim = collector.state_dim(), action_dim = collector.action_dim();
   auto agent = naming_out_of_memory("the network sizes", [&] { return make_agent(config, state_dim, action_dim); });
-  auto policy = make_policy(config, *agent, state_dim, action_dim);
+  auto policy = make_policy(config, *agent, state_dim, action_dim, make_env);
 
   int64_t produced = 0;
   for (auto orders = receive_orders(group, *agent); !orders.stop; orders = receive_orders(group, *agent)) {
@@ -143,7 +143,9 @@ int64_t run_actor(const RunConfig& config, const TrainOptions& options, ProcessG
     if (!orders.drain) collector.start_idle_envs();
     std::vector<CollectedStep> steps;
     if (collector.live_envs() > 0)
-      steps = collector.step(policy->act(collector.live_states(), ActMode::Sample, collector.live_episodes()));
+      steps = collector.step(policy->act(collector.live_states(), ActMode::Sample, collector.live_episodes(),
+                                         policy->needs_simulator_states() ? collector.live_simulator_states()
+                                                                          : torch::Tensor()));
     for (const auto& step : steps) {
       ++produced;
       if (!step.unstable && options.on_env_step)

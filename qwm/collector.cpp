@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "qwm/trainer.h"  // observation_vector
+#include "qwm/world_model_bounds.h"  // simulator_states
 
 namespace qwm {
 
@@ -42,6 +43,13 @@ int Collector::live_envs() const {
   int count = 0;
   for (bool live : live_) count += live;
   return count;
+}
+
+torch::Tensor Collector::live_simulator_states() const {
+  std::vector<const envs::Env*> live;
+  for (size_t i = 0; i < envs_.size(); ++i)
+    if (live_[i]) live.push_back(envs_[i].get());
+  return simulator_states(live);
 }
 
 torch::Tensor Collector::live_states() const {

@@ -45,6 +45,9 @@ class Collector {
   int live_envs() const;
   // The states of the live envs, in env order: [M, S] float32.
   torch::Tensor live_states() const;
+  // The simulator state of each live env, in the same order: [M, F] float64 (simulator_state,
+  // qwm/world_model_bounds.h), for world_model.kind = simulator.
+  torch::Tensor live_simulator_states() const;
   // The episode number of each live env, in the same order.
   std::vector<int64_t> live_episodes() const;
   // Steps every live env with its row of actions [M, A] (rows in live_states' order). An env whose

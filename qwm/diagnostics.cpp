@@ -86,9 +86,9 @@ DiagnoseReport diagnose(QwmPolicy& policy, const EnvFactory& make_env, const std
   at::Generator model_generator = at::detail::createCPUGenerator(options.eval.seed);
   std::map<int, Trace> traces;
 
-  auto act = [&](const torch::Tensor& states, const std::vector<int>& episodes) {
-    const auto decision =
-        policy.decide(states, ActMode::Eval, /*with_policy_action=*/true, {episodes.begin(), episodes.end()});
+  auto act = [&](const torch::Tensor& states, const torch::Tensor& simulator_states, const std::vector<int>& episodes) {
+    const auto decision = policy.decide(states, ActMode::Eval, /*with_policy_action=*/true,
+                                        {episodes.begin(), episodes.end()}, simulator_states);
     const auto at_policy = agent.q_estimate(states, decision.policy_action);
     const auto at_chosen = agent.q_estimate(states, decision.action);
     search::Critic::Estimate at_candidates;
@@ -146,7 +146,13 @@ DiagnoseReport diagnose(QwmPolicy& policy, const EnvFactory& make_env, const std
   const auto saved_state = generator.get_state();
   generator.set_current_seed(options.eval.seed);  // the same stream as evaluate(): the same episodes
   try {
-    report.eval = run_episodes(make_env, obs_keys, options.eval, act, observe);
+    report.eval = policy.needs_simulator_states()
+                      ? run_episodes_with_simulator_states(make_env, obs_keys, options.eval, act, observe)
+                      : run_episodes(make_env, obs_keys, options.eval,
+                                     [&](const torch::Tensor& states, const std::vector<int>& episodes) {
+                                       return act(states, torch::Tensor(), episodes);
+                                     },
+                                     observe);
   } catch (...) {
     generator.set_state(saved_state);
     throw;

@@ -10,14 +10,20 @@
 #include "envs/render/video_writer.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/trainer.h"
+#include "qwm/world_model_bounds.h"
 
 namespace fs = std::filesystem;
 
 namespace qwm {
 
-EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& options,
-                                 const ObservationActor& act,
-                                 const std::function<void(const ObservedStep&)>& observe) {
+namespace {
+
+// An ObservationActor that also sees the live envs (in the order of their observations).
+using EnvActor = std::function<torch::Tensor(const std::vector<const envs::Observation*>& obs,
+                                             const std::vector<int>& episodes, const std::vector<const envs::Env*>& envs)>;
+
+EvalResult run_on_envs(const EnvFactory& make_env, const EvalOptions& options, const EnvActor& act,
+                       const std::function<void(const ObservedStep&)>& observe) {
   if (options.episodes < 1) throw std::invalid_argument("evaluation needs at least 1 episode");
   const int parallel = std::max(1, std::min(options.parallel, options.episodes));
   std::vector<std::unique_ptr<envs::Env>> envs;
@@ -42,14 +48,16 @@ EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& 
     for (;;) {
       std::vector<int> active, episode_ids;
       std::vector<const envs::Observation*> live_obs;
+      std::vector<const envs::Env*> live_envs;
       for (int j = 0; j < count; ++j)
         if (live[j]) {
           active.push_back(j);
           episode_ids.push_back(wave + j);
           live_obs.push_back(&obs[j]);
+          live_envs.push_back(envs[j].get());
         }
       if (active.empty()) break;
-      const auto actions = act(live_obs, episode_ids).to(torch::kCPU, torch::kFloat64).contiguous();
+      const auto actions = act(live_obs, episode_ids, live_envs).to(torch::kCPU, torch::kFloat64).contiguous();
       for (size_t i = 0; i < active.size(); ++i) {
         const int j = active[i];
         const auto row = actions[static_cast<int64_t>(i)];
@@ -79,13 +87,15 @@ EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& 
   return result;
 }
 
-EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
-                        const EvalOptions& options, const BatchActor& act,
-                        const std::function<void(const EpisodeStep&)>& observe) {
-  const auto state_actor = [&](const std::vector<const envs::Observation*>& obs, const std::vector<int>& episodes) {
+// The state-vector loop under run_episodes and run_episodes_with_simulator_states.
+EvalResult run_state_episodes(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                              const EvalOptions& options, const SimulatorBatchActor& act, bool simulator_states,
+                              const std::function<void(const EpisodeStep&)>& observe) {
+  const auto state_actor = [&](const std::vector<const envs::Observation*>& obs, const std::vector<int>& episodes,
+                               const std::vector<const envs::Env*>& envs) {
     std::vector<std::vector<float>> states;
     for (const auto* o : obs) states.push_back(observation_vector(*o, obs_keys));
-    return act(stack_rows(states), episodes);
+    return act(stack_rows(states), simulator_states ? qwm::simulator_states(envs) : torch::Tensor(), episodes);
   };
   std::function<void(const ObservedStep&)> state_observer;
   if (observe) {
@@ -93,7 +103,36 @@ EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::strin
       observe({s.episode, s.step, observation_vector(s.obs, obs_keys), s.action, s.result, s.done});
     };
   }
-  return run_observed_episodes(make_env, options, state_actor, state_observer);
+  return run_on_envs(make_env, options, state_actor, state_observer);
+}
+
+}  // namespace
+
+EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& options,
+                                 const ObservationActor& act,
+                                 const std::function<void(const ObservedStep&)>& observe) {
+  return run_on_envs(
+      make_env, options,
+      [&](const std::vector<const envs::Observation*>& obs, const std::vector<int>& episodes,
+          const std::vector<const envs::Env*>&) { return act(obs, episodes); },
+      observe);
+}
+
+EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                        const EvalOptions& options, const BatchActor& act,
+                        const std::function<void(const EpisodeStep&)>& observe) {
+  return run_state_episodes(
+      make_env, obs_keys, options,
+      [&](const torch::Tensor& states, const torch::Tensor&, const std::vector<int>& episodes) {
+        return act(states, episodes);
+      },
+      /*simulator_states=*/false, observe);
+}
+
+EvalResult run_episodes_with_simulator_states(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                                              const EvalOptions& options, const SimulatorBatchActor& act,
+                                              const std::function<void(const EpisodeStep&)>& observe) {
+  return run_state_episodes(make_env, obs_keys, options, act, /*simulator_states=*/true, observe);
 }
 
 EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
@@ -105,10 +144,11 @@ EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::ve
   policy.reset_planner();
   EvalResult result;
   try {
-    result = run_episodes(make_env, obs_keys, options,
-                          [&](const torch::Tensor& states, const std::vector<int>& episodes) {
-                            return policy.act(states, ActMode::Eval, {episodes.begin(), episodes.end()});
-                          });
+    const SimulatorBatchActor act = [&](const torch::Tensor& states, const torch::Tensor& simulator_states,
+                                        const std::vector<int>& episodes) {
+      return policy.act(states, ActMode::Eval, {episodes.begin(), episodes.end()}, simulator_states);
+    };
+    result = run_state_episodes(make_env, obs_keys, options, act, policy.needs_simulator_states(), {});
   } catch (...) {
     generator.set_state(saved_state);
     policy.reset_planner();
@@ -189,6 +229,10 @@ SearchComparison compare_search(const std::string& run_dir, const EvalRunOptions
     variant.overrides = overrides;
     arm.overrides = options.overrides;
     arm.overrides.insert(arm.overrides.end(), overrides.begin(), overrides.end());
+    const auto searched = load_run_config_for_resume(run_dir, arm.overrides);
+    variant.world_model = to_string(searched.world_model.kind);
+    variant.planner = search::to_string(searched.search.planner);
+    variant.depth = searched.search.params.depth;
     variant.on = evaluate_run(run_dir, arm);
     variant.difference = paired_difference(variant.on.episode_success, comparison.off.episode_success);
     comparison.variants.push_back(std::move(variant));

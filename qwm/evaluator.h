@@ -68,8 +68,18 @@ EvalResult run_episodes(const EnvFactory& make_env, const std::vector<std::strin
                         const EvalOptions& options, const BatchActor& act,
                         const std::function<void(const EpisodeStep&)>& observe = {});
 
-// Runs the evaluation episodes with the Eval mode of `policy`. The agent's generator is re-seeded
-// with options.seed for the evaluation and restored afterwards.
+// run_episodes whose `act` also gets the live envs' simulator states [M, F] float64 (simulator_state
+// of each env, qwm/world_model_bounds.h), for a search whose world model is the task's own physics
+// (world_model.kind = simulator). The episodes are the same as run_episodes'.
+using SimulatorBatchActor = std::function<torch::Tensor(const torch::Tensor& states, const torch::Tensor& simulator_states,
+                                                        const std::vector<int>& episodes)>;
+EvalResult run_episodes_with_simulator_states(const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                                              const EvalOptions& options, const SimulatorBatchActor& act,
+                                              const std::function<void(const EpisodeStep&)>& observe = {});
+
+// Runs the evaluation episodes with the Eval mode of `policy` (with the envs' simulator states when
+// policy.needs_simulator_states()). The agent's generator is re-seeded with options.seed for the
+// evaluation and restored afterwards.
 EvalResult evaluate(QwmPolicy& policy, const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
                     const EvalOptions& options);
 
@@ -108,6 +118,9 @@ struct SearchComparison {
   EvalResult off;
   struct Variant {
     std::vector<std::string> overrides;  // on top of EvalRunOptions::overrides
+    // What searched: world_model.kind (learned, identity, simulator), search.planner and search.depth.
+    std::string world_model, planner;
+    int64_t depth = 0;
     EvalResult on;
     PairedDifference difference;         // on - off
   };

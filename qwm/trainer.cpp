@@ -111,7 +111,7 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
     acting_threads.emplace(1);
   }
   Agent& actor = acting_agent ? *acting_agent : *agent;
-  auto policy = make_policy(config, actor, state_dim, action_dim);
+  auto policy = make_policy(config, actor, state_dim, action_dim, make_env);
   ReplayBuffer replay = naming_out_of_memory("replay.capacity", [&] {
     return ReplayBuffer(config.replay.capacity, state_dim, action_dim, config.replay.offline_ratio, agent->device());
   });
@@ -250,7 +250,9 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
       const auto states = collector.live_states();
       if (learner) learner->start([&, owed = std::exchange(owed_learning, 0)] { learn(owed); });
       try {
-        steps = collector.step(policy->act(states, ActMode::Sample, collector.live_episodes()));
+        steps = collector.step(policy->act(states, ActMode::Sample, collector.live_episodes(),
+                                           policy->needs_simulator_states() ? collector.live_simulator_states()
+                                                                            : torch::Tensor()));
       } catch (...) {
         if (learner) learner->wait();
         throw;

@@ -49,13 +49,17 @@ void run_compare(const EvalCommand& o) {
   for (const auto& v : c.variants) {
     const auto& d = v.difference;
     if (o.json) {
-      out["variants"].push_back({{"overrides", v.overrides}, {"on", to_json(v.on)},
+      out["variants"].push_back({{"overrides", v.overrides}, {"world_model", v.world_model}, {"planner", v.planner},
+                                 {"depth", v.depth}, {"on", to_json(v.on)},
                                  {"difference", d.difference}, {"interval", {d.low, d.high}},
                                  {"table", {{"both", d.both}, {"only_on", d.first_only},
                                             {"only_off", d.second_only}, {"neither", d.neither}}}});
       continue;
     }
-    const std::string label = v.overrides.empty() ? "search on " : fmt::format("search on [{}] ", fmt::join(v.overrides, " "));
+    // What searched, so that depth 0 and the world model kinds (docs/search.md "Bounds") read apart.
+    const std::string label = fmt::format("search on {}({} world model, {} depth {})",
+                                          v.overrides.empty() ? "" : fmt::format("[{}] ", fmt::join(v.overrides, " ")),
+                                          v.world_model, v.planner, v.depth);
     fmt::print("{}\n", rate_line(label, v.on));
     fmt::print("  on - off = {:+.3f} (95% paired interval [{:+.3f}, {:+.3f}]); episodes: both {}, only on {}, only off {}, neither {}\n",
                d.difference, d.low, d.high, d.both, d.first_only, d.second_only, d.neither);
