@@ -27,6 +27,12 @@ const char* kind_name(int64_t magic) {
   return nullptr;
 }
 
+std::ofstream open_for_append(const std::string& path) {
+  std::ofstream out(path, std::ios::app);
+  if (!out) throw std::runtime_error(fmt::format("cannot append to '{}'", path));
+  return out;
+}
+
 std::string format_duration(double seconds) {
   if (!std::isfinite(seconds) || seconds < 0) return "?";
   const auto s = static_cast<int64_t>(seconds);
@@ -66,12 +72,14 @@ void start_run_folder(const std::string& run_dir, RunConfig config) {
   fs::create_directories(dir);
   write_file_atomically((dir / "config.yaml").string(), dump_run_config(config, true));
   write_file_atomically((dir / "metrics.csv").string(), "env_steps,metric,value\n");
+  tensorboard::remove_event_files(tensorboard_dir(run_dir));  // of a run killed before its first checkpoint
 }
 
 UnstartedRunCleanup::~UnstartedRunCleanup() {
   if (fs::exists(run_checkpoint_path(run_dir_))) return;
   std::error_code ec;
   for (const char* name : {"config.yaml", "metrics.csv"}) fs::remove(fs::path(run_dir_) / name, ec);
+  tensorboard::remove_event_files(tensorboard_dir(run_dir_));
   fs::remove(fs::path(run_dir_) / "checkpoints", ec);  // only when empty
   fs::remove(run_dir_, ec);
 }
@@ -81,7 +89,10 @@ void truncate_metrics_after(const std::string& run_dir, int64_t env_steps) {
   for (const auto& row : read_metrics(run_dir))
     if (row.env_steps <= env_steps) text += fmt::format("{},{},{}\n", row.env_steps, row.metric, row.value);
   write_file_atomically((fs::path(run_dir) / "metrics.csv").string(), text);  // a kill here loses no row
+  tensorboard::drop_events_after(tensorboard_dir(run_dir), env_steps);
 }
+
+std::string tensorboard_dir(const std::string& run_dir) { return (fs::path(run_dir) / "tb").string(); }
 
 RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides) {
   const fs::path dir(run_dir);
@@ -187,12 +198,13 @@ RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
 }
 
 RunMetrics::RunMetrics(const std::string& run_dir)
-    : path_((fs::path(run_dir) / "metrics.csv").string()), out_(path_, std::ios::app) {
-  if (!out_) throw std::runtime_error(fmt::format("cannot append to '{}'", path_));
-}
+    : path_((fs::path(run_dir) / "metrics.csv").string()),
+      out_(open_for_append(path_)),
+      events_(tensorboard_dir(run_dir)) {}
 
 void RunMetrics::write(int64_t env_steps, const std::string& metric, double value) {
   out_ << fmt::format("{},{},{}\n", env_steps, metric, value);
+  events_.add_scalar(env_steps, metric, value);
 }
 
 void RunMetrics::flush() {
@@ -201,6 +213,7 @@ void RunMetrics::flush() {
     throw std::runtime_error(fmt::format("cannot write '{}' (disk full?); the run stops here, resume it from its "
                                          "last checkpoint with --resume",
                                          path_));
+  events_.flush();
 }
 
 void RunMetrics::episode_ended(bool success) {
@@ -229,6 +242,12 @@ void RunMetrics::write_eval(int64_t env_steps, const EvalResult& result) {
   write(env_steps, "eval_wilson_low", result.wilson_low);
   write(env_steps, "eval_wilson_high", result.wilson_high);
   write(env_steps, "eval_mean_length", result.mean_length);
+  flush();
+}
+
+void RunMetrics::write_eval_frames(int64_t env_steps, const std::vector<envs::Image>& frames) {
+  if (frames.empty()) return;
+  events_.add_image(env_steps, "eval_frames", tensorboard::frame_grid(tensorboard::evenly_spaced_frames(frames, 8), 4));
   flush();
 }
 

@@ -1,7 +1,8 @@
 #pragma once
 // The run folder both trainers write (qwm/trainer.h for state tasks, qwm/pixel_trainer.h for pixel
 // tasks; docs/training.md "Run folders"): <runs_dir>/<name>/ holds config.yaml (the resolved
-// config), metrics.csv (long format: env_steps,metric,value) and checkpoints/latest.pt.
+// config), metrics.csv (long format: env_steps,metric,value), tb/ (the same rows as TensorBoard
+// event files, docs/training.md "TensorBoard") and checkpoints/latest.pt.
 //
 // Files are replaced atomically (models/atomic_file.h); metrics.csv rows are appended and flushed
 // before each checkpoint. A checkpoint starts with a header: a magic number naming the kind of run,
@@ -21,6 +22,7 @@
 #include "qwm/evaluator.h"  // EvalResult
 #include "qwm/progress_printer.h"
 #include "qwm/run_config.h"
+#include "qwm/tensorboard.h"
 
 namespace qwm {
 
@@ -40,8 +42,10 @@ class UnstartedRunCleanup {
  private:
   std::string run_dir_;
 };
-// Drops metrics.csv rows written after `env_steps` (a resumed run writes them again).
+// Drops metrics.csv rows and tb/ events written after `env_steps` (a resumed run writes them again).
 void truncate_metrics_after(const std::string& run_dir, int64_t env_steps);
+// <run_dir>/tb: the run's TensorBoard event files, one per process that wrote rows.
+std::string tensorboard_dir(const std::string& run_dir);
 // The config of an existing run folder (its config.yaml) with `overrides` applied on top; the run
 // name and runs_dir are taken from the folder. Throws a clear error for a missing/broken folder.
 RunConfig load_run_config_for_resume(const std::string& run_dir, const std::vector<std::string>& overrides);
@@ -80,7 +84,8 @@ RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
                                 const std::function<void(torch::serialize::InputArchive&)>& read_body);
 
 // The rows a run appends to its metrics.csv ("env_steps,metric,value"), and the window of recent
-// episode outcomes the training rows report.
+// episode outcomes the training rows report. Every row also goes to a new event file in tb/ (the
+// metric as the tag, env_steps as the step; docs/training.md "TensorBoard").
 class RunMetrics {
  public:
   explicit RunMetrics(const std::string& run_dir);  // appends
@@ -92,12 +97,16 @@ class RunMetrics {
   void write_training(int64_t env_steps, int64_t episodes, int64_t updates, const Metrics& last_update,
                       const class ProgressLine& progress);
   void write_eval(int64_t env_steps, const EvalResult& result);  // eval_success_rate, its interval, length
+  // train.eval_video: a grid of 8 frames spread over one evaluation episode, as the image
+  // "eval_frames" in tb/ (nothing when `frames` is empty).
+  void write_eval_frames(int64_t env_steps, const std::vector<envs::Image>& frames);
   std::vector<double> recent_success() const { return {recent_.begin(), recent_.end()}; }
   void set_recent_success(const std::vector<double>& outcomes);
 
  private:
   std::string path_;
   std::ofstream out_;
+  tensorboard::EventFileWriter events_;
   std::deque<double> recent_;
 };
 
