@@ -32,8 +32,26 @@ std::vector<double> action_values(const torch::Tensor& row) {
   return std::vector<double>(c.data_ptr<double>(), c.data_ptr<double>() + c.numel());
 }
 
-// Seeded evaluation episodes with the Eval mode, the agent's generator re-seeded as in evaluate().
-EvalResult evaluate_pixel(PixelSearchPolicy& policy, const RunConfig& config, const EvalOptions& options) {
+// train.eval_video: every agentview frame of evaluation episode 0, from its first observation to
+// its last (docs/training.md "TensorBoard").
+class FirstEpisodeFrames {
+ public:
+  void observe(const ObservedStep& step) {
+    if (step.episode != 0) return;
+    frames_.push_back(step.obs.image(kCamera));
+    if (step.done) frames_.push_back(step.result.obs.image(kCamera));
+  }
+  const std::vector<envs::Image>& frames() const { return frames_; }
+
+ private:
+  static constexpr const char* kCamera = "agentview_rgb";
+  std::vector<envs::Image> frames_;
+};
+
+// Seeded evaluation episodes with the Eval mode, the agent's generator re-seeded as in evaluate();
+// `first_episode` (may be null) sees the steps of episode 0.
+EvalResult evaluate_pixel(PixelSearchPolicy& policy, const RunConfig& config, const EvalOptions& options,
+                          FirstEpisodeFrames* first_episode) {
   auto& generator = policy.agent().generator();
   const auto saved = generator.get_state();
   generator.set_current_seed(options.seed);
@@ -50,6 +68,9 @@ EvalResult evaluate_pixel(PixelSearchPolicy& policy, const RunConfig& config, co
             rows.push_back(first ? history->second.start(frame) : history->second.push(frame));
           }
           return policy.act(stack_pixel_observations(rows), ActMode::Eval);
+        },
+        [first_episode](const ObservedStep& step) {
+          if (first_episode) first_episode->observe(step);
         });
   } catch (...) {
     generator.set_state(saved);
@@ -220,8 +241,10 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   eval_options.episodes = static_cast<int>(tc.eval_episodes);
   eval_options.parallel = static_cast<int>(tc.eval_parallel);
   auto run_eval = [&] {
-    const auto result = evaluate_pixel(policy, config, eval_options);
+    FirstEpisodeFrames first_episode;
+    const auto result = evaluate_pixel(policy, config, eval_options, tc.eval_video ? &first_episode : nullptr);
     metrics->write_eval(env_steps, result);
+    metrics->write_eval_frames(env_steps, first_episode.frames());
     summary.last_eval = result;
   };
 

@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "envs/env.h"  // dense_reward_tasks
+#include "envs/pixel_tasks.h"
 #include "qwm/device.h"
 
 namespace qwm {
@@ -83,6 +84,9 @@ void TrainConfig::describe(config::FieldVisitor& v) {
   v.field("eval_every", eval_every, "env steps between evaluations (0: only at the end)", at_least(0));
   v.field("eval_episodes", eval_episodes, "episodes per evaluation (fixed seeds)", at_least(1));
   v.field("eval_parallel", eval_parallel, "evaluation episodes stepped together", between(1, 1024));
+  v.field("eval_video", eval_video,
+          "per evaluation, a grid of 8 agentview frames of its first episode as the image eval_frames in tb/ "
+          "(pixel tasks; docs/training.md \"TensorBoard\")");
   v.field("num_envs", num_envs, "training envs stepped together, one batched act (or search) for all", between(1, 1024));
   v.field("overlap", overlap,
           "act and step the envs on one thread while the learner updates on another, with a policy one "
@@ -520,6 +524,10 @@ RunConfig load_run_config(const std::vector<std::string>& files,
       throw config::ConfigError(fmt::format("train.dense_reward: task '{}' has no dense reward (tasks with one: {})",
                                             run.task, fmt::join(tasks, ", ")));
   }
+  if (run.train.eval_video && !envs::is_pixel_task(run.task))
+    throw config::ConfigError(fmt::format("train.eval_video: the evaluation of a state task ('{}') is not rendered yet, "
+                                          "only that of a pixel task (docs/training.md \"TensorBoard\")",
+                                          run.task));
   if (run.search.planner != search::PlannerKind::Tree) {
     if (run.search.budget_ms > 0) throw config::ConfigError("search.budget_ms works with search.planner = tree only");
     if (run.search.params.margin > 0) throw config::ConfigError("search.margin works with search.planner = tree only");

@@ -59,6 +59,7 @@ struct TrainConfig {
   int64_t eval_every = 10'000;
   int64_t eval_episodes = 50;
   int64_t eval_parallel = 10;       // evaluation episodes stepped in lockstep (one batched act)
+  bool eval_video = false;          // a frame grid of the first evaluation episode in tb/ (pixel tasks)
   int64_t num_envs = 1;             // training envs stepped in lockstep (one batched act per step)
   bool overlap = false;             // act with a copy of the agent while the learner updates
   int64_t actor_sync_every = 1;     // several processes: rounds between the learner's weight broadcasts

@@ -16,6 +16,7 @@
 
 #include "error_of.h"
 #include "qwm/learning_curves.h"  // read_metrics
+#include "qwm/pixel_trainer.h"
 #include "qwm/run_folder.h"
 #include "qwm/trainer.h"
 #include "reach_toy_config.h"
@@ -307,6 +308,45 @@ TEST(TensorBoardRun, ARunThatFailsToStartLeavesNoEventFile) {
   config.replay.offline_data = "/nonexistent/demos.hdf5";
   EXPECT_NE(test_util::error_of([&] { train(config); }), "(no error)");
   EXPECT_FALSE(fs::exists(fs::path(config.runs_dir) / "unstarted" / "tb"));
+}
+
+TEST(TensorBoardRun, EvalVideoIsAFrameGridPerEvaluationOfAPixelRun) {
+  RunConfig config;
+  config.task = "libero_28";
+  config.agent = "rlpd";
+  config.runs_dir = ::testing::TempDir() + "qwm_tensorboard_runs";
+  config.name = "pixel_video";
+  fs::remove_all(fs::path(config.runs_dir) / config.name);
+  config.critic.ensemble_size = 2;
+  config.critic.hidden_sizes = {16};
+  config.actor.hidden_sizes = {16};
+  config.pixel.image_size = 32;
+  config.pixel.conv_channels = 4;
+  config.pixel.feature_dim = 8;
+  config.pixel.shift_pad = 2;
+  config.train.horizon = 12;
+  config.train.env_steps = 12;
+  config.train.start_steps = 6;
+  config.train.batch = 4;
+  config.train.utd = 1;
+  config.train.log_every = 6;
+  config.train.eval_every = 6;
+  config.train.eval_episodes = 1;
+  config.train.eval_parallel = 1;
+  config.train.checkpoint_every = 0;
+  config.train.progress = false;
+  config.train.eval_video = true;
+  config.replay.capacity = 100;
+  const auto run_dir = train_pixel(config).run_dir;
+  const auto output = check_in_python(run_dir, "--files 1 --images 2");
+  EXPECT_NE(output.find("tensorboard ok: 1 files"), std::string::npos) << output;
+}
+
+TEST(TensorBoardRun, EvalVideoOnAStateTaskIsAConfigErrorForNow) {
+  const auto error = test_util::error_of([] {
+    load_run_config({std::string(QWM_SOURCE_DIR) + "/configs/reach1d/rlpd.yaml"}, {"train.eval_video=true"});
+  });
+  EXPECT_NE(error.find("train.eval_video"), std::string::npos) << error;
 }
 
 }  // namespace
