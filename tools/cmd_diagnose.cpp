@@ -2,10 +2,13 @@
 // search saw and what really happened (qwm/diagnostics.h, docs/search.md "When the search hurts").
 #include <fmt/format.h>
 
+#include <filesystem>
 #include <memory>
 #include <string>
 
+#include "models/atomic_file.h"
 #include "qwm/diagnostics.h"
+#include "qwm/ranking_quality.h"
 #include "tools/command_registry.h"
 
 namespace {
@@ -14,7 +17,24 @@ struct DiagnoseCommand {
   std::string run, out, search = "on";
   std::vector<std::string> overrides;
   qwm::DiagnoseOptions options;
+  bool ranking = false;
+  qwm::RankingOptions ranking_options;
 };
+
+// --ranking: the world model's ranking of root candidates against the simulator's (ranking.json).
+void run_ranking(const DiagnoseCommand& o) {
+  auto options = o.ranking_options;
+  options.seed = o.options.eval.seed;
+  const auto report = qwm::ranking_of_run(o.run, o.overrides, options);
+  const auto json = report.to_json();
+  std::filesystem::create_directories(o.out);
+  qwm::write_file_atomically((std::filesystem::path(o.out) / "ranking.json").string(), json.dump(2) + "\n");
+  fmt::print("{} states ({} tied): Spearman of V(s1) model vs simulator {:.3f} (critic alone, depth 0: {:.3f}); "
+             "top-1 {:.3f}; regret {:.4f}; difference error {:.4f} against a true spread of {:.4f}; one-step MSE "
+             "{:.3g} against copying {:.3g}\nwrote {}/ranking.json\n",
+             report.states, report.tied_states, report.spearman, report.depth0_spearman, report.top1, report.regret,
+             report.difference_error, report.true_spread, report.model_mse, report.copy_mse, o.out);
+}
 
 qwm::cli::Command diagnose_command(
     "diagnose",
@@ -32,8 +52,16 @@ qwm::cli::Command diagnose_command(
           ->check(CLI::IsMember({"on", "off"}));
       cmd.add_option("--wm-depth", o->options.wm_depth, "world-model error horizons 1..D (0: the search depth)")
           ->check(CLI::Range(0, 64));
+      cmd.add_flag("--ranking", o->ranking,
+                   "instead: how the world model (world_model.kind) ranks root candidates against the simulator "
+                   "(ranking.json; docs/search.md \"Ranking quality\")");
+      cmd.add_option("--ranking-episodes", o->ranking_options.episodes, "with --ranking: episodes")->check(CLI::Range(1, 10000));
+      cmd.add_option("--ranking-every", o->ranking_options.every, "with --ranking: measure every k-th step")->check(CLI::Range(1, 10000));
+      cmd.add_option("--candidates", o->ranking_options.candidates, "with --ranking: root candidates (default search.n)")
+          ->check(CLI::Range(2, 4096));
       cmd.add_option("overrides", o->overrides, "key=value overrides of the run's config");
       cmd.callback([o] {
+        if (o->ranking) return run_ranking(*o);
         const auto report = qwm::diagnose_run(o->run, o->search, o->overrides, o->options);
         qwm::write_diagnosis(report, o->options, o->out);
         const auto summary = report.summary(o->options);

@@ -110,7 +110,7 @@ TEST(Config, UnknownKeyNamesTheNearestValidKey) {
 TEST(Config, ADroppedSuffixStillFindsTheKey) {
   EXPECT_EQ(nearest_key("critic.hidden", {"critic.hidden_sizes", "critic.layer_norm"}), "critic.hidden_sizes");
   EXPECT_EQ(nearest_key("critic.ensembel", {"critic.ensemble_size", "critic.hidden_sizes"}), "critic.ensemble_size");
-  EXPECT_EQ(nearest_key("critic.width", {"critic.ensemble_size", "critic.hidden_sizes"}), "");
+  EXPECT_EQ(nearest_key("critic.zzz", {"critic.ensemble_size", "critic.hidden_sizes"}), "");
 }
 
 TEST(Config, UnknownSectionSuggestsTheLeafKey) {

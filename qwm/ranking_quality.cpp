@@ -1,0 +1,189 @@
+#include "qwm/ranking_quality.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <c10/core/InferenceMode.h>
+#include <fmt/format.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "qwm/agent.h"
+#include "qwm/qwm_policy.h"  // load_frozen_world_model
+#include "search/adapters.h"
+#include "qwm/trainer.h"  // observation_vector
+#include "qwm/world_model_bounds.h"
+
+namespace qwm {
+
+namespace {
+
+// Values this close are equal: float32 networks give identical inputs slightly different outputs
+// in different rows of a batch, which must not count as a ranking.
+bool nearly_equal(double a, double b) { return std::abs(a - b) <= 1e-6 * std::max({1.0, std::abs(a), std::abs(b)}); }
+
+std::vector<double> ranks_of(const std::vector<double>& values) {
+  std::vector<size_t> order(values.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return values[a] < values[b]; });
+  std::vector<double> ranks(values.size());
+  for (size_t i = 0; i < order.size();) {
+    size_t j = i;
+    while (j + 1 < order.size() && nearly_equal(values[order[j + 1]], values[order[i]])) ++j;
+    for (size_t t = i; t <= j; ++t) ranks[order[t]] = (static_cast<double>(i) + static_cast<double>(j)) / 2;
+    i = j + 1;
+  }
+  return ranks;
+}
+
+std::vector<double> to_vector(const torch::Tensor& t) {
+  const auto c = t.to(torch::kCPU, torch::kDouble).contiguous();
+  return {c.data_ptr<double>(), c.data_ptr<double>() + c.numel()};
+}
+
+size_t argmax(const std::vector<double>& v) { return static_cast<size_t>(std::max_element(v.begin(), v.end()) - v.begin()); }
+
+// V(s1) per row: the mean of Q(s1, a') over `draws` sampler draws, every row drawn from the same
+// generator state (common random numbers: the rows differ by their states, not by their draws).
+// The generator is left as it was.
+std::vector<double> next_state_values(Agent& agent, const torch::Tensor& next_states, int draws, at::Generator& g) {
+  const auto start = g.get_state();
+  std::vector<torch::Tensor> actions;
+  for (int64_t i = 0; i < next_states.size(0); ++i) {
+    g.set_state(start);
+    actions.push_back(agent.search_sampler().sample(search::State(next_states.slice(0, i, i + 1)), draws, g)[0]);
+  }
+  g.set_state(start);
+  const search::State s1(next_states);
+  const auto q = agent.search_critic().q(s1.repeat_interleave(draws), torch::cat(actions));
+  return to_vector(q.reshape({next_states.size(0), draws}).mean(1));
+}
+
+// What one state adds to the sums.
+struct StateMeasure {
+  bool tied = false;
+  double spearman = 0, depth0_spearman = 0, top1 = 0, regret = 0, difference_error = 0, true_spread = 0;
+  double model_mse = 0, copy_mse = 0;
+};
+
+StateMeasure measure_state(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,
+                           const torch::Tensor& state, const torch::Tensor& simulator, const RankingOptions& o,
+                           at::Generator& g) {
+  const int64_t n = o.candidates;
+  const search::State root({state.unsqueeze(0), simulator.unsqueeze(0)});
+  const auto actions = agent.search_sampler().sample(search::State(state.unsqueeze(0)), n, g)[0];  // [N, A]
+  const auto roots = root.repeat_interleave(n);
+  const auto truth = oracle.step(roots, actions, 1, g).flatten_batch(2)[0];
+  // Only the oracle reads the simulator member; the other models take the state vectors alone.
+  const bool is_oracle = dynamic_cast<SimulatorWorldModel*>(&model) != nullptr;
+  const auto predicted = model.step(is_oracle ? roots : search::State(roots[0]), actions, 1, g).flatten_batch(2)[0];
+  const auto v_true = next_state_values(agent, truth, o.value_draws, g);
+  const auto v_model = next_state_values(agent, predicted, o.value_draws, g);  // the same draws a'
+  const auto q0 = to_vector(agent.search_critic().q(search::State(roots[0]), actions));
+
+  StateMeasure m;
+  m.model_mse = (predicted - truth).pow(2).mean().item<double>();
+  m.copy_mse = (roots[0] - truth).pow(2).mean().item<double>();
+  const double true_mean = std::accumulate(v_true.begin(), v_true.end(), 0.0) / n;
+  const double model_mean = std::accumulate(v_model.begin(), v_model.end(), 0.0) / n;
+  for (int64_t i = 0; i < n; ++i) {
+    m.difference_error += std::abs((v_model[i] - model_mean) - (v_true[i] - true_mean)) / n;
+    m.true_spread += std::abs(v_true[i] - true_mean) / n;
+  }
+  m.tied = nearly_equal(*std::max_element(v_true.begin(), v_true.end()), *std::min_element(v_true.begin(), v_true.end()));
+  m.spearman = spearman_correlation(v_model, v_true);
+  m.depth0_spearman = spearman_correlation(q0, v_true);
+  m.top1 = argmax(v_model) == argmax(v_true) ? 1 : 0;
+  m.regret = v_true[argmax(v_true)] - v_true[argmax(v_model)];
+  return m;
+}
+
+void add(RankingReport& r, const StateMeasure& m) {
+  r.model_mse += m.model_mse;
+  r.copy_mse += m.copy_mse;
+  r.difference_error += m.difference_error;
+  r.true_spread += m.true_spread;
+  ++r.states;
+  if (m.tied) {
+    ++r.tied_states;
+    return;
+  }
+  r.spearman += m.spearman;
+  r.depth0_spearman += m.depth0_spearman;
+  r.top1 += m.top1;
+  r.regret += m.regret;
+}
+
+void average(RankingReport& r) {
+  const double all = std::max(r.states, 1), ranked = std::max(r.states - r.tied_states, 1);
+  for (double* sum : {&r.model_mse, &r.copy_mse, &r.difference_error, &r.true_spread}) *sum /= all;
+  for (double* sum : {&r.spearman, &r.depth0_spearman, &r.top1, &r.regret}) *sum /= ranked;
+}
+
+}  // namespace
+
+double spearman_correlation(const std::vector<double>& a, const std::vector<double>& b) {
+  if (a.size() != b.size() || a.size() < 2) throw std::invalid_argument("spearman_correlation: two equal samples of 2 or more");
+  const auto ra = ranks_of(a), rb = ranks_of(b);
+  const double mean = (static_cast<double>(a.size()) - 1) / 2;
+  double ab = 0, aa = 0, bb = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    ab += (ra[i] - mean) * (rb[i] - mean);
+    aa += (ra[i] - mean) * (ra[i] - mean);
+    bb += (rb[i] - mean) * (rb[i] - mean);
+  }
+  return aa > 0 && bb > 0 ? ab / std::sqrt(aa * bb) : 0;
+}
+
+nlohmann::json RankingReport::to_json() const {
+  return {{"states", states}, {"tied_states", tied_states}, {"spearman", spearman}, {"depth0_spearman", depth0_spearman},
+          {"top1", top1}, {"regret", regret}, {"difference_error", difference_error}, {"true_spread", true_spread},
+          {"model_mse", model_mse}, {"copy_mse", copy_mse}};
+}
+
+RankingReport measure_ranking(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,
+                              const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                              const RankingOptions& options) {
+  if (options.candidates < 2) throw std::invalid_argument("measure_ranking: at least 2 candidates to rank");
+  c10::InferenceMode guard;
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(options.seed);
+  RankingReport report;
+  auto env = make_env();
+  for (int episode = 0; episode < options.episodes; ++episode) {
+    auto obs = env->reset(options.seed + static_cast<uint64_t>(episode));
+    for (int step = 0;; ++step) {
+      const auto state = torch::tensor(observation_vector(obs, obs_keys)).to(agent.device());
+      if (step % options.every == 0)
+        add(report, measure_state(agent, model, oracle, state,
+                                  torch::tensor(simulator_state(*env), torch::kDouble), options, generator));
+      const auto action = to_vector(agent.act(state.unsqueeze(0), ActMode::Eval)[0]);
+      auto result = env->step(action);
+      if (result.terminated || result.truncated || result.unstable) break;
+      obs = std::move(result.obs);
+    }
+  }
+  average(report);
+  return report;
+}
+
+RankingReport ranking_of_run(const std::string& run_dir, const std::vector<std::string>& overrides,
+                             RankingOptions options) {
+  auto run = load_run_agent(run_dir, overrides);
+  const auto& config = run.config;
+  const auto make_env = task_env_factory(config);
+  if (options.candidates <= 0) options.candidates = static_cast<int>(config.search.params.n);
+  SimulatorWorldModel oracle(make_env(), config.replay.obs_keys);
+  std::unique_ptr<search::WorldModel> model;
+  if (config.world_model.kind == WorldModelKind::Identity) model = std::make_unique<IdentityWorldModel>();
+  else if (config.world_model.kind == WorldModelKind::Simulator)
+    model = std::make_unique<SimulatorWorldModel>(make_env(), config.replay.obs_keys);
+  else if (config.world_model.path.empty())
+    throw std::invalid_argument(fmt::format("run '{}' has no world_model.path: give one (or world_model.kind=identity)", run_dir));
+  else
+    model = std::make_unique<search::DynamicsWorldModel>(
+        load_frozen_world_model(config.world_model.path, run.state_dim, run.action_dim, run.agent->device()));
+  return measure_ranking(*run.agent, *model, oracle, make_env, config.replay.obs_keys, options);
+}
+
+}  // namespace qwm

@@ -1,0 +1,59 @@
+#pragma once
+// Ranking quality of a world model, measured directly (`qwm diagnose --ranking`; docs/search.md
+// "Ranking quality"). The look-ahead helps only if the model orders the root candidates as the
+// real physics would, so at states along the agent's own evaluation trajectories this draws N root
+// candidates a_i from the search's sampler, steps each in the simulator (the oracle, stepped from
+// the env's full state) and in the model, and scores each next state s1 by V(s1), the mean of the
+// search's critic Q(s1, a') over draws a' of the sampler at s1 (the same draws for both). Then:
+//   - spearman: rank correlation across candidates of V(s1_model) with V(s1_true);
+//   - top1: how often the model's best candidate is the true best;
+//   - regret: V(s1_true) of the true best minus that of the model's best (what choosing by the
+//     model costs, in the critic's units);
+//   - difference error: mean |(V_model_i - mean) - (V_true_i - mean)|, beside the true spread;
+//   - depth0_spearman: the same correlation for Q(s, a_i), the critic alone (search depth 0);
+//   - the model's one-step error on the candidates' next states against copying the state.
+#include <cstdint>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "qwm/evaluator.h"  // EnvFactory
+#include "search/interfaces.h"
+
+namespace qwm {
+
+class Agent;
+class SimulatorWorldModel;
+
+struct RankingOptions {
+  int episodes = 5;
+  int every = 10;          // measure at every `every`-th step of an episode
+  int candidates = 0;      // N root candidates (0: the run's search.n)
+  int value_draws = 4;     // draws a' of the sampler at s1 for V(s1)
+  uint64_t seed = 1'000'000'007;  // episode i resets with seed + i (as qwm eval)
+};
+
+struct RankingReport {
+  int states = 0, tied_states = 0;  // tied: the true values do not differ (no ranking to get right)
+  double spearman = 0, depth0_spearman = 0, top1 = 0, regret = 0;
+  double difference_error = 0, true_spread = 0;
+  double model_mse = 0, copy_mse = 0;  // per state dimension, next state of each candidate
+  nlohmann::json to_json() const;
+};
+
+// Spearman's rank correlation (ties, values equal to 1e-6 relative, take their mean rank); 0 when
+// either side has no spread.
+double spearman_correlation(const std::vector<double>& a, const std::vector<double>& b);
+
+// The agent acts alone (ActMode::Eval) on envs from `make_env`; `model` is the world model under
+// test, `oracle` steps the truth. Both take states of the oracle's two members.
+RankingReport measure_ranking(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,
+                              const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
+                              const RankingOptions& options);
+
+// The same for a run folder's checkpoint: the world model under test is the one its
+// world_model.kind names (learned: world_model.path; identity; simulator), the oracle its task's env.
+RankingReport ranking_of_run(const std::string& run_dir, const std::vector<std::string>& overrides,
+                             RankingOptions options);
+
+}  // namespace qwm

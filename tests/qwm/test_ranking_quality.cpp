@@ -1,0 +1,51 @@
+// Ranking quality (`qwm diagnose --ranking`, docs/search.md "Ranking quality"): Spearman on samples
+// worked by hand, and the two bounds on the reach toy: a model that is the simulator ranks the
+// candidates exactly as the simulator does, the identity model not at all.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "qwm/agent.h"
+#include "qwm/ranking_quality.h"
+#include "qwm/run_config.h"
+#include "qwm/world_model_bounds.h"
+
+namespace qwm {
+namespace {
+
+TEST(RankingQuality, SpearmanOfSamplesWorkedByHand) {
+  EXPECT_DOUBLE_EQ(spearman_correlation({1, 2, 3, 4}, {10, 20, 30, 45}), 1);
+  EXPECT_DOUBLE_EQ(spearman_correlation({1, 2, 3, 4}, {4, 3, 2, 1}), -1);
+  EXPECT_DOUBLE_EQ(spearman_correlation({1, 2, 3}, {5, 5, 5}), 0);  // no spread: no ranking
+  // Ties take their mean rank: ranks (0.5, 0.5, 2) against (0, 1, 2), r = 1.5 / sqrt(1.5 * 2).
+  EXPECT_NEAR(spearman_correlation({1, 1, 2}, {1, 2, 3}), std::sqrt(3.0) / 2, 1e-12);
+  EXPECT_THROW(spearman_correlation({1}, {1}), std::invalid_argument);
+}
+
+TEST(RankingQuality, TheSimulatorRanksLikeTheSimulatorAndTheIdentityNotAtAll) {
+  const auto config = load_run_config({std::string(QWM_SOURCE_DIR) + "/configs/reach1d/rlpd.yaml"}, {});
+  auto agent = make_agent(config, 2, 1);  // untrained: its critic still values states differently
+  const auto make_env = task_env_factory(config);
+  SimulatorWorldModel oracle(make_env(), config.replay.obs_keys), same(make_env(), config.replay.obs_keys);
+  IdentityWorldModel identity;
+  RankingOptions options;
+  options.episodes = 2;
+  options.every = 3;
+  options.candidates = 6;
+  const auto exact = measure_ranking(*agent, same, oracle, make_env, config.replay.obs_keys, options);
+  ASSERT_GT(exact.states - exact.tied_states, 0);
+  EXPECT_DOUBLE_EQ(exact.spearman, 1);
+  EXPECT_DOUBLE_EQ(exact.top1, 1);
+  EXPECT_DOUBLE_EQ(exact.regret, 0);
+  EXPECT_DOUBLE_EQ(exact.difference_error, 0);
+  EXPECT_DOUBLE_EQ(exact.model_mse, 0);
+  const auto blind = measure_ranking(*agent, identity, oracle, make_env, config.replay.obs_keys, options);
+  EXPECT_EQ(blind.states, exact.states);
+  EXPECT_DOUBLE_EQ(blind.spearman, 0);  // every candidate's predicted next state is the same state
+  EXPECT_GT(blind.copy_mse, 0);
+  EXPECT_DOUBLE_EQ(blind.model_mse, blind.copy_mse);
+  EXPECT_GE(blind.regret, 0);
+}
+
+}  // namespace
+}  // namespace qwm
