@@ -60,26 +60,31 @@ SimulatorWorldModel::SimulatorWorldModel(std::unique_ptr<envs::Env> env, std::ve
   width_ = static_cast<int64_t>(simulator_state(*env_).size());
 }
 
-search::State SimulatorWorldModel::step(const search::State& states, const torch::Tensor& actions, int64_t k,
-                                        at::Generator& generator) {
-  (void)generator;
+void SimulatorWorldModel::check(const search::State& states, const torch::Tensor& actions) const {
   if (states.size() != 2)
     throw std::invalid_argument(fmt::format(
         "world_model.kind = simulator needs search states of 2 members (the state vector and the simulator state), "
         "got {}: the policy must be given the envs' simulator states (QwmPolicy::decide)",
         states.size()));
-  const int64_t rows = states.batch_size();
-  const auto simulator = states[1].to(torch::kCPU, torch::kFloat64).contiguous();
+  const auto& simulator = states[1];
   if (simulator.dim() != 2 || simulator.size(1) != width_)
     throw std::invalid_argument(fmt::format(
         "world_model.kind = simulator: simulator state rows of shape {} for the {} env's {} values "
         "(get_state {} + hidden {}): were they read from another task?",
         fmt::join(simulator.sizes(), "x"), env_->name(), width_, state_size_, width_ - state_size_));
-  const auto a = actions.to(torch::kCPU, torch::kFloat64).contiguous();
-  if (a.dim() != 2 || a.size(0) != rows || a.size(1) != env_->action_dim())
+  if (actions.dim() != 2 || actions.size(0) != simulator.size(0) || actions.size(1) != env_->action_dim())
     throw std::invalid_argument(fmt::format("world_model.kind = simulator: actions of shape {} for {} rows of the "
-                                            "{}-D action of {}", fmt::join(a.sizes(), "x"), rows,
+                                            "{}-D action of {}", fmt::join(actions.sizes(), "x"), simulator.size(0),
                                             env_->action_dim(), env_->name()));
+}
+
+search::State SimulatorWorldModel::step(const search::State& states, const torch::Tensor& actions, int64_t k,
+                                        at::Generator& generator) {
+  (void)generator;
+  check(states, actions);
+  const int64_t rows = states.batch_size();
+  const auto simulator = states[1].to(torch::kCPU, torch::kFloat64).contiguous();
+  const auto a = actions.to(torch::kCPU, torch::kFloat64).contiguous();
   auto next_states = torch::empty({rows, observation_size_}, torch::kFloat32);
   auto next_simulator = torch::empty({rows, width_}, torch::kFloat64);
   for (int64_t r = 0; r < rows; ++r)

@@ -46,6 +46,7 @@ class SimulatorWorldModel : public search::WorldModel {
   int64_t state_dim() const { return observation_size_; }
 
  private:
+  void check(const search::State& states, const torch::Tensor& actions) const;  // one-line errors
   void restore(const double* row);
   void step_row(const double* row, const double* action, float* next_state, double* next_simulator_state);
 
