@@ -147,9 +147,7 @@ std::string demo_checksum(const RunConfig& config) {
 
 bool has_checkpoint(const SweepCell& cell) { return fs::exists(fs::path(cell.run_dir) / "checkpoints" / "latest.pt"); }
 
-}  // namespace
 
-namespace {
 
 // The world model a searching cell reads: one per task, demos and world-model config, trained by
 // the first cell that needs it.
@@ -209,9 +207,7 @@ std::optional<InputJob> missing_input(const SweepOptions& o, const SweepPlan& pl
   return std::nullopt;
 }
 
-}  // namespace
 
-namespace {
 
 // A cell while the sweep holds it: its child, and the load seen while it ran.
 // A slot while the sweep holds it: a cell's training or final evaluation, or an input being made
@@ -249,6 +245,12 @@ class Sweep {
   void advance(Running& r, int status);
   void record(Running& r);
   void stop_all();
+  // A cell that cannot go on: said, counted as failed, left for the next sweep.
+  void fail(const SweepCell& cell, const std::string& why) {
+    fmt::print("{}  FAILED   {}: {}\n", utc_now(), cell.run_dir, why);
+    ++summary_.failed;
+    left_.push_back(cell.run_dir);
+  }
 
   SweepOptions o_;
   SweepPlan plan_;
@@ -314,9 +316,7 @@ void Sweep::fill_slots(std::deque<SweepCell>& pending) {
     }
     if (job && failed_inputs_.count(job->target)) failure = fmt::format("its input {} could not be made", job->target);
     if (!failure.empty()) {
-      fmt::print("{}  FAILED   {}: {}\n", utc_now(), cell.run_dir, failure);
-      ++summary_.failed;
-      left_.push_back(cell.run_dir);
+      fail(cell, failure);
       it = pending.erase(it);
       continue;
     }
@@ -385,9 +385,7 @@ void Sweep::advance(Running& r, int status) {
     try {
       return record(r);
     } catch (const std::exception& e) {
-      fmt::print("{}  FAILED   {}: its result could not be written: {}\n", utc_now(), cell.run_dir, e.what());
-      ++summary_.failed;
-      left_.push_back(cell.run_dir);
+      fail(cell, fmt::format("its result could not be written: {}", e.what()));
       return;
     }
   }
