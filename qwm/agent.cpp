@@ -75,8 +75,8 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
   critic_ = models::CriticEnsemble(critic_options);
   critic_->to(device_);
   target_critic_ = critic_->clone_target();
-  search_critic_ = std::make_unique<search::EnsembleCritic>(critic_, config.search.critic, &generator_);
   target_critic_->to(device_);
+  search_critic_ = make_critic(config.search.critic);
   critic_trainer_ = std::make_unique<models::CriticTrainer>(critic_, target_critic_,
                                                             torch::optim::AdamOptions(config.train.lr));
 }
@@ -88,6 +88,10 @@ models::FlowPolicy AgentBase::make_flow(models::FlowPolicyOptions options) const
   models::FlowPolicy flow(options);
   flow->to(device_);
   return flow;
+}
+
+std::unique_ptr<search::EnsembleCritic> AgentBase::make_critic(const search::CriticReduction& reduction) {
+  return std::make_unique<search::EnsembleCritic>(critic_, reduction, &generator_, target_critic_);
 }
 
 models::ValueNet AgentBase::make_value_net(models::ValueNetOptions options) const {

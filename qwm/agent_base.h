@@ -74,6 +74,8 @@ class AgentBase : public Agent {
   // Networks of the configured sizes for this agent's dims, on its device (throw on bad options).
   models::FlowPolicy make_flow(models::FlowPolicyOptions options) const;
   models::ValueNet make_value_net(models::ValueNetOptions options) const;
+  // The critic ensemble (online or target) reduced by `reduction`, as the search and acting read it.
+  std::unique_ptr<search::EnsembleCritic> make_critic(const search::CriticReduction& reduction);
   // The agent's networks beyond the critic and its target, and its optimisers, each under its
   // checkpoint key: network_tensors(), save() and load() walk these lists.
   struct Parts {

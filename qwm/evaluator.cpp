@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 
@@ -223,13 +224,14 @@ SearchComparison compare_search(const std::string& run_dir, const EvalRunOptions
   EvalRunOptions arm = options;
   arm.search = "off";
   comparison.off = evaluate_run(run_dir, arm);
-  arm.search = "on";
   for (const auto& overrides : variants) {
     SearchComparison::Variant variant;
     variant.overrides = overrides;
     arm.overrides = options.overrides;
     arm.overrides.insert(arm.overrides.end(), overrides.begin(), overrides.end());
     const auto searched = load_run_config_for_resume(run_dir, arm.overrides);
+    variant.searched = std::find(overrides.begin(), overrides.end(), "search.at=none") == overrides.end();
+    arm.search = variant.searched ? "on" : "off";
     variant.world_model = to_string(searched.world_model.kind);
     variant.planner = search::to_string(searched.search.planner);
     variant.depth = searched.search.params.depth;

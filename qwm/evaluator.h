@@ -121,14 +121,16 @@ struct SearchComparison {
     // What searched: world_model.kind (learned, identity, simulator), search.planner and search.depth.
     std::string world_model, planner;
     int64_t depth = 0;
+    bool searched = true;                // false: the variant sets search.at=none (the policy acts alone)
     EvalResult on;
     PairedDifference difference;         // on - off
   };
   std::vector<Variant> variants;
 };
 // Evaluates the run with the search off once, then with the search on under each variant's
-// overrides (options.search is ignored). The agent is reloaded per variant, since a variant may
-// change what the agent builds (expo.proposal, search.critic).
+// overrides (options.search is ignored); a variant that sets search.at=none acts without the search,
+// which pairs an acting rule (expo.act_critic) with the default's. The agent is reloaded per
+// variant, since a variant may change what the agent builds (expo.proposal, search.critic).
 SearchComparison compare_search(const std::string& run_dir, const EvalRunOptions& options,
                                 const std::vector<std::vector<std::string>>& variants = {{}});
 

@@ -24,6 +24,7 @@ class EXPO : public detail::AgentBase {
     edit_options.validate();
     edit_ = models::EditPolicy(edit_options);
     edit_->to(device_);
+    act_critic_ = make_critic(expo_.act_critic);
     sampler_ = std::make_unique<search::ExpoSampler>(flow_ema_, edit_, expo_.proposal, search_critic_.get(),
                                                      expo_.otf_samples);
     flow_optimizer_ = std::make_unique<torch::optim::AdamW>(flow_->parameters(),
@@ -41,28 +42,16 @@ class EXPO : public detail::AgentBase {
     return torch::cat({base, edited}, 1);
   }
 
-  // argmax over the candidates [B, C, A] of q(s, a) -> [B, A].
-  torch::Tensor pick_best(const torch::Tensor& s, const torch::Tensor& candidates, bool target_min_pair) {
-    const int64_t batch = candidates.size(0), count = candidates.size(1);
-    const auto flat_s = s.repeat_interleave(count, 0);
-    const auto flat_a = candidates.reshape({batch * count, action_dim_});
-    const auto q = (target_min_pair ? target_critic_->min_of_random_subset(flat_s, flat_a, 2, generator_)
-                                    : critic_->mean(flat_s, flat_a))
-                       .reshape({batch, count});
-    const auto best = q.argmax(1);
-    return candidates.index({torch::arange(batch, best.options()), best});
-  }
-
-  // The on-the-fly policy at s [B, S]: [B, A].
-  torch::Tensor otf(const torch::Tensor& s, bool use_ema, bool deterministic_edit, bool target_min_pair) {
-    auto& flow = use_ema ? flow_ema_ : flow_;
-    return pick_best(s, otf_candidates(flow, s, expo_.otf_samples, deterministic_edit), target_min_pair);
-  }
-
+  // EXPO's acting choice at s [B, S]: the best of the EMA flow's OTF candidates by expo.act_critic.
   torch::Tensor act(const torch::Tensor& obs, ActMode mode) override {
     c10::InferenceMode guard;
     const auto s = obs.to(device_, torch::kFloat32);
-    return otf(s, /*use_ema=*/true, /*deterministic_edit=*/mode == ActMode::Eval, /*target_min_pair=*/false);
+    const auto candidates = otf_candidates(flow_ema_, s, expo_.otf_samples, /*deterministic_edit=*/mode == ActMode::Eval);
+    const int64_t batch = candidates.size(0), count = candidates.size(1);
+    const auto q = act_critic_->q(search::State(s.repeat_interleave(count, 0)),
+                                  candidates.reshape({batch * count, action_dim_}))
+                       .reshape({batch, count});
+    return candidates.index({torch::arange(batch, q.options().dtype(torch::kLong)), q.argmax(1)});
   }
 
   torch::Tensor td_target(const Batch& minibatch) override {
@@ -119,7 +108,7 @@ class EXPO : public detail::AgentBase {
     TorchScriptWriter writer("ExpoPolicy");
     writer.add_flow_sampler("flow", *flow_ema_);
     writer.add_mlp("edit", edit_->trunk());
-    writer.add_critic("critic", *critic_, TorchScriptWriter::CriticReduction::Mean);
+    writer.add_critic("critic", expo_.act_critic.target ? *target_critic_ : *critic_, exported_reduction());
     const auto& edit = edit_->options();
     const std::string edited = fmt::format("base + {:.17g} * torch.tanh(self.edit(torch.cat([s, base], -1)).narrow(-1, 0, {}))",
                                            edit.beta, action_dim_);
@@ -143,6 +132,15 @@ def forward(self, obs: Tensor) -> Tensor:
   }
 
  private:
+  // expo.act_critic as TorchScript reduces it; the random pair and lcb are not exported.
+  TorchScriptWriter::CriticReduction exported_reduction() const {
+    using Kind = search::CriticReduction::Kind;
+    if (expo_.act_critic.kind == Kind::Mean) return TorchScriptWriter::CriticReduction::Mean;
+    if (expo_.act_critic.kind == Kind::Min) return TorchScriptWriter::CriticReduction::Min;
+    throw std::invalid_argument(fmt::format("qwm export: expo.act_critic = {} is not exported (mean and min are, "
+                                            "of either ensemble)", search::to_string(expo_.act_critic)));
+  }
+
   Parts own_parts() const override {
     return {{{"expo/flow", flow_.ptr().get()},
              {"expo/flow_ema", flow_ema_.ptr().get()},
@@ -157,6 +155,7 @@ def forward(self, obs: Tensor) -> Tensor:
   std::unique_ptr<torch::optim::AdamW> flow_optimizer_;
   std::unique_ptr<torch::optim::Adam> edit_optimizer_;
   std::unique_ptr<search::ExpoSampler> sampler_;
+  std::unique_ptr<search::EnsembleCritic> act_critic_;  // expo.act_critic
 };
 
 }  // namespace

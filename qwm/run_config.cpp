@@ -120,6 +120,11 @@ void ExpoConfig::describe(config::FieldVisitor& v) {
           [this](const std::string& text) { proposal = search::parse_expo_proposal(text); }},
          "search candidates: edited (n edited samples) | base_and_edited (n/2 base + n/2 edits) | "
          "otf (n OTF picks)");
+  v.text("act_critic",
+         {[this] { return search::to_string(act_critic); },
+          [this](const std::string& text) { act_critic = search::parse_critic_reduction(text); }},
+         "how acting ranks the OTF candidates, forms as search.critic: mean (the paper) | target_min2 "
+         "(EXPO's code: a random pair of target critics) | ...");
 }
 
 void IdqlConfig::describe(config::FieldVisitor& v) {
@@ -198,7 +203,7 @@ void SearchConfig::describe(config::FieldVisitor& v) {
          {[this] { return search::to_string(critic); },
           [this](const std::string& text) { critic = search::parse_critic_reduction(text); }},
          "ensemble reduction scoring search nodes: mean | min | max | min2 (random pair) | "
-         "lcb(k) (mean - k std)");
+         "lcb(k) (mean - k std), of the online critics or, prefixed target_, the target ones");
   v.field("budget_ms", budget_ms,
           "time budget per decision in ms (0: none): N shrinks first, then K and N_leaf, then D, to fit it "
           "(decisions then depend on timing)",

@@ -78,6 +78,7 @@ struct ExpoConfig {
   int64_t otf_samples = 8;          // N base actions of the on-the-fly policy (8 + 8 edited candidates)
   double ema_rate = 0.001;          // EMA of the flow policy used for acting
   search::ExpoProposal proposal = search::ExpoProposal::Edited;  // what the search's sampler proposes
+  search::CriticReduction act_critic;  // how acting ranks the OTF candidates (default: online mean)
   void describe(config::FieldVisitor& v);
 };
 

@@ -108,11 +108,16 @@ State DynamicsWorldModel::step(const State& states, const torch::Tensor& actions
   return State(model_->sample(state_vector(states, "DynamicsWorldModel"), actions, k, generator));
 }
 
-EnsembleCritic::EnsembleCritic(models::CriticEnsemble ensemble, CriticReduction reduction,
-                               at::Generator* generator)
-    : ensemble_(std::move(ensemble)), reduction_(reduction), generator_(generator) {
+EnsembleCritic::EnsembleCritic(models::CriticEnsemble online, CriticReduction reduction,
+                               at::Generator* generator, models::CriticEnsemble target)
+    : ensemble_(reduction.target ? std::move(target) : std::move(online)),
+      reduction_(reduction),
+      generator_(generator) {
   if (reduction_.kind == CriticReduction::Kind::MinPair && generator_ == nullptr)
-    throw std::invalid_argument("EnsembleCritic: search.critic = min2 needs a generator");
+    throw std::invalid_argument(fmt::format("EnsembleCritic: critic = {} needs a generator", to_string(reduction_)));
+  if (ensemble_.is_empty())
+    throw std::invalid_argument(fmt::format("EnsembleCritic: critic = {} needs the {} ensemble", to_string(reduction_),
+                                            reduction_.target ? "target" : "online"));
 }
 
 torch::Tensor EnsembleCritic::reduce(const torch::Tensor& members, const torch::Tensor& spread) const {

@@ -97,10 +97,12 @@ class DynamicsWorldModel : public WorldModel {
 
 class EnsembleCritic : public Critic {
  public:
-  // `generator` (outliving the critic) drives the random pair of MinPair, which needs one.
-  explicit EnsembleCritic(models::CriticEnsemble ensemble,
+  // `generator` (outliving the critic) drives the random pair of MinPair, which needs one; a
+  // reduction with `target` set reduces `target` (the Polyak copy of `online`), which it then needs.
+  explicit EnsembleCritic(models::CriticEnsemble online,
                           CriticReduction reduction = CriticReduction::mean(),
-                          at::Generator* generator = nullptr);
+                          at::Generator* generator = nullptr,
+                          models::CriticEnsemble target = nullptr);
   torch::Tensor q(const State& states, const torch::Tensor& actions) override;
   // q as configured, spread = the std over all E members (unbiased), from one ensemble pass.
   Estimate q_with_spread(const State& states, const torch::Tensor& actions) override;

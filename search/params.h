@@ -57,15 +57,17 @@ struct CriticReduction {
     Lcb,      // mean - k * std over members: a lower confidence bound, pessimistic off-data
   };
   Kind kind = Kind::Mean;
-  double k = 1.0;  // Lcb only
+  double k = 1.0;       // Lcb only
+  bool target = false;  // reduce the Polyak-averaged target ensemble, not the online one
 
   static CriticReduction mean() { return {Kind::Mean, 1.0}; }
   static CriticReduction lcb(double k) { return {Kind::Lcb, k}; }
   bool operator==(const CriticReduction& other) const {
-    return kind == other.kind && (kind != Kind::Lcb || k == other.k);
+    return kind == other.kind && target == other.target && (kind != Kind::Lcb || k == other.k);
   }
 };
-// "mean", "min", "max", "min2", "lcb(1.5)"; throws std::invalid_argument listing the forms.
+// "mean", "min", "max", "min2", "lcb(1.5)", each optionally prefixed "target_" ("target_min2" is
+// EXPO's acting rule, docs/search.md "Which critic ranks"); throws std::invalid_argument listing the forms.
 CriticReduction parse_critic_reduction(const std::string& text);
 std::string to_string(const CriticReduction& reduction);  // parse_critic_reduction inverts it
 

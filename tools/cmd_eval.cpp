@@ -49,17 +49,18 @@ void run_compare(const EvalCommand& o) {
   for (const auto& v : c.variants) {
     const auto& d = v.difference;
     if (o.json) {
-      out["variants"].push_back({{"overrides", v.overrides}, {"world_model", v.world_model}, {"planner", v.planner},
-                                 {"depth", v.depth}, {"on", to_json(v.on)},
+      out["variants"].push_back({{"overrides", v.overrides}, {"searched", v.searched}, {"world_model", v.world_model},
+                                 {"planner", v.planner}, {"depth", v.depth}, {"on", to_json(v.on)},
                                  {"difference", d.difference}, {"interval", {d.low, d.high}},
                                  {"table", {{"both", d.both}, {"only_on", d.first_only},
                                             {"only_off", d.second_only}, {"neither", d.neither}}}});
       continue;
     }
     // What searched, so that depth 0 and the world model kinds (docs/search.md "Bounds") read apart.
-    const std::string label = fmt::format("search on {}({} world model, {} depth {})",
-                                          v.overrides.empty() ? "" : fmt::format("[{}] ", fmt::join(v.overrides, " ")),
-                                          v.world_model, v.planner, v.depth);
+    const std::string settings = v.overrides.empty() ? "" : fmt::format("[{}] ", fmt::join(v.overrides, " "));
+    const std::string label = v.searched ? fmt::format("search on {}({} world model, {} depth {})", settings,
+                                                       v.world_model, v.planner, v.depth)
+                                         : fmt::format("policy alone [{}]", fmt::join(v.overrides, " "));
     fmt::print("{}\n", rate_line(label, v.on));
     fmt::print("  on - off = {:+.3f} (95% paired interval [{:+.3f}, {:+.3f}]); episodes: both {}, only on {}, only off {}, neither {}\n",
                d.difference, d.low, d.high, d.both, d.first_only, d.second_only, d.neither);
@@ -83,7 +84,8 @@ qwm::cli::Command eval_command(
                          ->excludes(search);
       cmd.add_option("--variant", o->variants,
                      "with --compare-search: a search setting to compare, as space-separated key=value "
-                     "overrides (repeatable; each is compared against the one search-off pass)")
+                     "overrides (repeatable; each is compared against the one search-off pass; one with "
+                     "search.at=none acts without the search, to pair an acting rule such as expo.act_critic)")
           ->needs(compare);
       cmd.add_flag("--json", o->json, "print one JSON object (per-episode outcomes included)");
       cmd.add_option("--video", o->options.eval.video_dir, "write one MP4 per episode into this folder");

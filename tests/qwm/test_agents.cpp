@@ -32,18 +32,21 @@ RunConfig small_config(const std::string& agent) {
   return config;
 }
 
-// Makes every target critic output the constant c (output layer weight 0, bias c).
-void make_target_constant(Agent& agent, float c) {
-  auto& base = dynamic_cast<detail::AgentBase&>(agent);
-  ASSERT_TRUE(base.target_critic_network());
+// Makes every member of `ensemble` output the constant c (output layer weight 0, bias c).
+void make_constant(models::CriticEnsemble& ensemble, float c) {
+  ASSERT_TRUE(ensemble);
   torch::NoGradGuard no_grad;
-  const auto params = base.target_critic_network()->parameters();
+  const auto params = ensemble->parameters();
   // The output layer is the last weight [E, in, 1] and bias [E, 1, 1] registered.
   std::vector<torch::Tensor> output;
   for (const auto& p : params)
     if (p.dim() == 3 && p.size(-1) == 1) output.push_back(p);
   ASSERT_GE(output.size(), 2u);
   for (auto& p : output) (p.size(1) == 1 ? p.fill_(c) : p.zero_());
+}
+
+void make_target_constant(Agent& agent, float c) {
+  make_constant(dynamic_cast<detail::AgentBase&>(agent).target_critic_network(), c);
 }
 
 Batch hand_batch() {
@@ -205,6 +208,25 @@ TEST(Rlpd, BackupEntropyLowersTheTarget) {
   EXPECT_NEAR(with_entropy[1].item<double>(), 1.0, 1e-5);
   // Tanh-Gaussian log-densities of a fresh actor are positive or negative; the term changes the target.
   EXPECT_GT(std::abs(with_entropy[0].item<double>() - 0.99 * 2.0), 1e-3);
+}
+
+// expo.act_critic = target_mean ranks EXPO's OTF candidates by the target critics alone: with the
+// target constant every candidate ties and the first (the first base sample) is taken, whatever the
+// online critics say, exactly as the online mean does when the online critics are the constant ones.
+TEST(ExpoActCritic, TheTargetRuleReadsOnlyTheTargetCritics) {
+  auto config = small_config("expo");
+  auto online_constant = make_agent(config, 3, 2);
+  auto online_random = make_agent(config, 3, 2);
+  config.expo.act_critic = search::parse_critic_reduction("target_mean");
+  auto target_constant = make_agent(config, 3, 2);
+  make_constant(dynamic_cast<detail::AgentBase&>(*online_constant).critic_network(), 1.f);
+  make_target_constant(*target_constant, 1.f);
+  const auto obs = torch::randn({16, 3});
+  const auto first = online_constant->act(obs, ActMode::Eval);
+  EXPECT_TRUE(torch::equal(target_constant->act(obs, ActMode::Eval), first));
+  EXPECT_FALSE(torch::equal(online_random->act(obs, ActMode::Eval), first)) << "the online critics rank otherwise";
+  EXPECT_EQ(search::to_string(load_run_config({}, {"expo.act_critic=target_min2"}).expo.act_critic), "target_min2");
+  EXPECT_THROW(load_run_config({}, {"expo.act_critic=median"}), config::ConfigError);
 }
 
 }  // namespace

@@ -185,8 +185,9 @@ TEST(CompareSearch, OnAndOffPlayTheSameEpisodes) {
   EvalRunOptions eval;
   eval.eval.episodes = 12;
   eval.overrides = {"search.depth=0", "search.n=4"};  // best-of-4 by Q needs no world model
-  const auto c = compare_search(summary.run_dir, eval, {{}, {"search.anchor=true", "search.margin=1"}});
-  ASSERT_EQ(c.variants.size(), 2u);
+  const auto c = compare_search(summary.run_dir, eval,
+                                {{}, {"search.anchor=true", "search.margin=1"}, {"search.at=none"}});
+  ASSERT_EQ(c.variants.size(), 3u);
   for (const auto& v : c.variants) {
     const auto& d = v.difference;
     EXPECT_EQ(v.on.episodes, 12);
@@ -200,6 +201,11 @@ TEST(CompareSearch, OnAndOffPlayTheSameEpisodes) {
   EXPECT_EQ(evaluate_run(summary.run_dir, eval).episode_success, c.off.episode_success);
   eval.search = "on";
   EXPECT_EQ(evaluate_run(summary.run_dir, eval).episode_success, c.variants[0].on.episode_success);
+  // A variant with search.at=none acts without the search: the off arm again, episode for episode.
+  EXPECT_TRUE(c.variants[0].searched);
+  EXPECT_FALSE(c.variants[2].searched);
+  EXPECT_EQ(c.variants[2].on.episode_success, c.off.episode_success);
+  EXPECT_EQ(c.variants[2].on.mean_length, c.off.mean_length);
 }
 
 }  // namespace

@@ -227,6 +227,37 @@ TEST(SearchAdapters, PessimisticReductionsAndSpreadByHand) {
     EXPECT_THROW(parse_critic_reduction(bad), std::invalid_argument) << bad;
 }
 
+TEST(SearchAdapters, TargetReductionsReduceTheTargetEnsemble) {
+  Nets nets;
+  torch::manual_seed(1);
+  models::CriticEnsemble target_net(nets.critic->options());  // stands in for the Polyak copy
+  const auto s = torch::randn({5, S}), a = torch::rand({5, A}) * 2 - 1;
+  const auto online = nets.critic->forward(s, a), target = target_net->forward(s, a);  // [E, B]
+  ASSERT_FALSE(torch::allclose(online.mean(0), target.mean(0)));
+  auto g = generator(4);
+  EnsembleCritic target_mean(nets.critic, parse_critic_reduction("target_mean"), &g, target_net);
+  EnsembleCritic target_min(nets.critic, parse_critic_reduction("TARGET_min"), &g, target_net);
+  EnsembleCritic online_mean(nets.critic, parse_critic_reduction("mean"), &g, target_net);
+  EXPECT_TRUE(torch::allclose(target_mean.q(State(s), a), target.mean(0), 1e-5, 1e-6));
+  EXPECT_TRUE(torch::equal(target_min.q(State(s), a), target.amin(0)));
+  EXPECT_TRUE(torch::allclose(online_mean.q(State(s), a), online.mean(0), 1e-5, 1e-6));
+  // target_min2: the min of some pair of the target's members, none of the online ones.
+  EnsembleCritic pair(nets.critic, parse_critic_reduction("target_min2"), &g, target_net);
+  const auto q = pair.q(State(s), a);
+  bool some_pair = false;
+  for (int64_t i = 0; i < target.size(0); ++i)
+    for (int64_t j = i + 1; j < target.size(0); ++j)
+      some_pair = some_pair || torch::allclose(q, torch::min(target[i], target[j]), 1e-6, 1e-7);
+  EXPECT_TRUE(some_pair);
+  // A target reduction without a target ensemble is an error, not the online one in disguise.
+  EXPECT_THROW(EnsembleCritic(nets.critic, parse_critic_reduction("target_mean"), &g), std::invalid_argument);
+  for (const char* text : {"target_mean", "target_min", "target_max", "target_min2", "target_lcb(1)"})
+    EXPECT_EQ(to_string(parse_critic_reduction(text)), text);
+  EXPECT_FALSE(parse_critic_reduction("target_min2") == parse_critic_reduction("min2"));
+  for (const char* bad : {"target_", "target_target_mean", "target", "targetmean"})
+    EXPECT_THROW(parse_critic_reduction(bad), std::invalid_argument) << bad;
+}
+
 TEST(SearchAdapters, SearchWithRealModulesIsSeededAndPicksACandidate) {
   Nets nets(true);
   EnsembleCritic critic(nets.critic);
