@@ -205,6 +205,7 @@ DatasetReader::DatasetReader(const std::string& path) : impl_(new Impl), path_(p
     throw std::runtime_error("cannot open the data group of '" + path + "': " + e.getDetailMsg());
   }
   demo_names_ = list_demos(impl_->data, path);
+  detail::check_demos_agree(impl_->data, demo_names_, path);
 }
 
 DatasetReader::~DatasetReader() = default;

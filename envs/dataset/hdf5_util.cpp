@@ -442,6 +442,34 @@ DemoInfo read_demo_info(const H5::Group& data, const std::string& name, const st
   return info;
 }
 
+void check_demos_agree(const H5::Group& data, const std::vector<std::string>& names, const std::string& path) {
+  if (names.size() < 2) return;
+  const DemoInfo first = read_demo_info(data, names.front(), path);
+  auto per_step = [](std::vector<std::size_t> shape) {
+    if (!shape.empty()) shape.erase(shape.begin());
+    return shape;
+  };
+  auto described = [&](const std::string& dtype, const std::vector<std::size_t>& shape) {
+    std::string text = dtype + " [T";
+    for (auto d : per_step(shape)) text += ", " + std::to_string(d);
+    return text + "]";
+  };
+  for (size_t k = 1; k < names.size(); ++k) {
+    const DemoInfo demo = read_demo_info(data, names[k], path);
+    for (const auto& [key, shape] : demo.datasets) {
+      const auto expected = first.datasets.find(key);
+      if (expected == first.datasets.end()) continue;
+      const std::string& dtype = demo.dtypes.at(key);
+      const std::string& expected_dtype = first.dtypes.at(key);
+      if (dtype != expected_dtype || per_step(shape) != per_step(expected->second))
+        throw std::invalid_argument("'" + path + "': data/" + names[k] + "/" + key + " is " + described(dtype, shape) +
+                                    " but data/" + names.front() + "/" + key + " is " +
+                                    described(expected_dtype, expected->second) +
+                                    ": the file's demos disagree (a damaged or merged file?)");
+    }
+  }
+}
+
 // ---- validation ------------------------------------------------------------------------------
 
 void check_rows(const std::string& demo, const std::string& what, const Array& array, size_t n) {

@@ -83,6 +83,10 @@ void visit_datasets(const H5::Group& group, const std::string& prefix,
                     const std::function<void(const std::string&, const H5::DataSet&)>& visit);
 // Shapes, dtypes and integer attributes of data/<name>, loading no array.
 DemoInfo read_demo_info(const H5::Group& data, const std::string& name, const std::string& path);
+// Every demo's datasets have the first demo's dtype and per-step shape (all but the rows), for the
+// keys both hold: a merged or damaged file whose demos disagree (an image stream of another size in
+// one demo) is refused at open, naming the demo and the key, instead of resized or trained on.
+void check_demos_agree(const H5::Group& data, const std::vector<std::string>& names, const std::string& path);
 
 // ---- validation (one-line std::invalid_argument messages naming the demo) --------------------
 

@@ -378,6 +378,7 @@ LiberoReader::LiberoReader(const std::string& path) : impl_(new Impl), path_(pat
     throw std::runtime_error("cannot open the data group of '" + path + "': " + e.getDetailMsg());
   }
   demo_names_ = list_demos(data, path);
+  check_demos_agree(data, demo_names_, path);
   try {
     auto string_attr = [&](const char* name) {
       return data.attrExists(name) ? read_string_attr(data, name) : std::string();

@@ -254,6 +254,36 @@ TEST(LiberoDataset, OpenglFilesAreReadUpright) {
   EXPECT_EQ(demo.obs.at("ee_pos").f64, original.obs.at("ee_pos").f64);
 }
 
+// A file whose demos disagree (demo_1's agentview stream replaced by smaller images, as a damaged
+// or merged file has it) is refused at open by both readers, naming the demo, the key and both
+// shapes: nothing downstream resizes it or trains on it.
+TEST(LiberoDataset, DemosThatDisagreeAreRefusedAtOpen) {
+  const std::string path = write_libero_file("disagreeing_demos.hdf5");
+  {
+    H5::H5File file(path, H5F_ACC_RDWR);
+    H5::Group obs = file.openGroup("data/demo_1/obs");
+    obs.unlink("agentview_rgb");
+    const hsize_t dims[4] = {2, 16, 16, 3};
+    const std::vector<uint8_t> pixels(2 * 16 * 16 * 3, 7);
+    obs.createDataSet("agentview_rgb", H5::PredType::NATIVE_UINT8, H5::DataSpace(4, dims))
+        .write(pixels.data(), H5::PredType::NATIVE_UINT8);
+  }
+  for (int reader = 0; reader < 2; ++reader) {
+    try {
+      if (reader == 0) LiberoReader{path};
+      else DatasetReader{path};
+      ADD_FAILURE() << "reader " << reader << " opened a file whose demos disagree";
+    } catch (const std::invalid_argument& e) {
+      const std::string what = e.what();
+      for (const char* part : {"data/demo_1/obs/agentview_rgb is uint8 [T, 16, 16, 3]",
+                               "data/demo_0/obs/agentview_rgb is uint8 [T, 64, 72, 3]", "disagree"})
+        EXPECT_NE(what.find(part), std::string::npos) << what;
+      EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+    }
+  }
+  std::remove(path.c_str());
+}
+
 TEST(LiberoDataset, WriterRejectsBadDemosWithOneLineErrors) {
   const std::string path = temp_path("libero_bad.hdf5");
   {

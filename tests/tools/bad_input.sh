@@ -300,6 +300,21 @@ vwm_tiny=(--data "$S/l28x2.hdf5" pixel.image_size=32 video_world_model.autoencod
           video_world_model.checkpoint_every=1 video_world_model.eval_every=0 video_world_model.model.width=8
           video_world_model.model.groups=4)
 setup "$qwm" train-vwm "${vwm_tiny[@]}" --out "$S/vwm"
+# A LIBERO file whose demos disagree: demo_1's agentview stream at another image size (a damaged or
+# merged file). Both trainings must refuse it by name, not resize and train on it.
+setup "$python" -c 'import shutil, sys, h5py, numpy as np
+shutil.copyfile(sys.argv[1], sys.argv[2])
+with h5py.File(sys.argv[2], "r+") as f:
+    obs = f["data/demo_1/obs"]
+    frames = obs["agentview_rgb"].shape[0]
+    del obs["agentview_rgb"]
+    obs.create_dataset("agentview_rgb", data=np.zeros((frames, 16, 16, 3), np.uint8))' "$S/l28x2.hdf5" "$S/l28_disagree.hdf5"
+disagree='l28_disagree\.hdf5.*demo_1/obs/agentview_rgb is uint8 \[T, 16, 16, 3\].*disagree'
+expect_bad -a "$S/vwm-disagree" "data: LIBERO demos that disagree (train-vwm)" "$disagree" \
+  train-vwm --data "$S/l28_disagree.hdf5" "${vwm_tiny[@]:2}" --out "$S/vwm-disagree"  # [@]:2 drops its --data
+n=$((n + 1))
+expect_bad -a "$S/bad-runs/c$n" "data: LIBERO demos that disagree (train)" "$disagree" \
+  train "${pixel[@]}" runs_dir="$S/bad-runs" name="c$n" replay.offline_data="$S/l28_disagree.hdf5"
 setup "$python" "$root/tests/tools/zip_fixtures.py" "$root/tests/fuzz/corpus/fuzz_checkpoint" "$S/runs/rlpd/$ckpt" \
   "$S/wm/world_model.pt" "$S/wm/checkpoint.pt" "$S/vwm/checkpoint.pt" "$S/zf"
 for z in segv error_escapes flipped entry_4gb cdir_offset empty; do
