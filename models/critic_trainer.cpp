@@ -24,7 +24,8 @@ std::string state_key(const torch::Tensor& parameter) {
 
 }  // namespace
 
-CriticTrainer::CriticTrainer(CriticEnsemble online, CriticEnsemble target, torch::optim::AdamOptions options)
+CriticTrainer::CriticTrainer(CriticEnsemble online, CriticEnsemble target, torch::optim::AdamOptions options,
+                             c10::ScalarType compute_dtype)
     : online_(std::move(online)),
       target_(std::move(target)),
       optimizer_(online_->parameters(), options),
@@ -60,6 +61,8 @@ CriticTrainer::CriticTrainer(CriticEnsemble online, CriticEnsemble target, torch
     gradient_views_.push_back(gradient_flat_.narrow(0, offsets_[i], online_parameters_[i].numel())
                                   .view(online_parameters_[i].sizes()));
   bind();
+  online_->network()->set_compute_dtype(compute_dtype);
+  target_->network()->set_compute_dtype(compute_dtype);
 }
 
 void CriticTrainer::bind() {
@@ -155,6 +158,9 @@ void CriticTrainer::apply(double tau) {
   auto& states = optimizer_.state();
   for (const auto& key : state_keys_) static_cast<torch::optim::AdamParamState&>(*states.at(key)).step(adam_steps_);
   target_flat_.lerp_(online_flat_, tau);  // target <- target + tau (online - target)
+  // Both were written through the flat buffers, which the networks' bf16 copies cannot see.
+  online_->network()->weights_changed();
+  target_->network()->weights_changed();
 }
 
 CriticTrainer::Step CriticTrainer::step(const torch::Tensor& s, const torch::Tensor& a, const torch::Tensor& q_target,

@@ -25,7 +25,12 @@ class CriticTrainer {
  public:
   // online and target: the same sizes (target = online->clone_target()); neither may be given
   // new parameters (reset()) afterwards. Plain Adam only (no weight decay, no AMSGrad).
-  CriticTrainer(CriticEnsemble online, CriticEnsemble target, torch::optim::AdamOptions options);
+  // compute_dtype (config compute.dtype): kFloat32, or kBFloat16 for mixed precision, which it sets
+  // on both networks (StackedMLPImpl::set_compute_dtype; docs/performance.md, "bfloat16 critic
+  // update"): the matrix multiplies of the update, of the target's and of every no-grad forward
+  // in bf16, while the parameters, the gradients, Adam's state, the loss and Polyak stay float32.
+  CriticTrainer(CriticEnsemble online, CriticEnsemble target, torch::optim::AdamOptions options,
+                c10::ScalarType compute_dtype = c10::ScalarType::Float);
 
   struct Step {
     torch::Tensor loss;    // 0-dim, the MSE before the step

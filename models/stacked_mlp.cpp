@@ -87,10 +87,67 @@ void StackedMLPImpl::reset() {
   }
 }
 
+namespace {
+
+constexpr c10::ScalarType kLow = c10::ScalarType::BFloat16;
+
+torch::Tensor to_low(const torch::Tensor& x) { return x.scalar_type() == kLow ? x : x.to(kLow); }
+
+// x @ weight + bias with bf16 operands (x, weight_low) and a float32 result: oneDNN's bf16 GEMM
+// accumulates in float32 and rounds its output to bf16, which is widened before the float32 bias
+// is added. (A bf16 + float32 add in one call is ~100x slower here than the two, so it is two.)
+torch::Tensor low_linear(const torch::Tensor& x_low, const torch::Tensor& weight_low, const torch::Tensor& bias) {
+  return torch::bmm(x_low, weight_low).to(torch::kFloat32).add_(bias);
+}
+
+}  // namespace
+
+void StackedMLPImpl::set_compute_dtype(c10::ScalarType dtype) {
+  detail::require(dtype == torch::kFloat32 || dtype == kLow,
+                  std::string("StackedMLP::set_compute_dtype: float32 or bfloat16, got ") + c10::toString(dtype));
+  detail::require(dtype == torch::kFloat32 || weights_.front().scalar_type() == torch::kFloat32,
+                  "StackedMLP::set_compute_dtype: bfloat16 compute needs float32 parameters (the master weights)");
+  compute_dtype_ = dtype;
+  weights_changed();
+}
+
+void StackedMLPImpl::weights_changed() const {
+  std::lock_guard<std::mutex> lock(low_precision_.mutex);
+  low_precision_.stale = true;
+}
+
+std::vector<torch::Tensor> StackedMLPImpl::low_precision_weights() const {
+  if (compute_dtype_ != kLow || torch::GradMode::is_enabled()) return {};
+  std::lock_guard<std::mutex> lock(low_precision_.mutex);
+  auto& copies = low_precision_.copies;
+  copies.resize(weights_.size());
+  std::vector<torch::Tensor> low;
+  low.reserve(weights_.size());
+  for (size_t l = 0; l < weights_.size(); ++l) {
+    const torch::Tensor& w = weights_[l];
+    auto& copy = copies[l];
+    if (low_precision_.stale || !copy.low.defined() || copy.data != w.data_ptr() || copy.version != w._version()) {
+      // Made outside inference mode, so the copy is an ordinary tensor wherever it is used later.
+      c10::InferenceMode normal(false);
+      torch::NoGradGuard no_grad;
+      copy.source = w.detach();
+      copy.data = w.data_ptr();
+      copy.version = w._version();
+      copy.low = w.detach().to(kLow);
+    }
+    low.push_back(copy.low);
+  }
+  low_precision_.stale = false;
+  return low;
+}
+
 torch::Tensor StackedMLPImpl::run(torch::Tensor x, const std::vector<torch::Tensor>& weights,
                                   const std::vector<torch::Tensor>& biases,
                                   const std::vector<torch::Tensor>& gains,
-                                  const std::vector<torch::Tensor>& shifts) const {
+                                  const std::vector<torch::Tensor>& shifts,
+                                  const std::vector<torch::Tensor>& low_weights) const {
+  const bool low = !low_weights.empty();
+  if (low) x = to_low(x);  // before the expansion below: one copy of a 2-D input, not E
   const int64_t members = weights.front().size(0);
   detail::require_last_dim(x, options_.input_dim, "StackedMLP input");
   if (x.dim() == 2) {
@@ -104,18 +161,18 @@ torch::Tensor StackedMLPImpl::run(torch::Tensor x, const std::vector<torch::Tens
   torch::Tensor h = x;
   const size_t hidden_layers = weights.size() - 1;
   for (size_t l = 0; l < hidden_layers; ++l) {
-    h = torch::baddbmm(biases[l], h, weights[l]);
+    h = low ? low_linear(to_low(h), low_weights[l], biases[l]) : torch::baddbmm(biases[l], h, weights[l]);
     if (options_.layer_norm) {
       // Per-member affine LayerNorm: normalise over features, then each member's own gain/shift.
       h = torch::addcmul(shifts[l], torch::layer_norm(h, {h.size(-1)}), gains[l]);
     }
     h = apply_activation(h, options_.activation);
   }
-  return torch::baddbmm(biases.back(), h, weights.back());
+  return low ? low_linear(to_low(h), low_weights.back(), biases.back()) : torch::baddbmm(biases.back(), h, weights.back());
 }
 
 torch::Tensor StackedMLPImpl::forward(const torch::Tensor& x) {
-  return run(x, weights_, biases_, gains_, shifts_);
+  return run(x, weights_, biases_, gains_, shifts_, low_precision_weights());
 }
 
 torch::Tensor StackedMLPImpl::forward_members(const torch::Tensor& x, const torch::Tensor& members) {
@@ -129,7 +186,7 @@ torch::Tensor StackedMLPImpl::forward_members(const torch::Tensor& x, const torc
     for (const auto& p : params) chosen.push_back(p.index_select(0, index));
     return chosen;
   };
-  return run(x, select(weights_), select(biases_), select(gains_), select(shifts_));
+  return run(x, select(weights_), select(biases_), select(gains_), select(shifts_), select(low_precision_weights()));
 }
 
 namespace {
@@ -146,10 +203,23 @@ torch::Tensor StackedMLPImpl::forward_with_tape(const torch::Tensor& x, Tape& ta
                   "StackedMLP::forward_with_tape: expected [B, in] or [E, B, in], got " + detail::shape_string(x));
   torch::NoGradGuard no_grad;
   tape = Tape{};
-  tape.input = x.dim() == 2 ? x.unsqueeze(0).expand({members, x.size(0), x.size(1)}) : x;
+  const auto expand = [&](const torch::Tensor& t) {
+    return t.dim() == 2 ? t.unsqueeze(0).expand({members, t.size(0), t.size(1)}) : t;
+  };
+  tape.input = expand(x);
+  tape.low_weights = low_precision_weights();
+  const bool low = !tape.low_weights.empty();
+  // The bf16 operand of each layer: kept for the weight gradient x^T g in backward().
+  const auto low_input = [&](const torch::Tensor& h) -> const torch::Tensor& {
+    tape.low_inputs.push_back(tape.low_inputs.empty() ? expand(to_low(x)) : to_low(h));
+    return tape.low_inputs.back();
+  };
+  const auto linear = [&](const torch::Tensor& h, size_t l) {
+    return low ? low_linear(low_input(h), tape.low_weights[l], biases_[l]) : torch::baddbmm(biases_[l], h, weights_[l]);
+  };
   torch::Tensor h = tape.input;
   for (size_t l = 0; l + 1 < weights_.size(); ++l) {
-    torch::Tensor z = torch::baddbmm(biases_[l], h, weights_[l]);
+    torch::Tensor z = linear(h, l);
     if (options_.layer_norm) {
       auto [normalized, mean, rstd] = at::native_layer_norm(z, {z.size(-1)}, {}, {}, kLayerNormEps);
       tape.pre_norm.push_back(z);
@@ -161,7 +231,7 @@ torch::Tensor StackedMLPImpl::forward_with_tape(const torch::Tensor& x, Tape& ta
     h = z.relu_();
     tape.outputs.push_back(h);
   }
-  return torch::baddbmm(biases_.back(), h, weights_.back());
+  return linear(h, weights_.size() - 1);
 }
 
 void StackedMLPImpl::backward(const Tape& tape, const torch::Tensor& output_gradient,
@@ -170,6 +240,9 @@ void StackedMLPImpl::backward(const Tape& tape, const torch::Tensor& output_grad
   detail::require(tape.outputs.size() + 1 == layers &&
                       gradients.size() == weights_.size() + biases_.size() + gains_.size() + shifts_.size(),
                   "StackedMLP::backward: the tape or the gradient list does not fit this network");
+  const bool low = !tape.low_weights.empty();
+  detail::require(!low || (tape.low_inputs.size() == layers && tape.low_weights.size() == layers),
+                  "StackedMLP::backward: the bfloat16 tape does not fit this network");
   torch::NoGradGuard no_grad;
   const int64_t batch_dim[] = {1};
   // Each gradient is summed over the batch (dim 1) or a bmm, written in place into its slot.
@@ -189,10 +262,16 @@ void StackedMLPImpl::backward(const Tape& tape, const torch::Tensor& output_grad
                                                           {true, false, false}));
       }
     }
-    const torch::Tensor& input = l == 0 ? tape.input : tape.outputs[l - 1];
     torch::Tensor weight_slot = gradients[weight_index_[l]];
-    at::bmm_out(weight_slot, input.transpose(1, 2), grad);
     sum_into(bias_index_[l], grad);
+    if (low) {  // the same two products with bf16 operands; the results widened to float32
+      const torch::Tensor grad_low = grad.to(kLow);
+      weight_slot.copy_(torch::bmm(tape.low_inputs[l].transpose(1, 2), grad_low));
+      if (l > 0) grad = torch::bmm(grad_low, tape.low_weights[l].transpose(1, 2)).to(torch::kFloat32);
+      continue;
+    }
+    const torch::Tensor& input = l == 0 ? tape.input : tape.outputs[l - 1];
+    at::bmm_out(weight_slot, input.transpose(1, 2), grad);
     if (l > 0) grad = torch::bmm(grad, weights_[l].transpose(1, 2));  // d loss / d (output of layer l - 1)
   }
 }

@@ -6,7 +6,10 @@
 #include <torch/nn/cloneable.h>
 #include <torch/nn/pimpl.h>
 
+#include <c10/core/ScalarType.h>
+
 #include <cstdint>
+#include <mutex>
 #include <vector>
 
 #include "models/activation.h"
@@ -43,11 +46,28 @@ class StackedMLPImpl : public torch::nn::Cloneable<StackedMLPImpl> {
   // x [B, in] or [M, B, in] -> [M, B, out]. Cheaper than forward() + index_select.
   torch::Tensor forward_members(const torch::Tensor& x, const torch::Tensor& members);
 
+  // Mixed precision (docs/performance.md, "bfloat16 critic update"): with kBFloat16, every forward
+  // that builds no autograd graph (forward, forward_members and forward_with_tape with grad mode
+  // off) and backward() multiply bfloat16 copies of the weights with bfloat16 copies of the
+  // activations (oneDNN's bf16 GEMM accumulates in float32); the bias, LayerNorm (its statistics
+  // too), the activation, the output and every gradient stay float32, and so do the parameters
+  // (checkpoints do not change). The copies are made at the first call after the weights changed:
+  // writes through the parameters are noticed (their version counter or storage), writes through
+  // storage that aliases them are not, so whoever writes that way calls weights_changed()
+  // (CriticTrainer does after each optimiser step). With grad mode on, float32 as before.
+  // kFloat32 (the default) is the float32 path unchanged.
+  void set_compute_dtype(c10::ScalarType dtype);  // kFloat32 or kBFloat16
+  c10::ScalarType compute_dtype() const { return compute_dtype_; }
+  void weights_changed() const;
+
   // The activations that backward() needs, kept by forward_with_tape().
   struct Tape {
     torch::Tensor input;                         // [E, B, in] (a 2-D input expanded, not copied)
     std::vector<torch::Tensor> outputs;          // per hidden layer: after the activation
     std::vector<torch::Tensor> pre_norm, normalized, mean, rstd;  // per hidden layer, with layer_norm
+    // bfloat16 only: the input of every layer in bfloat16 (the weight gradients' operand), and
+    // the bfloat16 weights the forward used.
+    std::vector<torch::Tensor> low_inputs, low_weights;
   };
   // forward() that also fills `tape`, without building an autograd graph.
   torch::Tensor forward_with_tape(const torch::Tensor& x, Tape& tape) const;
@@ -70,9 +90,36 @@ class StackedMLPImpl : public torch::nn::Cloneable<StackedMLPImpl> {
   torch::Tensor run(torch::Tensor x, const std::vector<torch::Tensor>& weights,
                     const std::vector<torch::Tensor>& biases,
                     const std::vector<torch::Tensor>& gains,
-                    const std::vector<torch::Tensor>& shifts) const;
+                    const std::vector<torch::Tensor>& shifts,
+                    const std::vector<torch::Tensor>& low_weights) const;
+  // The bfloat16 copies of weights_ (remade where stale); empty unless compute_dtype() is bf16
+  // and grad mode is off.
+  std::vector<torch::Tensor> low_precision_weights() const;
+
+  // The bf16 weight copies with what they were made from. A copy of the module (clone()) starts
+  // with none: its parameters are others.
+  struct LowPrecisionCache {
+    LowPrecisionCache() = default;
+    LowPrecisionCache(const LowPrecisionCache&) {}
+    LowPrecisionCache& operator=(const LowPrecisionCache&) {
+      std::lock_guard<std::mutex> lock(mutex);
+      copies.clear();
+      return *this;
+    }
+    struct Copy {
+      torch::Tensor source;  // the weight as it was (keeps its storage, so the address stays unique)
+      const void* data = nullptr;
+      int64_t version = 0;
+      torch::Tensor low;     // bf16
+    };
+    std::mutex mutex;        // forwards of one module on several threads
+    std::vector<Copy> copies;
+    bool stale = true;
+  };
 
   StackedMLPOptions options_;
+  c10::ScalarType compute_dtype_ = c10::ScalarType::Float;
+  mutable LowPrecisionCache low_precision_;
   std::vector<torch::Tensor> weights_, biases_;   // per layer, hidden layers then output
   std::vector<torch::Tensor> gains_, shifts_;     // per hidden layer when layer_norm
   // Where each of the above sits in parameters() order (backward's `gradients`).

@@ -78,7 +78,8 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
   target_critic_->to(device_);
   search_critic_ = make_critic(config.search.critic);
   critic_trainer_ = std::make_unique<models::CriticTrainer>(critic_, target_critic_,
-                                                            torch::optim::AdamOptions(config.train.lr));
+                                                            torch::optim::AdamOptions(config.train.lr),
+                                                            config.compute.dtype);  // compute.dtype: docs/performance.md
 }
 
 models::FlowPolicy AgentBase::make_flow(models::FlowPolicyOptions options) const {

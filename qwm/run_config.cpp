@@ -366,6 +366,7 @@ void RunConfig::describe(config::FieldVisitor& v) {
   v.section("search", search, "world-model tree search (docs/search.md)");
   v.section("pixel", pixel, "pixel tasks: cameras, proprioception and the image encoder");
   v.section("video_world_model", video_world_model, "the pixel tasks' video world model (train-vwm)");
+  v.section("compute", compute, "numeric precision (mixed precision: docs/performance.md)");
 }
 
 void VideoWorldModelConfig::describe(config::FieldVisitor& v) {
@@ -404,6 +405,19 @@ void PixelConfig::describe(config::FieldVisitor& v) {
   v.field("feature_dim", feature_dim, "encoder output per camera (Linear, LayerNorm, tanh; DrQ-v2: 50)",
           at_least(1));
   v.field("shift_pad", shift_pad, "random-shift augmentation pad in updates (0: off)", between(0, 16));
+}
+
+void ComputeConfig::describe(config::FieldVisitor& v) {
+  v.text("dtype",
+         {[this] { return dtype == c10::ScalarType::BFloat16 ? std::string("bfloat16") : std::string("float32"); },
+          [this](const std::string& text) {
+            if (text == "float32") dtype = c10::ScalarType::Float;
+            else if (text == "bfloat16") dtype = c10::ScalarType::BFloat16;
+            else throw std::invalid_argument("must be float32 or bfloat16");
+          }},
+         "float32 | bfloat16: bfloat16 runs the critic ensemble's matrix multiplies (its update, TD targets, search "
+         "and acting) in bf16 with float32 accumulation, weights, Adam, LayerNorm and losses; CPU only "
+         "(docs/performance.md \"bfloat16 critic update\")");
 }
 
 std::string RunConfig::run_name() const {
@@ -516,6 +530,9 @@ RunConfig load_run_config(const std::vector<std::string>& files,
   config::load(config::describer(run), {files, overrides});
   if (!device_override().empty()) run.device = device_override();
   if (!is_device_name(run.device)) throw config::ConfigError(fmt::format("device '{}': use cpu, cuda or cuda:N", run.device));
+  if (run.compute.dtype == c10::ScalarType::BFloat16 && run.device != "cpu")
+    throw config::ConfigError(fmt::format("compute.dtype = bfloat16 is the CPU's (oneDNN) mixed precision; on '{}' "
+                                          "use float32 (docs/performance.md \"bfloat16 critic update\")", run.device));
   if (run.name == "." || run.name == ".." || run.name.find('/') != std::string::npos)
     throw config::ConfigError(fmt::format("name '{}' must be a folder name inside runs_dir (no '/', not . or ..)", run.name));
   try {

@@ -211,6 +211,14 @@ struct VideoWorldModelConfig {
   void describe(config::FieldVisitor& v);
 };
 
+// Mixed precision (docs/performance.md, "bfloat16 critic update"): float32, or bfloat16 for the
+// critic ensemble's matrix multiplies (its update, its TD-target and search forwards) with float32
+// accumulation, master weights, Adam state, LayerNorm, losses and Polyak. CPU only (oneDNN).
+struct ComputeConfig {
+  c10::ScalarType dtype = c10::ScalarType::Float;  // kFloat32 | kBFloat16
+  void describe(config::FieldVisitor& v);
+};
+
 struct RunConfig {
   std::string name;                 // runs/<name>/ ("" = <agent>-<task>-s<seed>)
   std::string task = "lift";
@@ -239,6 +247,7 @@ struct RunConfig {
   SearchConfig search;
   PixelConfig pixel;
   VideoWorldModelConfig video_world_model;
+  ComputeConfig compute;
 
   RunConfig();
   void describe(config::FieldVisitor& v);
