@@ -3,6 +3,7 @@ project(qwm VERSION 0.1.0 LANGUAGES C CXX)
 
 option(QWM_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(QWM_BUILD_BENCH "Build the benchmark harness into the qwm program" ON)
+option(QWM_BUILD_PYTHON "Build the Python module (docs/python.md) when pybind11 and python3-torch are there" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -64,6 +65,9 @@ add_subdirectory(search)
 add_subdirectory(envs)
 add_subdirectory(qwm)
 add_subdirectory(tools)
+if(QWM_BUILD_PYTHON AND NOT QWM_SANITIZE)  # a sanitized module would need the sanitizer runtime preloaded into python3
+  add_subdirectory(python)  # import qwm (docs/python.md)
+endif()
 
 if(QWM_BUILD_TESTS)
   enable_testing()
