@@ -67,6 +67,14 @@ set_tests_properties(tools.crash_safety tools.full_disk PROPERTIES LABELS reliab
 add_test(NAME tools.distributed COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/distributed.sh $<TARGET_FILE:qwm>)
 set_tests_properties(tools.distributed PROPERTIES LABELS distributed TIMEOUT 300)
 
+# The Python module (docs/python.md) through Debian's python3: a rollout and an evaluation equal the
+# qwm program's, act() with the search on and off, every bad input a Python exception of one line.
+if(QWM_PYTHON_MODULE)
+  add_test(NAME python.module COMMAND ${QWM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python/test_qwm.py $<TARGET_FILE:qwm>)
+  set_tests_properties(python.module PROPERTIES PASS_REGULAR_EXPRESSION "python module ok" TIMEOUT 300
+                       ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;OMP_NUM_THREADS=1")
+endif()
+
 # The sanitizer build's libFuzzer targets (label fuzz). tools.bad_input caps memory there with
 # ASan's allocation limit instead of `ulimit -v`, which cannot hold ASan's shadow memory.
 if(QWM_SANITIZE)

@@ -1,0 +1,171 @@
+"""The Python module against the qwm program (docs/python.md): a Python rollout equals the C++ one,
+act() with the search on and off equals `qwm eval`, and every bad input raises a Python exception
+with a one-line message. Usage: test_qwm.py <path to qwm> (PYTHONPATH holds <build>/python)."""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import torch
+
+import qwm
+
+QWM = sys.argv[1]
+ROOT = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+failures = []
+
+
+def check(condition, what):
+    if not condition:
+        failures.append(what)
+        print("FAIL:", what)
+
+
+def run_qwm(*args):
+    out = subprocess.run([QWM, "--threads", "1", *args], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"qwm {' '.join(args)} failed: {out.stderr}")
+    return out.stdout
+
+
+def check_env_calls():
+    env = qwm.make_env("can", horizon=20)
+    check("can" in qwm.env_names() and env.action_dim == 7 and env.horizon == 20, "can's names and sizes")
+    obs = env.reset(5)
+    spec = env.observation_spec
+    check(list(obs) == list(spec), f"obs keys {list(obs)} != spec {list(spec)}")
+    check(all(tuple(obs[k].shape) == spec[k] and obs[k].dtype == torch.float64 for k in obs), "obs shapes / dtypes")
+    check("robot0_eef_pos" in obs and "object" in obs, "robosuite's key names")
+    image = env.render("agentview", 32, 24)
+    check(image.dtype == torch.uint8 and tuple(image.shape) == (24, 32, 3), f"render: {image.dtype} {tuple(image.shape)}")
+    state = env.get_state()
+    out = env.step(torch.zeros(7))
+    check(len(out) == 5 and isinstance(out[4], dict) and "success" in out[4], "step's Gymnasium tuple")
+    env.set_state(state)
+    again = env.observe()
+    check(all(torch.equal(again[k], obs[k]) for k in obs), "set_state(get_state()) restores the observation")
+    first = [env.reset(9)["object"]] + [env.step([0.1] * 7)[0]["object"] for _ in range(3)]
+    second = [env.reset(9)["object"]] + [env.step(torch.full((7,), 0.1, dtype=torch.float64))[0]["object"] for _ in range(3)]
+    check(all(torch.equal(a, b) for a, b in zip(first, second)), "a seed replays the same episode")
+    pixel = qwm.make_env("libero_2", image_width=16, image_height=16)
+    pobs = pixel.reset(0)
+    check(tuple(pobs["agentview_rgb"].shape) == (16, 16, 3) and pixel.instruction != "", "a pixel task's cameras")
+
+
+def check_rollout_equals_collect(work):
+    """qwm collect's scripted episode (C++) replayed through qwm.Env from the same seed."""
+    path = os.path.join(work, "can.hdf5")
+    run_qwm("collect", "--task", "can", "--episodes", "1", "--seed", "3", "--all", "--horizon", "40", "--out", path)
+    data = qwm.open_dataset(path)
+    check(data.demo_names == ["demo_0"] and data.layout == "robomimic", f"dataset: {data.demo_names} {data.layout}")
+    demo = data.read_demo("demo_0")
+    env = qwm.make_env("can", horizon=40)
+    obs = env.reset(3)
+    same_states, same_obs, same_rewards = True, True, True
+    for t in range(demo["actions"].shape[0]):
+        same_states &= torch.equal(env.get_state(), demo["states"][t])
+        same_obs &= torch.equal(obs["object"], demo["obs"]["object"][t])
+        obs, reward, terminated, truncated, info = env.step(demo["actions"][t])
+        same_rewards &= reward == demo["rewards"][t].item()
+    check(same_states and same_obs and same_rewards, "the Python rollout equals qwm collect's (states, obs, rewards)")
+    keys = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"]
+    transitions = qwm.load_transitions(path, keys)
+    n = demo["actions"].shape[0]
+    check(tuple(transitions["obs"].shape) == (n, sum(spec[0] for k, spec in env.observation_spec.items() if k in keys)),
+          f"load_transitions obs {tuple(transitions['obs'].shape)}")
+    check(torch.equal(transitions["actions"].double(), demo["actions"].float().double()), "load_transitions actions")
+    return path
+
+
+def python_eval(run, env, episodes, seed, search):
+    """`qwm eval --parallel 1`'s loop: the generator seeded once, episode i reset with seed + i."""
+    run.reset(seed)
+    outcomes, steps = [], 0
+    for i in range(episodes):
+        obs, done, success = env.reset(seed + i), False, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(run.act(obs, search=search, episode=i))
+            success = info["success"]
+            done = terminated or truncated or success
+            steps += 1
+        outcomes.append(int(success))
+    return outcomes, steps / episodes
+
+
+def check_run(work):
+    run_qwm("train", "--config", os.path.join(ROOT, "configs/reach1d/rlpd.yaml"), f"runs_dir={work}/runs", "name=toy",
+            "train.env_steps=400", "train.start_steps=100", "train.eval_episodes=2", "train.progress=false")
+    folder = os.path.join(work, "runs", "toy")
+    overrides = ["world_model.kind=identity"]  # a search without a world-model file
+    run = qwm.load_run(folder, overrides=overrides)
+    check(run.config["task"] == "reach1d" and run.state_dim == 2 and run.action_dim == 1, "the run's config dict / sizes")
+    env = run.make_env()
+    for search in ("off", "on"):
+        expected = json.loads(run_qwm("eval", "--run", folder, "--episodes", "4", "--parallel", "1", "--seed", "11",
+                                      "--search", search, "--json", *overrides))
+        outcomes, length = python_eval(run, env, 4, 11, search == "on")
+        check(outcomes == expected["episode_success"] and abs(length - expected["mean_length"]) < 1e-9,
+              f"search {search}: Python {outcomes} / {length} != qwm eval {expected['episode_success']} / {expected['mean_length']}")
+    batch = run.act(torch.zeros(3, 2), search=True)
+    check(tuple(batch.shape) == (3, 1), f"a batch of states acts row by row: {tuple(batch.shape)}")
+    return folder
+
+
+def expect_error(kind, fragment, call):
+    try:
+        call()
+    except kind as e:
+        message = str(e)
+        check(fragment in message and "\n" not in message, f"{kind.__name__} {message!r} lacks {fragment!r} or is not one line")
+        return
+    except Exception as e:  # noqa: BLE001
+        check(False, f"{type(e).__name__} {e!r} instead of {kind.__name__} with {fragment!r}")
+        return
+    check(False, f"no {kind.__name__} with {fragment!r}")
+
+
+def check_bad_inputs(work, dataset, folder):
+    env = qwm.make_env("can", horizon=20)
+    expect_error(ValueError, "lift", lambda: qwm.make_env("no_such_task"))
+    expect_error(RuntimeError, "reset", lambda: env.step(torch.zeros(7)))
+    env.reset(0)
+    expect_error(ValueError, "7-D action", lambda: env.step(torch.zeros(3)))
+    expect_error(ValueError, "dimension", lambda: env.step(torch.zeros(2, 7)))
+    expect_error(ValueError, "floating-point", lambda: env.step(torch.zeros(7, dtype=torch.int64)))
+    expect_error(ValueError, "NaN", lambda: env.step(torch.full((7,), float("nan"))))
+    expect_error(ValueError, "NaN", lambda: env.step([0, 0, 0, float("inf"), 0, 0, 0]))
+    expect_error(ValueError, "expected a tensor", lambda: env.step("forward"))
+    expect_error(ValueError, "state", lambda: env.set_state(torch.zeros(3, dtype=torch.float64)))
+    expect_error(ValueError, "no_such_camera", lambda: env.render("no_such_camera", 16, 16))
+    missing = os.path.join(work, "no_such_run")
+    expect_error(RuntimeError, "no_such_run", lambda: qwm.load_run(missing))
+    expect_error(RuntimeError, "no.such", lambda: qwm.load_run(folder, overrides=["no.such=1"]))
+    run = qwm.load_run(folder)
+    expect_error(ValueError, "takes 2 values", lambda: run.act(torch.zeros(5)))
+    expect_error(ValueError, "NaN", lambda: run.act(torch.tensor([float("nan"), 0.0])))
+    expect_error(ValueError, "dimension", lambda: run.act(torch.zeros(1, 1, 2)))
+    expect_error(RuntimeError, "world_model", lambda: run.act(torch.zeros(2), search=True))
+    expect_error(RuntimeError, "no_such_file", lambda: qwm.open_dataset(os.path.join(work, "no_such_file.hdf5")))
+    garbage = os.path.join(work, "garbage.hdf5")
+    with open(garbage, "wb") as f:
+        f.write(b"not an hdf5 file" * 64)
+    expect_error(RuntimeError, "garbage", lambda: qwm.open_dataset(garbage))
+    expect_error(ValueError, "no_such_key", lambda: qwm.load_transitions(dataset, ["no_such_key"]))
+    expect_error(ValueError, "demo_99", lambda: qwm.open_dataset(dataset).read_demo("demo_99"))
+
+
+def main():
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as work:
+        check_env_calls()
+        dataset = check_rollout_equals_collect(work)
+        folder = check_run(work)
+        check_bad_inputs(work, dataset, folder)
+    if failures:
+        raise SystemExit(f"{len(failures)} check(s) failed")
+    print("python module ok")
+
+
+if __name__ == "__main__":
+    main()
