@@ -5,6 +5,8 @@
 #include <filesystem>
 #include <stdexcept>
 
+#include "envs/dataset/child_read.h"
+
 namespace qwm::envs::dataset::detail {
 
 void silence_hdf5() {
@@ -187,8 +189,16 @@ std::string read_string_attr(const H5::H5Object& object, const std::string& name
     throw std::runtime_error("attribute '" + name + "' is not a string");
   }
   H5::StrType type = attr.getStrType();
-  std::string value;
-  attr.read(type, value);  // handles both variable- and fixed-length strings
+  auto read = [&] {
+    std::string value;
+    try {
+      attr.read(type, value);  // handles both variable- and fixed-length strings
+    } catch (const H5::Exception& e) {
+      throw std::runtime_error("attribute '" + name + "' cannot be read: " + e.getDetailMsg());
+    }
+    return std::vector<std::string>{value};
+  };
+  std::string value = (type.isVariableStr() ? read_strings_in_child(read, "attribute '" + name + "'") : read()).at(0);
   while (!value.empty() && value.back() == '\0') value.pop_back();
   return value;
 }
@@ -363,10 +373,20 @@ std::vector<std::string> read_string_dataset(const H5::DataSet& ds, const std::s
   if (stored.isVariableStr()) {
     H5::StrType memory(H5::PredType::C_S1, H5T_VARIABLE);
     memory.setCset(stored.getCset());  // h5py writes UTF-8; HDF5 won't convert between charsets
-    std::vector<char*> buffer(count, nullptr);
-    ds.read(buffer.data(), memory, space, space);
-    for (char* s : buffer) out.emplace_back(s ? s : "");
-    H5Dvlen_reclaim(memory.getId(), space.getId(), H5P_DEFAULT, buffer.data());
+    out = read_strings_in_child(
+        [&] {
+          std::vector<std::string> strings;
+          std::vector<char*> buffer(count, nullptr);
+          try {
+            ds.read(buffer.data(), memory, space, space);
+          } catch (const H5::Exception& e) {
+            throw std::runtime_error(where + " cannot be read: " + e.getDetailMsg());
+          }
+          for (char* s : buffer) strings.emplace_back(s ? s : "");
+          H5Dvlen_reclaim(memory.getId(), space.getId(), H5P_DEFAULT, buffer.data());
+          return strings;
+        },
+        where);
   } else {
     // Fixed length (numpy dtype 'S'): null-padded, not null-terminated when full.
     const size_t width = stored.getSize();

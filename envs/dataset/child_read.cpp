@@ -1,0 +1,130 @@
+#include "envs/dataset/child_read.h"
+
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdint>
+#include <cstring>
+#include <stdexcept>
+
+namespace qwm::envs::dataset::detail {
+namespace {
+
+// The child's answer on the pipe: a status byte (0 strings, 1 an error message), a count, then
+// each string as its length and its bytes.
+void put(std::string& out, uint64_t n) { out.append(reinterpret_cast<const char*>(&n), sizeof n); }
+
+void write_all(int fd, const std::string& bytes) {
+  for (size_t done = 0; done < bytes.size();) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n <= 0 && errno != EINTR) return;
+    if (n > 0) done += static_cast<size_t>(n);
+  }
+}
+
+std::string error_answer(const std::string& message) {
+  std::string out(1, '\1');
+  put(out, 1);
+  put(out, message.size());
+  return out + message;
+}
+
+[[noreturn]] void run_child(int fd, const std::function<std::vector<std::string>()>& read) {
+  const int null = ::open("/dev/null", O_WRONLY);  // a sanitizer's or libhdf5's report stays out of our one line
+  if (null >= 0) ::dup2(null, STDERR_FILENO);
+  std::string out;
+  try {
+    const auto strings = read();
+    out.push_back('\0');
+    put(out, strings.size());
+    for (const auto& s : strings) {
+      put(out, s.size());
+      out += s;
+    }
+  } catch (const std::exception& e) {
+    out = error_answer(e.what());
+  } catch (...) {
+    out = error_answer("an error that is not a std::exception");
+  }
+  write_all(fd, out);
+  ::_exit(0);  // no destructors, no atexit handlers of the parent's libraries
+}
+
+// Everything the child writes until it closes the pipe, or false at the deadline.
+bool read_until_closed(int fd, std::string& bytes, std::chrono::steady_clock::time_point deadline) {
+  char buffer[65536];
+  for (;;) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) return false;
+    pollfd p{fd, POLLIN, 0};
+    const int ready = ::poll(&p, 1, static_cast<int>(left.count()));
+    if (ready == 0) return false;  // the deadline
+    if (ready < 0) {
+      if (errno == EINTR) continue;
+      return true;  // poll failed: decode what came
+    }
+    const ssize_t n = ::read(fd, buffer, sizeof buffer);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return true;
+    bytes.append(buffer, static_cast<size_t>(n));
+  }
+}
+
+std::vector<std::string> decode(const std::string& bytes, const std::string& what) {
+  size_t at = 1;
+  auto take = [&](size_t n) {
+    if (bytes.size() < at + n) throw std::runtime_error(what + ": the reading process's answer was cut short");
+    const std::string part = bytes.substr(at, n);
+    at += n;
+    return part;
+  };
+  auto number = [&] {
+    uint64_t n = 0;
+    std::memcpy(&n, take(sizeof n).data(), sizeof n);
+    return n;
+  };
+  if (bytes.empty()) throw std::runtime_error(what + ": the reading process gave no answer");
+  std::vector<std::string> strings(number());
+  for (auto& s : strings) s = take(number());
+  if (bytes[0] == '\1') throw std::runtime_error(strings.at(0));
+  return strings;
+}
+
+}  // namespace
+
+std::vector<std::string> read_strings_in_child(const std::function<std::vector<std::string>()>& read,
+                                               const std::string& what, std::chrono::milliseconds limit) {
+  int fds[2];
+  if (::pipe(fds) != 0) throw std::runtime_error(what + ": cannot create a pipe: " + std::strerror(errno));
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(fds[0]);
+    ::close(fds[1]);
+    throw std::runtime_error(what + ": cannot fork to read it: " + std::strerror(errno));
+  }
+  if (pid == 0) {
+    ::close(fds[0]);
+    run_child(fds[1], read);
+  }
+  ::close(fds[1]);
+  std::string bytes;
+  const bool finished = read_until_closed(fds[0], bytes, std::chrono::steady_clock::now() + limit);
+  ::close(fds[0]);
+  if (!finished) ::kill(pid, SIGKILL);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (!finished)
+    throw std::runtime_error(what + ": libhdf5 did not finish reading it in " + std::to_string(limit.count()) +
+                             " ms (a corrupt global heap?)");
+  if (WIFSIGNALED(status))
+    throw std::runtime_error(what + ": libhdf5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) +
+                             "; a corrupt global heap?)");
+  return decode(bytes, what);
+}
+
+}  // namespace qwm::envs::dataset::detail
