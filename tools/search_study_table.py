@@ -14,6 +14,21 @@ import re
 import sys
 
 
+T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+
+
+def mean_with_interval(diffs):
+    """The mean of the checkpoints' differences, with a t interval over them when there are >= 3."""
+    if not diffs:
+        return "-"
+    mean = sum(diffs) / len(diffs)
+    if len(diffs) < 3:
+        return f"{mean:+.3f}"
+    sd = (sum((d - mean) ** 2 for d in diffs) / (len(diffs) - 1)) ** 0.5
+    half = T_975.get(len(diffs) - 1, 1.96) * sd / len(diffs) ** 0.5
+    return f"{mean:+.3f} [{mean - half:+.3f}, {mean + half:+.3f}]"
+
+
 def main():
     study, variants_file = sys.argv[1], sys.argv[2]
     cells = sys.argv[3] if len(sys.argv) > 3 else "cells"
@@ -39,7 +54,8 @@ def main():
         seeds = sorted(by_seed)
         episodes = by_seed[seeds[0]]["off"]["episodes"]
         print(f"\n#### {task}, {agent}, evaluation seeds from {evalseed}, {episodes} episodes per cell\n")
-        print("| search setting | " + " | ".join(f"s{s}: on - off [95 %]" for s in seeds) + " | mean on - off |")
+        print("| search setting | " + " | ".join(f"s{s}: on - off [95 %]" for s in seeds)
+              + " | mean on - off [95 % t over checkpoints] |")
         print("|---|" + "---|" * (len(seeds) + 1))
         print("| search off (success) | " + " | ".join(f"{by_seed[s]['off']['success_rate']:.2f}" for s in seeds)
               + f" | {sum(by_seed[s]['off']['success_rate'] for s in seeds) / len(seeds):.2f} |")
@@ -59,8 +75,7 @@ def main():
                 diffs.append(v["difference"])
                 parts.append(f"{v['on']['success_rate']:.2f}: {v['difference']:+.2f} "
                              f"[{v['interval'][0]:+.2f}, {v['interval'][1]:+.2f}]")
-            mean = f"{sum(diffs) / len(diffs):+.3f}" if diffs else "-"
-            print(f"| {label} | " + " | ".join(parts) + f" | {mean} |")
+            print(f"| {label} | " + " | ".join(parts) + f" | {mean_with_interval(diffs)} |")
 
 
 if __name__ == "__main__":
