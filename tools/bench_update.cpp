@@ -1,7 +1,8 @@
-// qwm bench update: one critic-ensemble TD update (EXPO/RLPD sizes): the agents' CriticTrainer,
-// the same stacked ensemble through autograd and torch::optim::Adam, and the same math done by E
-// separate MLP modules in a loop, plus one large sgemm as the machine's matmul ceiling
-// (docs/performance.md, "Critic update").
+// qwm bench update: one critic-ensemble TD update (EXPO/RLPD sizes): the agents' CriticTrainer in
+// float32 and in bfloat16 mixed precision (compute.dtype), the same stacked ensemble through
+// autograd and torch::optim::Adam, and the same math done by E separate MLP modules in a loop,
+// plus one large sgemm and one bf16 GEMM as the machine's matmul ceilings (docs/performance.md,
+// "Critic update" and "bfloat16 critic update").
 #ifdef QWM_BUILD_BENCH
 #include <ATen/CPUGeneratorImpl.h>
 #include <fmt/format.h>
@@ -46,6 +47,7 @@ struct BenchOptions {
   int64_t sgemm_size = 2048;
   uint64_t seed = 0;
   std::vector<std::string> cases{"paper", "cpu"};  // paper | cpu | custom (the size flags)
+  std::vector<std::string> dtypes{"float32", "bfloat16"};  // CriticTrainer's compute dtypes, timed in turns
   bool compare_eager = false;
   bool phases = false;     // also time the phases of the CriticTrainer update (and of the eager one)
   std::string python = "/usr/bin/python3";  // Debian's, with python3-torch
@@ -122,8 +124,8 @@ struct StackedUpdate {
   CriticEnsemble online{nullptr}, target{nullptr};
   std::unique_ptr<CriticTrainer> trainer;
 
-  StackedUpdate(const BenchOptions& o) : online(make_critic(o)), target(online->clone_target()) {
-    trainer = std::make_unique<CriticTrainer>(online, target, torch::optim::AdamOptions(kLearningRate));
+  StackedUpdate(const BenchOptions& o, c10::ScalarType dtype) : online(make_critic(o)), target(online->clone_target()) {
+    trainer = std::make_unique<CriticTrainer>(online, target, torch::optim::AdamOptions(kLearningRate), dtype);
   }
 
   void step(const Batch& b, GaussianActor& actor, at::Generator& generator) {
@@ -255,17 +257,38 @@ double sgemm_gflops(int64_t n, int rounds) {
   return 2.0 * n * n * n / best_seconds / 1e9;
 }
 
+// The bf16 GEMM ceiling: a batched bf16 matmul at the paper ensemble's shape (10 x 256 x 256 x 256;
+// oneDNN where LibTorch has it), best of `rounds`.
+double bf16_bmm_gflops(int rounds) {
+  const torch::Tensor a = torch::randn({10, 256, 256}).to(torch::kBFloat16);
+  const torch::Tensor b = torch::randn({10, 256, 256}).to(torch::kBFloat16);
+  torch::Tensor c = torch::bmm(a, b);  // warm-up
+  double best_seconds = 1e30;
+  for (int round = 0; round < std::max(rounds, 2) * 10; ++round) {
+    const auto start = std::chrono::steady_clock::now();
+    at::bmm_out(c, a, b);
+    best_seconds = std::min(best_seconds, seconds_since(start));
+  }
+  return 2.0 * 10 * 256 * 256 * 256 / best_seconds / 1e9;
+}
+
+c10::ScalarType parse_dtype(const std::string& name) {
+  if (name == "float32") return torch::kFloat32;
+  if (name == "bfloat16") return torch::kBFloat16;
+  throw std::invalid_argument(fmt::format("bench update: --dtypes has '{}': use float32 or bfloat16", name));
+}
+
 // The eager script's report (updates_per_s, best_updates_per_s, with --phases the phase medians)
 // for the sizes of `o`, as installed or with glibc's allocator tuned the way `qwm` tunes its own
 // (qwm/runtime.h).
-nlohmann::json eager_report(const BenchOptions& o, bool tuned_allocator) {
+nlohmann::json eager_report(const BenchOptions& o, bool tuned_allocator, bool bf16) {
   const std::string environment = tuned_allocator ? "env MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824"
                                                   : "env -u MALLOC_MMAP_MAX_ -u MALLOC_TRIM_THRESHOLD_";
   const std::string command = fmt::format(
       "{} '{}' '{}' --json --ensemble {} --hidden {} --layers {} --actor-hidden {} --batch {} --state-dim {} "
-      "--action-dim {} --iters {} --rounds {} --threads {} --seed {}{}",
+      "--action-dim {} --iters {} --rounds {} --threads {} --seed {}{}{}",
       environment, o.python, o.eager_script, o.ensemble, o.hidden, o.layers, o.actor_hidden, o.batch, o.state_dim,
-      o.action_dim, o.iters, o.rounds, thread_count(), o.seed, o.phases ? " --phases" : "");
+      o.action_dim, o.iters, o.rounds, thread_count(), o.seed, o.phases ? " --phases" : "", bf16 ? " --bf16" : "");
   FILE* pipe = popen(command.c_str(), "r");
   if (!pipe) throw std::runtime_error(fmt::format("bench update --compare-eager: cannot run {}", o.python));
   std::string output;
@@ -287,7 +310,7 @@ nlohmann::json eager_report(const BenchOptions& o, bool tuned_allocator) {
   }
 }
 
-nlohmann::json measure_case(const BenchOptions& o, const std::string& name, double sgemm) {
+nlohmann::json measure_case(const BenchOptions& o, const std::string& name, double sgemm, double bf16_gemm) {
   torch::manual_seed(o.seed);
   at::Generator generator = at::detail::createCPUGenerator(o.seed + 1);
   GaussianActorOptions actor_options;
@@ -297,14 +320,22 @@ nlohmann::json measure_case(const BenchOptions& o, const std::string& name, doub
   GaussianActor actor(actor_options);
   const std::vector<Batch> batches = make_batches(o, 8);
 
-  StackedUpdate stacked(o);
+  // One CriticTrainer per dtype, float32 first (its numbers are the stacked_* keys), all from the
+  // same initial weights.
+  std::vector<std::unique_ptr<StackedUpdate>> by_dtype;
+  for (const auto& dtype : o.dtypes) {
+    torch::manual_seed(o.seed);
+    by_dtype.push_back(std::make_unique<StackedUpdate>(o, parse_dtype(dtype)));
+  }
   AutogradUpdate autograd(o);
   LoopUpdate loop(o);
-  const auto timings = time_in_turns(
-      {[&](int i) { stacked.step(batches[i % batches.size()], actor, generator); },
-       [&](int i) { autograd.step(batches[i % batches.size()], actor, generator); },
-       [&](int i) { loop.step(batches[i % batches.size()], actor, generator); }},
-      o.iters, o.rounds);
+  std::vector<std::function<void(int)>> variants{
+      [&](int i) { autograd.step(batches[i % batches.size()], actor, generator); },
+      [&](int i) { loop.step(batches[i % batches.size()], actor, generator); }};
+  for (auto& update : by_dtype)
+    variants.push_back([&, u = update.get()](int i) { u->step(batches[i % batches.size()], actor, generator); });
+  auto timings = time_in_turns(variants, o.iters, o.rounds);
+  timings.insert(timings.begin(), timings[2]);  // timings[0]: the first dtype's CriticTrainer, as before
   // Rates from the median update (robust to a shared machine); best = the fastest single update.
   const double stacked_rate = 1.0 / median(timings[0]), autograd_rate = 1.0 / median(timings[1]);
   const double loop_rate = 1.0 / median(timings[2]);
@@ -337,16 +368,39 @@ nlohmann::json measure_case(const BenchOptions& o, const std::string& name, doub
                         {"batch", o.batch},
                         {"state_dim", o.state_dim},
                         {"action_dim", o.action_dim}};
-  if (o.phases) {
+  const auto phases_of = [&](StackedUpdate& update) {
     std::array<std::vector<double>, 3> ms;
     for (int i = 0; i < o.iters * o.rounds; ++i) {
-      const auto phase = stacked.timed_step(batches[i % batches.size()], actor, generator);
+      const auto phase = update.timed_step(batches[i % batches.size()], actor, generator);
       for (size_t k = 0; k < ms.size(); ++k) ms[k].push_back(phase[k]);
     }
-    result["phases_ms"] = {{"target", median(ms[0])}, {"gradients", median(ms[1])}, {"adam_polyak", median(ms[2])}};
+    return nlohmann::json{{"target", median(ms[0])}, {"gradients", median(ms[1])}, {"adam_polyak", median(ms[2])}};
+  };
+  // The dtype column: every CriticTrainer dtype of the same run, against the first (float32).
+  nlohmann::json dtypes = nlohmann::json::array();
+  for (size_t d = 0; d < by_dtype.size(); ++d) {
+    const std::vector<double>& t = timings[3 + d];
+    const double rate = 1.0 / median(t);
+    nlohmann::json row{{"dtype", o.dtypes[d]},
+                       {"updates_per_s", rate},
+                       {"best_updates_per_s", 1.0 / minimum(t)},
+                       {"speedup_vs_first", rate / stacked_rate},
+                       {"gflops", flops_per_update * rate / 1e9},
+                       {"gflops_fraction_of_sgemm", flops_per_update * rate / 1e9 / sgemm},
+                       {"gflops_fraction_of_bf16_gemm", flops_per_update * rate / 1e9 / bf16_gemm}};
+    if (o.phases) row["phases_ms"] = phases_of(*by_dtype[d]);
+    dtypes.push_back(row);
   }
+  if (o.phases) result["phases_ms"] = dtypes.front()["phases_ms"];
   if (o.compare_eager) {
-    const nlohmann::json eager = eager_report(o, false), tuned = eager_report(o, true);
+    const nlohmann::json eager = eager_report(o, false, false), tuned = eager_report(o, true, false);
+    const nlohmann::json tuned_bf16 = eager_report(o, true, true);  // torch.autocast("cpu", bfloat16)
+    const double tuned_bf16_rate = tuned_bf16["updates_per_s"];
+    result["eager_bf16_tuned_updates_per_s"] = tuned_bf16_rate;
+    result["eager_bf16_tuned_best_updates_per_s"] = tuned_bf16["best_updates_per_s"];
+    const double best_eager = std::max(tuned["updates_per_s"].get<double>(), tuned_bf16_rate);
+    result["best_eager_tuned_updates_per_s"] = best_eager;
+    for (auto& row : dtypes) row["speedup_vs_best_eager_tuned"] = row["updates_per_s"].get<double>() / best_eager;
     const double eager_rate = eager["updates_per_s"], tuned_rate = tuned["updates_per_s"];
     const double eager_best = eager["best_updates_per_s"], tuned_best = tuned["best_updates_per_s"];
     result["eager_updates_per_s"] = eager_rate;
@@ -362,8 +416,13 @@ nlohmann::json measure_case(const BenchOptions& o, const std::string& name, doub
       for (const char* name : {"target_ms", "forward_ms", "backward_ms", "adam_ms", "polyak_ms"})
         phases[name] = tuned.value(name, 0.0);
       result["eager_tuned_phases_ms"] = phases;
+      nlohmann::json bf16_phases;
+      for (const char* name : {"target_ms", "forward_ms", "backward_ms", "adam_ms", "polyak_ms"})
+        bf16_phases[name] = tuned_bf16.value(name, 0.0);
+      result["eager_bf16_tuned_phases_ms"] = bf16_phases;
     }
   }
+  result["dtypes"] = dtypes;
   return result;
 }
 
@@ -375,14 +434,18 @@ void run_benchmark(const BenchOptions& o) {
     throw std::invalid_argument("bench update: --ensemble must be >= 2 (the target takes the min of 2)");
   std::vector<BenchOptions> sizes;
   for (const auto& name : o.cases) sizes.push_back(case_sizes(o, name));  // every name checked before timing
+  if (o.dtypes.empty()) throw std::invalid_argument("bench update: --dtypes is empty");
+  for (const auto& dtype : o.dtypes) parse_dtype(dtype);
   const double sgemm = sgemm_gflops(o.sgemm_size, o.rounds + 1);
+  const double bf16_gemm = bf16_bmm_gflops(o.rounds + 1);
   nlohmann::json cases = nlohmann::json::array();
-  for (size_t i = 0; i < sizes.size(); ++i) cases.push_back(measure_case(sizes[i], o.cases[i], sgemm));
+  for (size_t i = 0; i < sizes.size(); ++i) cases.push_back(measure_case(sizes[i], o.cases[i], sgemm, bf16_gemm));
 
   if (o.json) {
     const nlohmann::json report{{"benchmark", "update"},
                                 {"cases", cases},
                                 {"sgemm_gflops", sgemm},
+                                {"bf16_gemm_gflops", bf16_gemm},
                                 {"blas", loaded_blas_library()},
                                 {"threads", thread_count()},
                                 {"iters", o.iters},
@@ -394,8 +457,8 @@ void run_benchmark(const BenchOptions& o) {
   }
   std::cout << fmt::format(
       "critic-ensemble TD update, batch {} state {} action {} ({} updates per variant, in turns of {}; median update, "
-      "best in brackets); sgemm {}^3: {:.1f} GFLOP/s\n",
-      o.batch, o.state_dim, o.action_dim, o.iters * o.rounds, o.iters, o.sgemm_size, sgemm);
+      "best in brackets); sgemm {}^3: {:.1f} GFLOP/s; bf16 bmm 10 x 256^3: {:.1f} GFLOP/s\n",
+      o.batch, o.state_dim, o.action_dim, o.iters * o.rounds, o.iters, o.sgemm_size, sgemm, bf16_gemm);
   for (const auto& c : cases) {
     std::cout << fmt::format("{}: E={} hidden={} actor {}\n", c["name"].get<std::string>(), c["ensemble"].get<int64_t>(),
                              fmt::join(c["hidden"].get<std::vector<int64_t>>(), "x"), c["actor_hidden"].get<int64_t>());
@@ -410,10 +473,20 @@ void run_benchmark(const BenchOptions& o) {
     std::cout << fmt::format("  stacked GFLOP/s            : {:8.1f}  ({:.2f} of sgemm, {:.3f} GFLOP per update)\n",
                              c["gflops"].get<double>(), c["gflops_fraction_of_sgemm"].get<double>(),
                              c["flops_per_update"].get<double>() / 1e9);
-    if (c.contains("phases_ms"))
-      std::cout << fmt::format("  CriticTrainer phases (ms)  : target {:.3f}, gradients {:.3f}, Adam + Polyak {:.3f}\n",
-                               c["phases_ms"]["target"].get<double>(), c["phases_ms"]["gradients"].get<double>(),
-                               c["phases_ms"]["adam_polyak"].get<double>());
+    for (const auto& d : c["dtypes"]) {
+      std::cout << fmt::format("  CriticTrainer, {:<9}   : {:8.1f} updates/s  ({:.1f}), {:.2f}x the first, {:.1f} GFLOP/s "
+                               "({:.2f} of bf16 bmm)",
+                               d["dtype"].get<std::string>(), d["updates_per_s"].get<double>(),
+                               d["best_updates_per_s"].get<double>(), d["speedup_vs_first"].get<double>(),
+                               d["gflops"].get<double>(), d["gflops_fraction_of_bf16_gemm"].get<double>());
+      if (d.contains("speedup_vs_best_eager_tuned"))
+        std::cout << fmt::format(", {:.2f}x the best tuned eager", d["speedup_vs_best_eager_tuned"].get<double>());
+      std::cout << "\n";
+      if (d.contains("phases_ms"))
+        std::cout << fmt::format("    phases (ms)             : target {:.3f}, gradients {:.3f}, Adam + Polyak {:.3f}\n",
+                                 d["phases_ms"]["target"].get<double>(), d["phases_ms"]["gradients"].get<double>(),
+                                 d["phases_ms"]["adam_polyak"].get<double>());
+    }
     if (c.contains("eager_updates_per_s"))
       std::cout << fmt::format(
           "  eager PyTorch              : {:8.1f} updates/s as installed ({:.2f}x), {:.1f} allocator tuned ({:.2f}x); "
@@ -422,6 +495,10 @@ void run_benchmark(const BenchOptions& o) {
           c["eager_tuned_updates_per_s"].get<double>(), c["speedup_vs_eager_tuned"].get<double>(),
           c["eager_best_updates_per_s"].get<double>(), c["best_speedup_vs_eager"].get<double>(),
           c["eager_tuned_best_updates_per_s"].get<double>(), c["best_speedup_vs_eager_tuned"].get<double>());
+    if (c.contains("eager_bf16_tuned_updates_per_s"))
+      std::cout << fmt::format("  eager PyTorch, autocast bf16: {:6.1f} updates/s allocator tuned (best {:.1f})\n",
+                               c["eager_bf16_tuned_updates_per_s"].get<double>(),
+                               c["eager_bf16_tuned_best_updates_per_s"].get<double>());
     if (c.contains("eager_tuned_phases_ms")) {
       const auto& p = c["eager_tuned_phases_ms"];
       std::cout << fmt::format("  eager tuned phases (ms)    : target {:.3f}, forward {:.3f}, backward {:.3f}, Adam {:.3f}, "
@@ -460,8 +537,14 @@ const qwm::cli::Command bench_update_command(
                      "sizes to time: paper (10 x 256x3, actor 256), cpu (5 x 128x2, actor 128), custom (the size flags)")
           ->delimiter(',')
           ->capture_default_str();
+      cmd.add_option("--dtypes", options->dtypes,
+                     "CriticTrainer compute dtypes timed in turns (compute.dtype: float32, bfloat16); the first is "
+                     "the stacked_* numbers")
+          ->delimiter(',')
+          ->capture_default_str();
       cmd.add_flag("--compare-eager", options->compare_eager,
-                   "also time tools/bench_update_eager.py (eager PyTorch) as installed and with the allocator tuned");
+                   "also time tools/bench_update_eager.py (eager PyTorch) as installed and with the allocator tuned, "
+                   "and with the allocator tuned under torch.autocast(\"cpu\", bfloat16)");
       cmd.add_flag("--phases", options->phases,
                    "also time the phases of the CriticTrainer update (target, gradients, Adam + Polyak), and with "
                    "--compare-eager those of the tuned eager update");

@@ -7,11 +7,15 @@ online critics (stacked weights, one baddbmm per layer, LayerNorm, ReLU), backwa
 Polyak (tau 0.005). It is written the way a PyTorch user would write it, with nothing compiled.
 
 `qwm bench update --compare-eager` runs it as installed and with glibc's allocator tuned
-(MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824) and prints both rates beside its own.
+(MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824) and prints both rates beside its own, and
+tuned again with --bf16: the target and the online forward under torch.autocast("cpu",
+dtype=torch.bfloat16), which is what a PyTorch user does for mixed precision on a CPU (the backward
+follows the autocast forward's dtypes; weights, Adam and Polyak stay float32).
 
     python3 tools/bench_update_eager.py --ensemble 5 --hidden 128 --layers 2 --actor-hidden 128 --json
 """
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -46,7 +50,10 @@ class StackedCritic(torch.nn.Module):
         h = x.unsqueeze(0).expand(count, -1, -1)
         for i in range(len(self.gains)):
             h = torch.baddbmm(pick(self.biases[i]), h, pick(self.weights[i]))
-            h = torch.relu(torch.addcmul(pick(self.shifts[i]), torch.layer_norm(h, (h.shape[-1],)), pick(self.gains[i])))
+            # h.float(): under autocast, torch 1.13 would run LayerNorm on bf16 with a slow kernel (about 4x the
+            # whole forward at the cpu size); float32 statistics are also what the C++ path keeps. No-op in float32.
+            h = torch.relu(torch.addcmul(pick(self.shifts[i]), torch.layer_norm(h.float(), (h.shape[-1],)),
+                                         pick(self.gains[i])))
         return torch.baddbmm(pick(self.biases[-1]), h, pick(self.weights[-1])).squeeze(-1)
 
 
@@ -79,6 +86,8 @@ def main():
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--bf16", action="store_true",
+                        help='the forwards under torch.autocast("cpu", dtype=torch.bfloat16) (mixed precision)')
     parser.add_argument("--phases", action="store_true",
                         help="also time the phases of the update one by one: target, forward, backward, Adam, Polyak")
     o = parser.parse_args()
@@ -99,6 +108,9 @@ def main():
     batches = [(torch.randn(o.batch, o.state_dim), torch.rand(o.batch, o.action_dim) * 2 - 1, torch.rand(o.batch),
                 torch.randn(o.batch, o.state_dim), (torch.rand(o.batch) < 0.05).float()) for _ in range(8)]
 
+    def autocast():
+        return torch.autocast("cpu", dtype=torch.bfloat16) if o.bf16 else contextlib.nullcontext()
+
     def update(i, clock=None):  # clock: a list that gets the time after each phase
         def tick():
             if clock is not None:
@@ -106,13 +118,15 @@ def main():
 
         s, a, r, s_next, done = batches[i % len(batches)]
         tick()
-        with torch.no_grad():
+        with torch.no_grad(), autocast():
             a_next = actor.sample(s_next, generator)
             pair = torch.randperm(o.ensemble, generator=generator)[:2]
-            q_next = target(torch.cat([s_next, a_next], -1), pair).min(0).values
+            q_next = target(torch.cat([s_next, a_next], -1), pair).min(0).values.float()
             y = r + 0.99 * (1 - done) * q_next
         tick()
-        loss = (critic(torch.cat([s, a], -1)) - y.unsqueeze(0)).square().mean()
+        with autocast():
+            q = critic(torch.cat([s, a], -1))
+        loss = (q.float() - y.unsqueeze(0)).square().mean()
         tick()
         optimizer.zero_grad()
         loss.backward()
@@ -148,13 +162,14 @@ def main():
     report = {"benchmark": "update-eager", "updates_per_s": 1.0 / median, "best_updates_per_s": 1.0 / times[0],
               "torch": torch.__version__, "threads": torch.get_num_threads(), "ensemble": o.ensemble,
               "hidden": [o.hidden] * o.layers, "actor_hidden": o.actor_hidden, "batch": o.batch,
-              "allocator_tuned": os.environ.get("MALLOC_MMAP_MAX_") == "0", **phases}
+              "allocator_tuned": os.environ.get("MALLOC_MMAP_MAX_") == "0",
+              "dtype": "autocast-bfloat16" if o.bf16 else "float32", **phases}
     if o.json:
         print(json.dumps(report))
     else:
         print(f"eager PyTorch {torch.__version__}: {report['updates_per_s']:.1f} updates/s "
               f"(best {report['best_updates_per_s']:.1f}), E={o.ensemble} hidden={o.layers}x{o.hidden} batch={o.batch}, "
-              f"{report['threads']} thread(s), allocator tuned: {report['allocator_tuned']}")
+              f"{report['threads']} thread(s), allocator tuned: {report['allocator_tuned']}, {report['dtype']}")
         if phases:
             print("  median phases: " + ", ".join(f"{k[:-3]} {v:.3f} ms" for k, v in phases.items()))
 
