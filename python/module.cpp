@@ -1,6 +1,6 @@
 // The Python module `qwm` (docs/python.md). C++ exceptions become Python exceptions carrying the
 // project's one-line message (docs/python.md, "Errors"): std::invalid_argument -> ValueError,
-// std::out_of_range -> IndexError, the rest -> RuntimeError; LibTorch's without its backtrace.
+// std::out_of_range -> IndexError, the rest -> RuntimeError; LibTorch's first line, no backtrace.
 #include <GL/osmesa.h>
 #include <H5Cpp.h>
 #include <dlfcn.h>
@@ -9,17 +9,24 @@
 
 namespace {
 
+// LibTorch's message without its backtrace, and only its first line (the dispatcher lists every
+// backend it knows after it).
+std::string first_line(const c10::Error& e) {
+  const std::string message = e.what_without_backtrace();
+  return message.substr(0, message.find('\n'));
+}
+
 void translate_library_errors(std::exception_ptr error) {
   try {
     if (error) std::rethrow_exception(error);
   } catch (const c10::ValueError& e) {
-    PyErr_SetString(PyExc_ValueError, e.what_without_backtrace());
+    PyErr_SetString(PyExc_ValueError, first_line(e).c_str());
   } catch (const c10::IndexError& e) {
-    PyErr_SetString(PyExc_IndexError, e.what_without_backtrace());
+    PyErr_SetString(PyExc_IndexError, first_line(e).c_str());
   } catch (const c10::TypeError& e) {
-    PyErr_SetString(PyExc_TypeError, e.what_without_backtrace());
+    PyErr_SetString(PyExc_TypeError, first_line(e).c_str());
   } catch (const c10::Error& e) {
-    PyErr_SetString(PyExc_RuntimeError, e.what_without_backtrace());
+    PyErr_SetString(PyExc_RuntimeError, first_line(e).c_str());
   } catch (const H5::Exception& e) {  // not a std::exception
     PyErr_SetString(PyExc_RuntimeError, (e.getFuncName() + ": " + e.getDetailMsg()).c_str());
   }

@@ -41,6 +41,8 @@ torch::Tensor checked_values(py::handle value, const std::string& what, const st
   auto t = to_tensor(value, what);
   if (std::find(dims.begin(), dims.end(), t.dim()) == dims.end())
     throw std::invalid_argument(fmt::format("{}: expected {} dimension(s), got shape {}", what, fmt::join(dims, " or "), shape_text(t)));
+  if (t.layout() != torch::kStrided)
+    throw std::invalid_argument(fmt::format("{}: expected a dense tensor, got layout {}", what, c10::str(t.layout())));
   if (!t.is_floating_point())
     throw std::invalid_argument(fmt::format("{}: expected floating-point values, got dtype {}", what, c10::toString(t.scalar_type())));
   t = t.to(torch::kCPU);

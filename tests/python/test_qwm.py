@@ -136,6 +136,7 @@ def check_bad_inputs(work, dataset, folder):
     expect_error(ValueError, "NaN", lambda: env.step(torch.full((7,), float("nan"))))
     expect_error(ValueError, "NaN", lambda: env.step([0, 0, 0, float("inf"), 0, 0, 0]))
     expect_error(ValueError, "expected a tensor", lambda: env.step("forward"))
+    expect_error(ValueError, "dense", lambda: env.step(torch.zeros(7).to_sparse()))
     expect_error(ValueError, "state", lambda: env.set_state(torch.zeros(3, dtype=torch.float64)))
     expect_error(ValueError, "no_such_camera", lambda: env.render("no_such_camera", 16, 16))
     missing = os.path.join(work, "no_such_run")
