@@ -60,16 +60,78 @@ std::vector<double> next_state_values(Agent& agent, const torch::Tensor& next_st
   return to_vector(q.reshape({next_states.size(0), draws}).mean(1));
 }
 
+// Monte-Carlo returns of root candidates from a simulator state, N x rollouts envs stepped together.
+class ReturnEstimator {
+ public:
+  ReturnEstimator(const EnvFactory& make_env, std::vector<std::string> obs_keys, const RankingOptions& o)
+      : obs_keys_(std::move(obs_keys)), o_(o) {
+    for (int i = 0; i < o.candidates * o.rollouts; ++i) envs_.push_back(make_env());
+  }
+
+  // G_i of each candidate [N, A] from the simulator state `row` [F].
+  std::vector<double> returns(Agent& agent, const torch::Tensor& row, const torch::Tensor& actions) {
+    const auto a = actions.to(torch::kCPU, torch::kDouble).contiguous();
+    const auto r = row.to(torch::kDouble).contiguous();
+    const int64_t action_dim = a.size(1);
+    std::vector<double> g(envs_.size(), 0.0);
+    std::vector<size_t> running;
+    std::vector<envs::Observation> obs(envs_.size());
+    auto take = [&](size_t e, const std::vector<double>& action, int t) {
+      auto result = envs_[e]->step(action);
+      if (result.success) g[e] = std::pow(o_.gamma, t);
+      else if (!(result.terminated || result.truncated || result.unstable)) {
+        obs[e] = std::move(result.obs);
+        running.push_back(e);
+      }
+    };
+    for (size_t e = 0; e < envs_.size(); ++e) {
+      envs_[e]->reset(0);
+      restore_simulator_state(*envs_[e], r.data_ptr<double>());
+      const double* candidate = a.data_ptr<double>() + static_cast<int64_t>(e / o_.rollouts) * action_dim;
+      take(e, {candidate, candidate + action_dim}, 0);
+    }
+    for (int t = 1; t < o_.rollout_horizon && !running.empty(); ++t) {
+      std::vector<torch::Tensor> rows;
+      for (size_t e : running) rows.push_back(torch::tensor(observation_vector(obs[e], obs_keys_)));
+      const auto acted = agent.act(torch::stack(rows).to(agent.device()), ActMode::Eval).to(torch::kCPU, torch::kDouble);
+      const auto now = std::move(running);
+      running.clear();
+      for (size_t i = 0; i < now.size(); ++i) take(now[i], to_vector(acted[static_cast<int64_t>(i)]), t);
+    }
+    std::vector<double> per_candidate(static_cast<size_t>(o_.candidates), 0.0);
+    for (size_t e = 0; e < envs_.size(); ++e) per_candidate[e / o_.rollouts] += g[e] / o_.rollouts;
+    return per_candidate;
+  }
+
+ private:
+  std::vector<std::unique_ptr<envs::Env>> envs_;
+  std::vector<std::string> obs_keys_;
+  RankingOptions o_;
+};
+
 // What one state adds to the sums.
 struct StateMeasure {
   bool tied = false;
   double spearman = 0, depth0_spearman = 0, top1 = 0, regret = 0, difference_error = 0, true_spread = 0;
   double model_mse = 0, copy_mse = 0;
+  bool returns_differ = false;
+  double critic_return_spearman = 0, oracle_return_spearman = 0, model_return_spearman = 0;
+  double critic_return_regret = 0, mean_return = 0;
 };
 
+void judge_by_returns(StateMeasure& m, const std::vector<double>& g, const std::vector<double>& q0,
+                      const std::vector<double>& v_true, const std::vector<double>& v_model) {
+  m.returns_differ = !nearly_equal(*std::max_element(g.begin(), g.end()), *std::min_element(g.begin(), g.end()));
+  m.mean_return = std::accumulate(g.begin(), g.end(), 0.0) / static_cast<double>(g.size());
+  m.critic_return_spearman = spearman_correlation(q0, g);
+  m.oracle_return_spearman = spearman_correlation(v_true, g);
+  m.model_return_spearman = spearman_correlation(v_model, g);
+  m.critic_return_regret = g[argmax(g)] - g[argmax(q0)];
+}
+
 StateMeasure measure_state(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,
-                           const torch::Tensor& state, const torch::Tensor& simulator, const RankingOptions& o,
-                           at::Generator& g) {
+                           ReturnEstimator* estimator, const torch::Tensor& state, const torch::Tensor& simulator,
+                           const RankingOptions& o, at::Generator& g) {
   const int64_t n = o.candidates;
   const search::State root({state.unsqueeze(0), simulator.unsqueeze(0)});
   const auto actions = agent.search_sampler().sample(search::State(state.unsqueeze(0)), n, g)[0];  // [N, A]
@@ -96,6 +158,7 @@ StateMeasure measure_state(Agent& agent, search::WorldModel& model, SimulatorWor
   m.depth0_spearman = spearman_correlation(q0, v_true);
   m.top1 = argmax(v_model) == argmax(v_true) ? 1 : 0;
   m.regret = v_true[argmax(v_true)] - v_true[argmax(v_model)];
+  if (estimator != nullptr) judge_by_returns(m, estimator->returns(agent, simulator, actions), q0, v_true, v_model);
   return m;
 }
 
@@ -105,6 +168,14 @@ void add(RankingReport& r, const StateMeasure& m) {
   r.difference_error += m.difference_error;
   r.true_spread += m.true_spread;
   ++r.states;
+  if (m.returns_differ) {
+    ++r.return_states;
+    r.critic_return_spearman += m.critic_return_spearman;
+    r.oracle_return_spearman += m.oracle_return_spearman;
+    r.model_return_spearman += m.model_return_spearman;
+    r.critic_return_regret += m.critic_return_regret;
+    r.mean_return += m.mean_return;
+  }
   if (m.tied) {
     ++r.tied_states;
     return;
@@ -119,6 +190,10 @@ void average(RankingReport& r) {
   const double all = std::max(r.states, 1), ranked = std::max(r.states - r.tied_states, 1);
   for (double* sum : {&r.model_mse, &r.copy_mse, &r.difference_error, &r.true_spread}) *sum /= all;
   for (double* sum : {&r.spearman, &r.depth0_spearman, &r.top1, &r.regret}) *sum /= ranked;
+  const double judged = std::max(r.return_states, 1);
+  for (double* sum : {&r.critic_return_spearman, &r.oracle_return_spearman, &r.model_return_spearman,
+                      &r.critic_return_regret, &r.mean_return})
+    *sum /= judged;
 }
 
 }  // namespace
@@ -139,23 +214,30 @@ double spearman_correlation(const std::vector<double>& a, const std::vector<doub
 nlohmann::json RankingReport::to_json() const {
   return {{"states", states}, {"tied_states", tied_states}, {"spearman", spearman}, {"depth0_spearman", depth0_spearman},
           {"top1", top1}, {"regret", regret}, {"difference_error", difference_error}, {"true_spread", true_spread},
-          {"model_mse", model_mse}, {"copy_mse", copy_mse}};
+          {"model_mse", model_mse}, {"copy_mse", copy_mse}, {"return_states", return_states},
+          {"critic_return_spearman", critic_return_spearman}, {"oracle_return_spearman", oracle_return_spearman},
+          {"model_return_spearman", model_return_spearman}, {"critic_return_regret", critic_return_regret},
+          {"mean_return", mean_return}};
 }
 
 RankingReport measure_ranking(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,
                               const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
                               const RankingOptions& options) {
   if (options.candidates < 2) throw std::invalid_argument("measure_ranking: at least 2 candidates to rank");
+  if (options.rollouts < 0 || options.rollout_horizon < 1)
+    throw std::invalid_argument("measure_ranking: rollouts >= 0 and a rollout horizon >= 1");
   c10::InferenceMode guard;
   auto generator = at::make_generator<at::CPUGeneratorImpl>(options.seed);
   RankingReport report;
   auto env = make_env();
+  std::unique_ptr<ReturnEstimator> estimator;
+  if (options.rollouts > 0) estimator = std::make_unique<ReturnEstimator>(make_env, obs_keys, options);
   for (int episode = 0; episode < options.episodes; ++episode) {
     auto obs = env->reset(options.seed + static_cast<uint64_t>(episode));
     for (int step = 0;; ++step) {
       const auto state = torch::tensor(observation_vector(obs, obs_keys)).to(agent.device());
       if (step % options.every == 0)
-        add(report, measure_state(agent, model, oracle, state,
+        add(report, measure_state(agent, model, oracle, estimator.get(), state,
                                   torch::tensor(simulator_state(*env), torch::kDouble), options, generator));
       const auto action = to_vector(agent.act(state.unsqueeze(0), ActMode::Eval)[0]);
       auto result = env->step(action);
@@ -173,6 +255,7 @@ RankingReport ranking_of_run(const std::string& run_dir, const std::vector<std::
   const auto& config = run.config;
   const auto make_env = task_env_factory(config);
   if (options.candidates <= 0) options.candidates = static_cast<int>(config.search.params.n);
+  options.gamma = config.train.gamma;
   SimulatorWorldModel oracle(make_env(), config.replay.obs_keys);
   std::unique_ptr<search::WorldModel> model;
   if (config.world_model.kind == WorldModelKind::Identity) model = std::make_unique<IdentityWorldModel>();

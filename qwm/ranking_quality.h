@@ -12,6 +12,12 @@
 //   - difference error: mean |(V_model_i - mean) - (V_true_i - mean)|, beside the true spread;
 //   - depth0_spearman: the same correlation for Q(s, a_i), the critic alone (search depth 0);
 //   - the model's one-step error on the candidates' next states against copying the state.
+// With rollouts > 0 it also judges the critic itself against the truth: each candidate's
+// Monte-Carlo return G_i (take a_i in the real env, then act as the agent does; gamma^t at the
+// step t the task succeeds within the horizon, else 0; the mean over the rollouts), and the rank
+// correlation with G of the critic alone Q(s, a_i), of V(s1) under the simulator (a depth-1
+// look-ahead with a perfect model) and of V(s1) under the model, at the states whose candidates'
+// returns differ.
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -31,6 +37,9 @@ struct RankingOptions {
   int candidates = 0;      // N root candidates (0: the run's search.n)
   int value_draws = 4;     // draws a' of the sampler at s1 for V(s1)
   uint64_t seed = 1'000'000'007;  // episode i resets with seed + i (as qwm eval)
+  int rollouts = 0;        // Monte-Carlo rollouts per candidate (0: no returns)
+  int rollout_horizon = 100;  // env steps of a rollout, the candidate's own included
+  double gamma = 0.99;     // discount of a rollout's success (ranking_of_run: the run's train.gamma)
 };
 
 struct RankingReport {
@@ -38,6 +47,11 @@ struct RankingReport {
   double spearman = 0, depth0_spearman = 0, top1 = 0, regret = 0;
   double difference_error = 0, true_spread = 0;
   double model_mse = 0, copy_mse = 0;  // per state dimension, next state of each candidate
+  // With rollouts: the states whose candidates' returns G differ, and over them the rank
+  // correlations with G, the return lost by choosing by the critic alone, and the mean G.
+  int return_states = 0;
+  double critic_return_spearman = 0, oracle_return_spearman = 0, model_return_spearman = 0;
+  double critic_return_regret = 0, mean_return = 0;
   nlohmann::json to_json() const;
 };
 

@@ -93,13 +93,18 @@ search::State SimulatorWorldModel::step(const search::State& states, const torch
   return search::State({copies(next_states.to(states[0].options()), k), copies(next_simulator.to(states[1].options()), k)});
 }
 
+void restore_simulator_state(envs::Env& env, const double* row) {
+  const size_t state_size = env.get_state().size(), hidden_size = env.get_hidden_state().size();
+  env.set_state({row, row + state_size});
+  env.set_hidden_state({row + state_size, row + state_size + hidden_size});
+}
+
 void SimulatorWorldModel::restore(const double* row) {
   if (episode_over_) {
     env_->reset(0);
     episode_over_ = false;
   }
-  env_->set_state({row, row + state_size_});
-  env_->set_hidden_state({row + state_size_, row + width_});
+  restore_simulator_state(*env_, row);
 }
 
 void SimulatorWorldModel::step_row(const double* row, const double* action, float* next_state,

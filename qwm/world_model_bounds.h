@@ -29,6 +29,8 @@ class IdentityWorldModel : public search::WorldModel {
 std::vector<double> simulator_state(const envs::Env& env);
 // simulator_state of each env, as rows [M, F] float64.
 torch::Tensor simulator_states(const std::vector<const envs::Env*>& envs);
+// Puts `env` (of the row's task, in an episode) in the state of a simulator_state row.
+void restore_simulator_state(envs::Env& env, const double* row);
 
 // The oracle. Its states have two members: 0 the state vectors the policy sees [B, S] (obs_keys
 // concatenated, float32), 1 the simulator states [B, F] float64. Each row is restored into the

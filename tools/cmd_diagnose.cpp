@@ -31,9 +31,16 @@ void run_ranking(const DiagnoseCommand& o) {
   qwm::write_file_atomically((std::filesystem::path(o.out) / "ranking.json").string(), json.dump(2) + "\n");
   fmt::print("{} states ({} tied): Spearman of V(s1) model vs simulator {:.3f} (critic alone, depth 0: {:.3f}); "
              "top-1 {:.3f}; regret {:.4f}; difference error {:.4f} against a true spread of {:.4f}; one-step MSE "
-             "{:.3g} against copying {:.3g}\nwrote {}/ranking.json\n",
+             "{:.3g} against copying {:.3g}\n",
              report.states, report.tied_states, report.spearman, report.depth0_spearman, report.top1, report.regret,
-             report.difference_error, report.true_spread, report.model_mse, report.copy_mse, o.out);
+             report.difference_error, report.true_spread, report.model_mse, report.copy_mse);
+  if (options.rollouts > 0)
+    fmt::print("returns ({} rollouts per candidate): {} states whose candidates' returns differ; Spearman with the return "
+               "of the critic alone {:.3f}, of V(s1) under the simulator {:.3f}, under the model {:.3f}; return lost "
+               "by the critic's choice {:.4f} (mean return {:.4f})\n",
+               options.rollouts, report.return_states, report.critic_return_spearman, report.oracle_return_spearman,
+               report.model_return_spearman, report.critic_return_regret, report.mean_return);
+  fmt::print("wrote {}/ranking.json\n", o.out);
 }
 
 qwm::cli::Command diagnose_command(
@@ -57,6 +64,11 @@ qwm::cli::Command diagnose_command(
                    "(ranking.json; docs/search.md \"Ranking quality\")");
       cmd.add_option("--ranking-episodes", o->ranking_options.episodes, "with --ranking: episodes")->check(CLI::Range(1, 10000));
       cmd.add_option("--ranking-every", o->ranking_options.every, "with --ranking: measure every k-th step")->check(CLI::Range(1, 10000));
+      cmd.add_option("--rollouts", o->ranking_options.rollouts,
+                     "with --ranking: Monte-Carlo rollouts per candidate, the truth the critic is judged by (0: none)")
+          ->check(CLI::Range(0, 1000));
+      cmd.add_option("--rollout-horizon", o->ranking_options.rollout_horizon, "with --rollouts: env steps of a rollout")
+          ->check(CLI::Range(1, 100000));
       cmd.add_option("--candidates", o->ranking_options.candidates, "with --ranking: root candidates (default search.n)")
           ->check(CLI::Range(2, 4096));
       cmd.add_option("overrides", o->overrides, "key=value overrides of the run's config");

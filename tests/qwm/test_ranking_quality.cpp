@@ -47,5 +47,39 @@ TEST(RankingQuality, TheSimulatorRanksLikeTheSimulatorAndTheIdentityNotAtAll) {
   EXPECT_GE(blind.regret, 0);
 }
 
+// With rollouts the candidates are judged by their Monte-Carlo returns in the real env: that truth
+// does not depend on the model under test, the exact model ranks by it as the oracle does, and the
+// identity model, whose next states are all the state itself, not at all.
+TEST(RankingQuality, ReturnsJudgeTheCriticWhateverTheModel) {
+  const auto config = load_run_config({std::string(QWM_SOURCE_DIR) + "/configs/reach1d/rlpd.yaml"}, {});
+  const auto make_env = task_env_factory(config);
+  RankingOptions options;
+  options.episodes = 2;
+  options.every = 2;
+  options.candidates = 6;
+  options.rollouts = 2;
+  options.rollout_horizon = 40;
+  auto measure = [&](search::WorldModel& model) {
+    auto agent = make_agent(config, 2, 1);  // the same seed: the same rollouts
+    SimulatorWorldModel oracle(make_env(), config.replay.obs_keys);
+    return measure_ranking(*agent, model, oracle, make_env, config.replay.obs_keys, options);
+  };
+  SimulatorWorldModel same(make_env(), config.replay.obs_keys);
+  IdentityWorldModel identity;
+  const auto exact = measure(same), blind = measure(identity);
+  ASSERT_GT(exact.return_states, 0) << "no state whose candidates' returns differ";
+  EXPECT_LE(exact.return_states, exact.states);
+  EXPECT_EQ(blind.return_states, exact.return_states);
+  EXPECT_DOUBLE_EQ(blind.critic_return_spearman, exact.critic_return_spearman);
+  EXPECT_DOUBLE_EQ(blind.oracle_return_spearman, exact.oracle_return_spearman);
+  EXPECT_DOUBLE_EQ(exact.model_return_spearman, exact.oracle_return_spearman);
+  EXPECT_DOUBLE_EQ(blind.model_return_spearman, 0);
+  EXPECT_GE(exact.critic_return_regret, 0);
+  EXPECT_GT(exact.mean_return, 0);
+  EXPECT_LE(exact.mean_return, 1);
+  options.rollout_horizon = 0;
+  EXPECT_THROW(measure(same), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace qwm
