@@ -20,7 +20,8 @@ message(STATUS "python module qwm: built for ${Python_EXECUTABLE} (pybind11 ${py
 set(QWM_PYTHON_MODULE ON PARENT_SCOPE)
 
 set(package_dir ${CMAKE_BINARY_DIR}/python/qwm)
-add_library(qwm_python MODULE module.cpp tensors.cpp env_binding.cpp run_binding.cpp dataset_binding.cpp)
+add_library(qwm_python MODULE module.cpp tensors.cpp env_binding.cpp run_binding.cpp dataset_binding.cpp
+            search_binding.cpp)
 target_link_libraries(qwm_python PRIVATE qwm_core pybind11::module ${QWM_TORCH_PYTHON_LIBRARY} qwm_warnings)
 target_include_directories(qwm_python PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(qwm_python PRIVATE TORCH_EXTENSION_NAME=_qwm)

@@ -24,5 +24,6 @@ class PyEnv {
 void bind_envs(py::module_& m);      // python/env_binding.cpp
 void bind_runs(py::module_& m);      // python/run_binding.cpp
 void bind_datasets(py::module_& m);  // python/dataset_binding.cpp
+void bind_search(py::module_& m);    // python/search_binding.cpp
 
 }  // namespace qwm::python

@@ -50,4 +50,5 @@ PYBIND11_MODULE(_qwm, m) {
   qwm::python::bind_envs(m);
   qwm::python::bind_runs(m);
   qwm::python::bind_datasets(m);
+  qwm::python::bind_search(m);
 }

@@ -74,6 +74,23 @@ class PyRun {
     return batched ? action : action[0];
   }
 
+  // The search's own ingredients (Agent::search_sampler, search_critic), on the agent's generator.
+  torch::Tensor sample(py::handle states, int64_t n) {
+    c10::InferenceMode guard;
+    const auto s = states_of(states).first.to(run_.agent->device());
+    return run_.agent->search_sampler().sample(search::State(s), n, run_.agent->generator());
+  }
+  torch::Tensor critic(py::handle states, py::handle actions) {
+    c10::InferenceMode guard;
+    const auto s = states_of(states).first.to(run_.agent->device());
+    auto a = checked_values(actions, "actions", {1, 2}).to(s.options());
+    if (a.dim() == 1) a = a.unsqueeze(0);
+    if (a.size(0) != s.size(0) || a.size(1) != run_.action_dim)
+      throw std::invalid_argument(fmt::format("actions: expected [{}, {}] for {} state(s), got [{}]", s.size(0),
+                                              run_.action_dim, s.size(0), fmt::join(a.sizes(), ", ")));
+    return run_.agent->search_critic().q(search::State(s), a);
+  }
+
   py::object config() const {
     RunConfig copy = run_.config;
     return python_of(YAML::Load(dump_run_config(copy)));
@@ -140,6 +157,9 @@ void bind_runs(py::module_& m) {
       .def("make_env", [](const PyRun& r) { return PyEnv(task_env_factory(r.run_config())()); },
            "the env `qwm eval` evaluates this run on (its task, train.horizon and reward)")
       .def("reset", &PyRun::reset, py::arg("seed"), "start an evaluation as qwm eval --seed does")
+      .def("sample", &PyRun::sample, py::arg("states"), py::arg("n"), "the search's proposals: [B, n, A]")
+      .def("critic", &PyRun::critic, py::arg("states"), py::arg("actions"),
+           "Q [B] as the search scores it (search.critic's reduction of the ensemble)")
       .def("act", &PyRun::act, py::arg("obs"), py::arg("search") = py::none(), py::arg("episode") = py::none(),
            py::arg("env") = nullptr, "actions [A] (or [B, A] for states [B, S]), float32");
 }

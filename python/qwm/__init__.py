@@ -8,6 +8,7 @@ from ._qwm import (  # noqa: F401  (the public names)
     Dataset,
     Env,
     Run,
+    TreeSearch,
     env_names,
     load_run,
     load_transitions,
@@ -15,4 +16,4 @@ from ._qwm import (  # noqa: F401  (the public names)
     open_dataset,
 )
 
-__all__ = ["Dataset", "Env", "Run", "env_names", "load_run", "load_transitions", "make_env", "open_dataset"]
+__all__ = ["Dataset", "Env", "Run", "TreeSearch", "env_names", "load_run", "load_transitions", "make_env", "open_dataset"]

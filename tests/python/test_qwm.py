@@ -112,6 +112,31 @@ def check_run(work):
     return folder
 
 
+SEARCH_KEYS = ["n", "k", "depth", "beam", "n_leaf", "lambda", "agg_node", "agg_leaf", "agg_branch", "combine", "alpha",
+               "select", "collapse_deterministic", "anchor", "margin"]
+
+
+def identity(states, actions, k):
+    return states.unsqueeze(1).expand(-1, k, -1)
+
+
+def check_search(folder):
+    """qwm.TreeSearch over Python callables (the run's sampler and critic, an identity world model)
+    chooses what the C++ search inside run.act(search=True) chooses."""
+    run = qwm.load_run(folder, overrides=["world_model.kind=identity"])
+    params = {key: run.config["search"][key] for key in SEARCH_KEYS}
+    search = qwm.TreeSearch(run.sample, identity, run.critic, deterministic=True, **params)
+    check(search.depth == params["depth"] and search.depth > 0, f"TreeSearch params: depth {search.depth}")
+    states = torch.rand(5, 2, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    run.reset(3)
+    expected = run.act(states, search=True)
+    run.reset(3)
+    result = search.search(states)
+    check(torch.equal(result["action"], expected), f"Python TreeSearch {result['action'].flatten()} != C++ {expected.flatten()}")
+    check(tuple(result["scores"].shape) == (5, params["n"]), f"scores {tuple(result['scores'].shape)}")
+    return run
+
+
 def expect_error(kind, fragment, call):
     try:
         call()
@@ -154,6 +179,15 @@ def check_bad_inputs(work, dataset, folder):
     expect_error(RuntimeError, "garbage", lambda: qwm.open_dataset(garbage))
     expect_error(ValueError, "no_such_key", lambda: qwm.load_transitions(dataset, ["no_such_key"]))
     expect_error(ValueError, "demo_99", lambda: qwm.open_dataset(dataset).read_demo("demo_99"))
+    expect_error(RuntimeError, "no_such_key", lambda: qwm.TreeSearch(run.sample, identity, run.critic, no_such_key=1))
+    expect_error(RuntimeError, "depth", lambda: qwm.TreeSearch(run.sample, identity, run.critic, depth=-1))
+    flat = qwm.TreeSearch(run.sample, lambda s, a, k: s, run.critic, depth=1)
+    expect_error(ValueError, "world_model: expected 3 dimension", lambda: flat.search(torch.zeros(2, 2)))
+    wide = qwm.TreeSearch(run.sample, lambda s, a, k: torch.zeros(s.shape[0], k, 3), run.critic, depth=1)
+    expect_error(ValueError, "world_model returned shape", lambda: wide.search(torch.zeros(2, 2)))
+    failing = qwm.TreeSearch(run.sample, identity, lambda s, a: 1 / 0, depth=1)
+    expect_error(ZeroDivisionError, "division", lambda: failing.search(torch.zeros(2, 2)))
+    expect_error(ValueError, "actions", lambda: run.critic(torch.zeros(2, 2), torch.zeros(3, 1)))
 
 
 def main():
@@ -162,6 +196,7 @@ def main():
         check_env_calls()
         dataset = check_rollout_equals_collect(work)
         folder = check_run(work)
+        check_search(folder)
         check_bad_inputs(work, dataset, folder)
     if failures:
         raise SystemExit(f"{len(failures)} check(s) failed")
