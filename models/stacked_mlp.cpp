@@ -3,6 +3,9 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <vector>
 
 #include "models/detail/json_options.h"
 #include "models/detail/shapes.h"
@@ -90,6 +93,7 @@ void StackedMLPImpl::reset() {
 namespace {
 
 constexpr c10::ScalarType kLow = c10::ScalarType::BFloat16;
+constexpr float kFusedLayerNormEps = 1e-5f;  // torch::layer_norm's default, as run() and forward_with_tape use it
 
 torch::Tensor to_low(const torch::Tensor& x) { return x.scalar_type() == kLow ? x : x.to(kLow); }
 
@@ -98,6 +102,137 @@ torch::Tensor to_low(const torch::Tensor& x) { return x.scalar_type() == kLow ? 
 // is added. (A bf16 + float32 add in one call is ~100x slower here than the two, so it is two.)
 torch::Tensor low_linear(const torch::Tensor& x_low, const torch::Tensor& weight_low, const torch::Tensor& bias) {
   return torch::bmm(x_low, weight_low).to(torch::kFloat32).add_(bias);
+}
+
+// The bf16 path's elementwise work between the GEMMs, fused into one pass over each row (of
+// `width` features) on the CPU, where LibTorch 1.13 would make a pass per op
+// (docs/performance.md, "bfloat16 critic update"). Compiled for AVX-512, AVX2 and plain x86-64
+// and picked at load time where GCC can do that.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define QWM_CPU_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define QWM_CPU_CLONES
+#endif
+
+inline float widen(uint16_t bits) {
+  const uint32_t wide = static_cast<uint32_t>(bits) << 16;
+  float value;
+  std::memcpy(&value, &wide, sizeof value);
+  return value;
+}
+
+inline uint16_t narrow(float value) {  // round to nearest even, as c10::BFloat16 (NaN kept a NaN)
+  uint32_t bits;
+  std::memcpy(&bits, &value, sizeof bits);
+  const uint32_t rounded = (bits + (((bits >> 16) & 1u) + 0x7FFFu)) >> 16;
+  return value != value ? uint16_t{0x7FC0} : static_cast<uint16_t>(rounded);
+}
+
+constexpr int kLanes = 16;
+
+// Sum of x[0, n) in kLanes partial sums (so that the compiler may vectorise it).
+QWM_CPU_CLONES float lane_sum(const float* x, int64_t n) {
+  float lanes[kLanes] = {};
+  int64_t j = 0;
+  for (; j + kLanes <= n; j += kLanes)
+    for (int k = 0; k < kLanes; ++k) lanes[k] += x[j + k];
+  float total = 0;
+  for (; j < n; ++j) total += x[j];
+  for (float lane : lanes) total += lane;
+  return total;
+}
+
+// Forward of one hidden layer after its GEMM, per row r: z = mm + bias, LayerNorm of z (float32
+// statistics), y = relu(xhat * gain + shift). Writes xhat and rstd (unless null: a forward
+// without backward) and y in bf16 (the next GEMM's operand, whose sign is also the ReLU's mask in
+// backward).
+QWM_CPU_CLONES void norm_relu_forward_rows(const uint16_t* mm, const float* bias, const float* gain,
+                                           const float* shift, float* xhat, float* rstd, uint16_t* out,
+                                           int64_t rows, int64_t width, float eps) {
+  std::vector<float> z(width), centred(width);
+  for (int64_t r = 0; r < rows; ++r) {
+    const uint16_t* m = mm + r * width;
+    for (int64_t j = 0; j < width; ++j) z[j] = widen(m[j]) + bias[j];
+    const float mean = lane_sum(z.data(), width) / static_cast<float>(width);
+    for (int64_t j = 0; j < width; ++j) {
+      z[j] -= mean;
+      centred[j] = z[j] * z[j];
+    }
+    const float inverse_std = 1.0f / std::sqrt(lane_sum(centred.data(), width) / static_cast<float>(width) + eps);
+    uint16_t* y = out + r * width;
+    if (rstd == nullptr) {
+      for (int64_t j = 0; j < width; ++j) {
+        const float v = z[j] * inverse_std * gain[j] + shift[j];
+        y[j] = narrow(v > 0.0f ? v : 0.0f);
+      }
+      continue;
+    }
+    rstd[r] = inverse_std;
+    float* x = xhat + r * width;
+    for (int64_t j = 0; j < width; ++j) {
+      x[j] = z[j] * inverse_std;
+      const float v = x[j] * gain[j] + shift[j];
+      y[j] = narrow(v > 0.0f ? v : 0.0f);
+    }
+  }
+}
+
+// Backward of the same, per row r, given g = d loss / d y: the ReLU's mask from y (bf16), the
+// gradients of gain, shift (summed over rows into gain_grad, shift_grad) and LayerNorm's
+// dx = rstd (d - mean(d) - xhat mean(d xhat)) with d = g gain, summed into bias_grad and written in
+// bf16 (both GEMMs of the layer's backward take it).
+QWM_CPU_CLONES void norm_relu_backward_rows(const float* g, const uint16_t* y, const float* xhat, const float* rstd,
+                                            const float* gain, float* gain_grad, float* shift_grad, float* bias_grad,
+                                            uint16_t* dx_low, int64_t rows, int64_t width) {
+  std::vector<float> d(width), dx(width);
+  for (int64_t r = 0; r < rows; ++r) {
+    const float* gr = g + r * width;
+    const uint16_t* yr = y + r * width;
+    const float* x = xhat + r * width;
+    for (int64_t j = 0; j < width; ++j) {
+      const float masked = (yr[j] != 0 && (yr[j] & 0x8000u) == 0) ? gr[j] : 0.0f;  // relu'(y): y > 0
+      gain_grad[j] += masked * x[j];
+      shift_grad[j] += masked;
+      d[j] = masked * gain[j];
+      dx[j] = d[j] * x[j];
+    }
+    const float mean_d = lane_sum(d.data(), width) / static_cast<float>(width);
+    const float mean_dx = lane_sum(dx.data(), width) / static_cast<float>(width);
+    const float inverse_std = rstd[r];
+    uint16_t* out = dx_low + r * width;
+    for (int64_t j = 0; j < width; ++j) {
+      const float value = (d[j] - mean_d - x[j] * mean_dx) * inverse_std;
+      bias_grad[j] += value;
+      out[j] = narrow(value);
+    }
+  }
+}
+
+// Where the fused rows above apply: CPU tensors (contiguous ones are made so by the callers).
+bool fused_rows(const torch::Tensor& t) { return t.device().is_cpu(); }
+
+// bias + LayerNorm + affine + ReLU of one layer after its bf16 GEMM `mm` [M, B, H], fused; xhat
+// and rstd are filled when defined. Returns y in bf16.
+torch::Tensor fused_norm_relu(const torch::Tensor& mm_any, const torch::Tensor& bias_any, const torch::Tensor& gain_any,
+                              const torch::Tensor& shift_any, float eps, torch::Tensor* xhat = nullptr,
+                              torch::Tensor* rstd = nullptr) {
+  const torch::Tensor mm = mm_any.contiguous();
+  const int64_t members = mm.size(0), batch = mm.size(1), width = mm.size(2);
+  const torch::Tensor bias = bias_any.contiguous(), gain = gain_any.contiguous(), shift = shift_any.contiguous();
+  torch::Tensor out = torch::empty(mm.sizes(), mm.options());
+  if (xhat) {
+    *xhat = torch::empty(mm.sizes(), mm.options().dtype(torch::kFloat32));
+    *rstd = torch::empty({members, batch, 1}, xhat->options());
+  }
+  const auto* mm_bits = reinterpret_cast<const uint16_t*>(mm.data_ptr());
+  auto* out_bits = reinterpret_cast<uint16_t*>(out.data_ptr());
+  for (int64_t e = 0; e < members; ++e)
+    norm_relu_forward_rows(mm_bits + e * batch * width, bias.data_ptr<float>() + e * width,
+                           gain.data_ptr<float>() + e * width, shift.data_ptr<float>() + e * width,
+                           xhat ? xhat->data_ptr<float>() + e * batch * width : nullptr,
+                           xhat ? rstd->data_ptr<float>() + e * batch : nullptr, out_bits + e * batch * width, batch,
+                           width, eps);
+  return out;
 }
 
 }  // namespace
@@ -161,6 +296,10 @@ torch::Tensor StackedMLPImpl::run(torch::Tensor x, const std::vector<torch::Tens
   torch::Tensor h = x;
   const size_t hidden_layers = weights.size() - 1;
   for (size_t l = 0; l < hidden_layers; ++l) {
+    if (low && options_.layer_norm && options_.activation == Activation::ReLU && fused_rows(h)) {
+      h = fused_norm_relu(torch::bmm(to_low(h), low_weights[l]), biases[l], gains[l], shifts[l], kFusedLayerNormEps);
+      continue;
+    }
     h = low ? low_linear(to_low(h), low_weights[l], biases[l]) : torch::baddbmm(biases[l], h, weights[l]);
     if (options_.layer_norm) {
       // Per-member affine LayerNorm: normalise over features, then each member's own gain/shift.
@@ -219,6 +358,16 @@ torch::Tensor StackedMLPImpl::forward_with_tape(const torch::Tensor& x, Tape& ta
   };
   torch::Tensor h = tape.input;
   for (size_t l = 0; l + 1 < weights_.size(); ++l) {
+    if (low && options_.layer_norm && fused_rows(h)) {  // bf16 on the CPU: one pass after the GEMM
+      torch::Tensor normalized, rstd;
+      const torch::Tensor out = fused_norm_relu(torch::bmm(low_input(h), tape.low_weights[l]), biases_[l], gains_[l],
+                                                shifts_[l], static_cast<float>(kLayerNormEps), &normalized, &rstd);
+      tape.normalized.push_back(normalized);
+      tape.rstd.push_back(rstd);
+      tape.outputs.push_back(out);  // bf16 here: backward takes the fused path too
+      h = out;
+      continue;
+    }
     torch::Tensor z = linear(h, l);
     if (options_.layer_norm) {
       auto [normalized, mean, rstd] = at::native_layer_norm(z, {z.size(-1)}, {}, {}, kLayerNormEps);
@@ -252,6 +401,28 @@ void StackedMLPImpl::backward(const Tape& tape, const torch::Tensor& output_grad
   };
   torch::Tensor grad = output_gradient;  // d loss / d (pre-activation output of layer l)
   for (size_t l = layers; l-- > 0;) {
+    if (l + 1 < layers && tape.outputs[l].scalar_type() == kLow) {  // the fused rows of forward_with_tape
+      const torch::Tensor g = grad.to(torch::kFloat32).contiguous();
+      const int64_t members = g.size(0), batch = g.size(1), width = g.size(2);
+      const torch::Tensor gain = gains_[l].contiguous();
+      torch::Tensor gain_grad = torch::zeros({members, 1, width}, g.options());
+      torch::Tensor shift_grad = torch::zeros_like(gain_grad), bias_grad = torch::zeros_like(gain_grad);
+      torch::Tensor grad_low = torch::empty(g.sizes(), g.options().dtype(kLow));
+      const auto* y_bits = reinterpret_cast<const uint16_t*>(tape.outputs[l].data_ptr());
+      auto* dx_bits = reinterpret_cast<uint16_t*>(grad_low.data_ptr());
+      for (int64_t e = 0; e < members; ++e)
+        norm_relu_backward_rows(g.data_ptr<float>() + e * batch * width, y_bits + e * batch * width,
+                                tape.normalized[l].data_ptr<float>() + e * batch * width,
+                                tape.rstd[l].data_ptr<float>() + e * batch, gain.data_ptr<float>() + e * width,
+                                gain_grad.data_ptr<float>() + e * width, shift_grad.data_ptr<float>() + e * width,
+                                bias_grad.data_ptr<float>() + e * width, dx_bits + e * batch * width, batch, width);
+      torch::Tensor(gradients[gain_index_[l]]).copy_(gain_grad);
+      torch::Tensor(gradients[shift_index_[l]]).copy_(shift_grad);
+      torch::Tensor(gradients[bias_index_[l]]).copy_(bias_grad);
+      torch::Tensor(gradients[weight_index_[l]]).copy_(torch::bmm(tape.low_inputs[l].transpose(1, 2), grad_low));
+      if (l > 0) grad = torch::bmm(grad_low, tape.low_weights[l].transpose(1, 2)).to(torch::kFloat32);
+      continue;
+    }
     if (l + 1 < layers) {
       grad = at::threshold_backward(grad, tape.outputs[l], 0);  // ReLU
       if (options_.layer_norm) {

@@ -66,7 +66,8 @@ class StackedMLPImpl : public torch::nn::Cloneable<StackedMLPImpl> {
     std::vector<torch::Tensor> outputs;          // per hidden layer: after the activation
     std::vector<torch::Tensor> pre_norm, normalized, mean, rstd;  // per hidden layer, with layer_norm
     // bfloat16 only: the input of every layer in bfloat16 (the weight gradients' operand), and
-    // the bfloat16 weights the forward used.
+    // the bfloat16 weights the forward used. With layer_norm on the CPU the elementwise work runs
+    // fused row by row: then outputs are bf16 and pre_norm and mean stay empty.
     std::vector<torch::Tensor> low_inputs, low_weights;
   };
   // forward() that also fills `tape`, without building an autograd graph.
