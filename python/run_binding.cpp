@@ -82,13 +82,21 @@ class PyRun {
   }
   torch::Tensor critic(py::handle states, py::handle actions) {
     c10::InferenceMode guard;
-    const auto s = states_of(states).first.to(run_.agent->device());
-    auto a = checked_values(actions, "actions", {1, 2}).to(s.options());
-    if (a.dim() == 1) a = a.unsqueeze(0);
-    if (a.size(0) != s.size(0) || a.size(1) != run_.action_dim)
-      throw std::invalid_argument(fmt::format("actions: expected [{}, {}] for {} state(s), got [{}]", s.size(0),
-                                              run_.action_dim, s.size(0), fmt::join(a.sizes(), ", ")));
+    const auto [s, a] = rows_of(states, actions);
     return run_.agent->search_critic().q(search::State(s), a);
+  }
+
+  // The world model the search steps (world_model.kind learned or identity): next states [B, k, S].
+  torch::Tensor world_model(py::handle states, py::handle actions, int64_t k) {
+    const auto& config = run_.config;
+    if (config.world_model.kind == WorldModelKind::Simulator)
+      throw std::invalid_argument("world_model.kind=simulator: its states are the env's own; step the Env instead");
+    if (config.world_model.kind == WorldModelKind::Learned && config.world_model.path.empty())
+      throw std::invalid_argument("this run has no world model: set world_model.path (a `qwm train-wm` checkpoint) or world_model.kind=identity");
+    auto& model = policy(true).world_model();
+    c10::InferenceMode guard;
+    const auto [s, a] = rows_of(states, actions);
+    return model.step(search::State(s), a, k, run_.agent->generator())[0];
   }
 
   py::object config() const {
@@ -115,6 +123,17 @@ class PyRun {
       throw std::invalid_argument(fmt::format("obs: this run's policy takes {} values a row (replay.obs_keys: {}), got {}",
                                               run_.state_dim, fmt::join(run_.config.replay.obs_keys, ", "), states.size(1)));
     return {states.contiguous(), batched};
+  }
+
+  // States [B, S] and actions [B, A] of one batch, on the agent's device.
+  std::pair<torch::Tensor, torch::Tensor> rows_of(py::handle states, py::handle actions) const {
+    const auto s = states_of(states).first.to(run_.agent->device());
+    auto a = checked_values(actions, "actions", {1, 2}).to(s.options());
+    if (a.dim() == 1) a = a.unsqueeze(0);
+    if (a.size(0) != s.size(0) || a.size(1) != run_.action_dim)
+      throw std::invalid_argument(fmt::format("actions: expected [{}, {}] for {} state(s), got [{}]", s.size(0),
+                                              run_.action_dim, s.size(0), fmt::join(a.sizes(), ", ")));
+    return {s, a.contiguous()};
   }
 
   // world_model.kind = simulator searches the env's own physics from its current state.
@@ -160,6 +179,8 @@ void bind_runs(py::module_& m) {
       .def("sample", &PyRun::sample, py::arg("states"), py::arg("n"), "the search's proposals: [B, n, A]")
       .def("critic", &PyRun::critic, py::arg("states"), py::arg("actions"),
            "Q [B] as the search scores it (search.critic's reduction of the ensemble)")
+      .def("world_model", &PyRun::world_model, py::arg("states"), py::arg("actions"), py::arg("k") = 1,
+           "the search's world model: next states [B, k, S]")
       .def("act", &PyRun::act, py::arg("obs"), py::arg("search") = py::none(), py::arg("episode") = py::none(),
            py::arg("env") = nullptr, "actions [A] (or [B, A] for states [B, S]), float32");
 }

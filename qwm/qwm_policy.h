@@ -72,6 +72,8 @@ class QwmPolicy {
   SearchAt search_at() const { return at_; }
   int64_t search_calls() const { return search_calls_; }
   Agent& agent() { return agent_; }
+  // The world model the planner steps (the identity when the run gave none).
+  search::WorldModel& world_model() { return *world_model_; }
   // The configured tree search (with a budget, the decisions may use smaller N and D).
   const search::SearchParams& search_params() const { return params_; }
 

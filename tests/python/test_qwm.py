@@ -134,6 +134,8 @@ def check_search(folder):
     result = search.search(states)
     check(torch.equal(result["action"], expected), f"Python TreeSearch {result['action'].flatten()} != C++ {expected.flatten()}")
     check(tuple(result["scores"].shape) == (5, params["n"]), f"scores {tuple(result['scores'].shape)}")
+    actions = run.sample(states, 1)[:, 0]
+    check(torch.equal(run.world_model(states, actions, k=3), identity(states, actions, 3)), "run.world_model (identity)")
     return run
 
 
@@ -188,6 +190,7 @@ def check_bad_inputs(work, dataset, folder):
     failing = qwm.TreeSearch(run.sample, identity, lambda s, a: 1 / 0, depth=1)
     expect_error(ZeroDivisionError, "division", lambda: failing.search(torch.zeros(2, 2)))
     expect_error(ValueError, "actions", lambda: run.critic(torch.zeros(2, 2), torch.zeros(3, 1)))
+    expect_error(ValueError, "no world model", lambda: run.world_model(torch.zeros(2, 2), torch.zeros(2, 1)))
 
 
 def main():
