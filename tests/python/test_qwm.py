@@ -53,28 +53,39 @@ def check_env_calls():
     check(tuple(pobs["agentview_rgb"].shape) == (16, 16, 3) and pixel.instruction != "", "a pixel task's cameras")
 
 
+def replays_collect(path, task, seed, horizon, obs_key, **env_options):
+    """Whether qwm collect's episode (C++), replayed through qwm.Env from its seed, gives the
+    file's states, `obs_key` observations and rewards bit for bit."""
+    demo = qwm.open_dataset(path).read_demo("demo_0")
+    env = qwm.make_env(task, horizon=horizon, **env_options)
+    obs = env.reset(seed)
+    same = True
+    for t in range(demo["actions"].shape[0]):
+        same &= torch.equal(env.get_state(), demo["states"][t]) and torch.equal(obs[obs_key], demo["obs"][obs_key][t])
+        obs, reward, terminated, truncated, info = env.step(demo["actions"][t])
+        same &= reward == demo["rewards"][t].item()
+    return same and demo["actions"].shape[0] > 0
+
+
 def check_rollout_equals_collect(work):
-    """qwm collect's scripted episode (C++) replayed through qwm.Env from the same seed."""
     path = os.path.join(work, "can.hdf5")
     run_qwm("collect", "--task", "can", "--episodes", "1", "--seed", "3", "--all", "--horizon", "40", "--out", path)
     data = qwm.open_dataset(path)
     check(data.demo_names == ["demo_0"] and data.layout == "robomimic", f"dataset: {data.demo_names} {data.layout}")
-    demo = data.read_demo("demo_0")
-    env = qwm.make_env("can", horizon=40)
-    obs = env.reset(3)
-    same_states, same_obs, same_rewards = True, True, True
-    for t in range(demo["actions"].shape[0]):
-        same_states &= torch.equal(env.get_state(), demo["states"][t])
-        same_obs &= torch.equal(obs["object"], demo["obs"]["object"][t])
-        obs, reward, terminated, truncated, info = env.step(demo["actions"][t])
-        same_rewards &= reward == demo["rewards"][t].item()
-    check(same_states and same_obs and same_rewards, "the Python rollout equals qwm collect's (states, obs, rewards)")
+    check(replays_collect(path, "can", 3, 40, "object"), "the Python rollout of can equals qwm collect's")
+    pixels = os.path.join(work, "libero.hdf5")
+    run_qwm("collect", "--task", "libero_2", "--episodes", "1", "--seed", "1", "--all", "--horizon", "20", "--size", "16",
+            "--out", pixels)
+    check(qwm.open_dataset(pixels).layout == "libero", "a LIBERO file's layout")
+    check(replays_collect(pixels, "libero_2", 1, 20, "agentview_rgb", image_width=16, image_height=16),
+          "the Python rollout of libero_2 (images) equals qwm collect's")
     keys = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"]
     transitions = qwm.load_transitions(path, keys)
+    demo = data.read_demo("demo_0")
     n = demo["actions"].shape[0]
-    check(tuple(transitions["obs"].shape) == (n, sum(spec[0] for k, spec in env.observation_spec.items() if k in keys)),
-          f"load_transitions obs {tuple(transitions['obs'].shape)}")
-    check(torch.equal(transitions["actions"].double(), demo["actions"].float().double()), "load_transitions actions")
+    check(tuple(transitions["obs"].shape) == (n, 23), f"load_transitions obs {tuple(transitions['obs'].shape)}")
+    check(torch.equal(transitions["actions"], demo["actions"].float()), "load_transitions actions")
+    check(transitions["demo_names"] == ["demo_0"] and transitions["episode_lengths"].tolist() == [n], "load_transitions episodes")
     return path
 
 
