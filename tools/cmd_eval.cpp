@@ -86,7 +86,10 @@ qwm::cli::Command eval_command(
                      "with --compare-search: a search setting to compare, as space-separated key=value "
                      "overrides (repeatable; each is compared against the one search-off pass; one with "
                      "search.at=none acts without the search, to pair an acting rule such as expo.act_critic)")
-          ->needs(compare);
+          ->needs(compare)
+          ->expected(1)  // one setting per --variant, so that key=value overrides may follow the last one
+          ->allow_extra_args(false)
+          ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
       cmd.add_flag("--json", o->json, "print one JSON object (per-episode outcomes included)");
       cmd.add_option("--video", o->options.eval.video_dir, "write one MP4 per episode into this folder");
       cmd.add_option("--seed", o->options.eval.seed, "first episode seed");
