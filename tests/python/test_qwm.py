@@ -3,6 +3,9 @@ act() with the search on and off equals `qwm eval`, and every bad input raises a
 with a one-line message. Usage: test_qwm.py <path to qwm> (PYTHONPATH holds <build>/python)."""
 import json
 import os
+
+import h5py
+import numpy as np
 import subprocess
 import sys
 import tempfile
@@ -104,23 +107,53 @@ def python_eval(run, env, episodes, seed, search):
     return outcomes, steps / episodes
 
 
+def write_reach_demos(path, episodes=8):
+    """reach1d expert episodes (move toward the goal) in Robomimic's layout, written with h5py."""
+    env = qwm.make_env("reach1d", horizon=30)
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        total = 0
+        for i in range(episodes):
+            obs, done, rows = env.reset(100 + i)["state"], False, {k: [] for k in ("obs", "next_obs", "actions", "rewards", "dones")}
+            while not done:
+                action = torch.clamp((obs[1] - obs[0]) * 5, -1, 1).reshape(1)
+                after, reward, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+                for key, value in zip(rows, (obs, after["state"], action, reward, int(done))):
+                    rows[key].append(np.asarray(value))
+                obs = after["state"]
+            demo = data.create_group(f"demo_{i}")
+            demo.attrs["num_samples"] = len(rows["actions"])
+            for key in ("obs", "next_obs"):
+                demo.create_dataset(f"{key}/state", data=np.stack(rows[key]))
+            demo.create_dataset("actions", data=np.stack(rows["actions"]))
+            demo.create_dataset("rewards", data=np.array(rows["rewards"], dtype=np.float64))
+            demo.create_dataset("dones", data=np.array(rows["dones"], dtype=np.int64))
+            total += len(rows["actions"])
+        data.attrs["total"] = total
+
+
 def check_run(work):
+    """A reach1d run and a world model trained here; act() in a Python loop against qwm eval."""
     run_qwm("train", "--config", os.path.join(ROOT, "configs/reach1d/rlpd.yaml"), f"runs_dir={work}/runs", "name=toy",
             "train.env_steps=400", "train.start_steps=100", "train.eval_episodes=2", "train.progress=false")
+    demos = os.path.join(work, "reach.hdf5")
+    write_reach_demos(demos)
+    run_qwm("train-wm", "--data", demos, "--out", os.path.join(work, "wm"), "--steps", "30", "replay.obs_keys=[state]")
     folder = os.path.join(work, "runs", "toy")
-    overrides = ["world_model.kind=identity"]  # a search without a world-model file
-    run = qwm.load_run(folder, overrides=overrides)
+    learned = [f"world_model.path={work}/wm/world_model.pt"]
+    run = qwm.load_run(folder, overrides=learned)
     check(run.config["task"] == "reach1d" and run.state_dim == 2 and run.action_dim == 1, "the run's config dict / sizes")
     env = run.make_env()
     for search in ("off", "on"):
         expected = json.loads(run_qwm("eval", "--run", folder, "--episodes", "4", "--parallel", "1", "--seed", "11",
-                                      "--search", search, "--json", *overrides))
+                                      "--search", search, "--json", *learned))
         outcomes, length = python_eval(run, env, 4, 11, search == "on")
         check(outcomes == expected["episode_success"] and abs(length - expected["mean_length"]) < 1e-9,
               f"search {search}: Python {outcomes} / {length} != qwm eval {expected['episode_success']} / {expected['mean_length']}")
     batch = run.act(torch.zeros(3, 2), search=True)
     check(tuple(batch.shape) == (3, 1), f"a batch of states acts row by row: {tuple(batch.shape)}")
-    return folder
+    return folder, learned
 
 
 SEARCH_KEYS = ["n", "k", "depth", "beam", "n_leaf", "lambda", "agg_node", "agg_leaf", "agg_branch", "combine", "alpha",
@@ -131,23 +164,25 @@ def identity(states, actions, k):
     return states.unsqueeze(1).expand(-1, k, -1)
 
 
-def check_search(folder):
-    """qwm.TreeSearch over Python callables (the run's sampler and critic, an identity world model)
-    chooses what the C++ search inside run.act(search=True) chooses."""
-    run = qwm.load_run(folder, overrides=["world_model.kind=identity"])
-    params = {key: run.config["search"][key] for key in SEARCH_KEYS}
-    search = qwm.TreeSearch(run.sample, identity, run.critic, deterministic=True, **params)
-    check(search.depth == params["depth"] and search.depth > 0, f"TreeSearch params: depth {search.depth}")
+def check_search(folder, learned):
+    """qwm.TreeSearch over Python callables (the run's sampler, world model and critic) chooses what
+    the C++ search inside run.act(search=True) chooses; with an identity world model too."""
     states = torch.rand(5, 2, generator=torch.Generator().manual_seed(0)) * 2 - 1
-    run.reset(3)
-    expected = run.act(states, search=True)
-    run.reset(3)
-    result = search.search(states)
-    check(torch.equal(result["action"], expected), f"Python TreeSearch {result['action'].flatten()} != C++ {expected.flatten()}")
-    check(tuple(result["scores"].shape) == (5, params["n"]), f"scores {tuple(result['scores'].shape)}")
+    for overrides, world_model in ((learned, None), (["world_model.kind=identity"], identity)):
+        run = qwm.load_run(folder, overrides=overrides)
+        params = {key: run.config["search"][key] for key in SEARCH_KEYS}
+        search = qwm.TreeSearch(run.sample, world_model or run.world_model, run.critic,
+                                deterministic=world_model is identity, **params)
+        check(search.depth == params["depth"] and search.depth > 0, f"TreeSearch params: depth {search.depth}")
+        run.reset(3)
+        expected = run.act(states, search=True)
+        run.reset(3)
+        result = search.search(states)
+        check(torch.equal(result["action"], expected),
+              f"{overrides}: Python TreeSearch {result['action'].flatten()} != C++ {expected.flatten()}")
+        check(tuple(result["scores"].shape) == (5, params["n"]), f"scores {tuple(result['scores'].shape)}")
     actions = run.sample(states, 1)[:, 0]
     check(torch.equal(run.world_model(states, actions, k=3), identity(states, actions, 3)), "run.world_model (identity)")
-    return run
 
 
 def expect_error(kind, fragment, call):
@@ -209,8 +244,8 @@ def main():
     with tempfile.TemporaryDirectory() as work:
         check_env_calls()
         dataset = check_rollout_equals_collect(work)
-        folder = check_run(work)
-        check_search(folder)
+        folder, learned = check_run(work)
+        check_search(folder, learned)
         check_bad_inputs(work, dataset, folder)
     if failures:
         raise SystemExit(f"{len(failures)} check(s) failed")
