@@ -68,8 +68,12 @@ class ReturnEstimator {
     for (int i = 0; i < o.candidates * o.rollouts; ++i) envs_.push_back(make_env());
   }
 
-  // G_i of each candidate [N, A] from the simulator state `row` [F].
-  std::vector<double> returns(Agent& agent, const torch::Tensor& row, const torch::Tensor& actions) {
+  // G of each candidate [N, A] from the simulator state `row` [F]: the mean over all rollouts, then
+  // over the first half and over the second half of them.
+  struct Returns {
+    std::vector<double> all, first_half, second_half;
+  };
+  Returns returns(Agent& agent, const torch::Tensor& row, const torch::Tensor& actions) {
     const auto a = actions.to(torch::kCPU, torch::kDouble).contiguous();
     const auto r = row.to(torch::kDouble).contiguous();
     const int64_t action_dim = a.size(1);
@@ -98,9 +102,13 @@ class ReturnEstimator {
       running.clear();
       for (size_t i = 0; i < now.size(); ++i) take(now[i], to_vector(acted[static_cast<int64_t>(i)]), t);
     }
-    std::vector<double> per_candidate(static_cast<size_t>(o_.candidates), 0.0);
-    for (size_t e = 0; e < envs_.size(); ++e) per_candidate[e / o_.rollouts] += g[e] / o_.rollouts;
-    return per_candidate;
+    const size_t n = static_cast<size_t>(o_.candidates), per = static_cast<size_t>(o_.rollouts), half = per / 2;
+    Returns out{std::vector<double>(n, 0.0), std::vector<double>(n, 0.0), std::vector<double>(n, 0.0)};
+    for (size_t e = 0; e < envs_.size(); ++e) {
+      out.all[e / per] += g[e] / static_cast<double>(per);
+      if (half > 0) (e % per < half ? out.first_half : out.second_half)[e / per] += g[e];
+    }
+    return out;
   }
 
  private:
@@ -116,11 +124,13 @@ struct StateMeasure {
   double model_mse = 0, copy_mse = 0;
   bool returns_differ = false;
   double critic_return_spearman = 0, oracle_return_spearman = 0, model_return_spearman = 0;
-  double critic_return_regret = 0, mean_return = 0;
+  double critic_return_regret = 0, mean_return = 0, return_split_spearman = 0;
 };
 
-void judge_by_returns(StateMeasure& m, const std::vector<double>& g, const std::vector<double>& q0,
+void judge_by_returns(StateMeasure& m, const ReturnEstimator::Returns& returns, const std::vector<double>& q0,
                       const std::vector<double>& v_true, const std::vector<double>& v_model) {
+  const auto& g = returns.all;
+  m.return_split_spearman = spearman_correlation(returns.first_half, returns.second_half);
   m.returns_differ = !nearly_equal(*std::max_element(g.begin(), g.end()), *std::min_element(g.begin(), g.end()));
   m.mean_return = std::accumulate(g.begin(), g.end(), 0.0) / static_cast<double>(g.size());
   m.critic_return_spearman = spearman_correlation(q0, g);
@@ -175,6 +185,7 @@ void add(RankingReport& r, const StateMeasure& m) {
     r.model_return_spearman += m.model_return_spearman;
     r.critic_return_regret += m.critic_return_regret;
     r.mean_return += m.mean_return;
+    r.return_split_spearman += m.return_split_spearman;
   }
   if (m.tied) {
     ++r.tied_states;
@@ -192,7 +203,7 @@ void average(RankingReport& r) {
   for (double* sum : {&r.spearman, &r.depth0_spearman, &r.top1, &r.regret}) *sum /= ranked;
   const double judged = std::max(r.return_states, 1);
   for (double* sum : {&r.critic_return_spearman, &r.oracle_return_spearman, &r.model_return_spearman,
-                      &r.critic_return_regret, &r.mean_return})
+                      &r.critic_return_regret, &r.mean_return, &r.return_split_spearman})
     *sum /= judged;
 }
 
@@ -217,7 +228,7 @@ nlohmann::json RankingReport::to_json() const {
           {"model_mse", model_mse}, {"copy_mse", copy_mse}, {"return_states", return_states},
           {"critic_return_spearman", critic_return_spearman}, {"oracle_return_spearman", oracle_return_spearman},
           {"model_return_spearman", model_return_spearman}, {"critic_return_regret", critic_return_regret},
-          {"mean_return", mean_return}};
+          {"mean_return", mean_return}, {"return_split_spearman", return_split_spearman}};
 }
 
 RankingReport measure_ranking(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,

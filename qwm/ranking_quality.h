@@ -52,6 +52,9 @@ struct RankingReport {
   int return_states = 0;
   double critic_return_spearman = 0, oracle_return_spearman = 0, model_return_spearman = 0;
   double critic_return_regret = 0, mean_return = 0;
+  // The returns' own reliability: the rank correlation of the first half of the rollouts' G with
+  // the second half's, the most any ranker's correlation with G can be expected to reach.
+  double return_split_spearman = 0;
   nlohmann::json to_json() const;
 };
 

@@ -37,9 +37,10 @@ void run_ranking(const DiagnoseCommand& o) {
   if (options.rollouts > 0)
     fmt::print("returns ({} rollouts per candidate): {} states whose candidates' returns differ; Spearman with the return "
                "of the critic alone {:.3f}, of V(s1) under the simulator {:.3f}, under the model {:.3f}; return lost "
-               "by the critic's choice {:.4f} (mean return {:.4f})\n",
+               "by the critic's choice {:.4f} (mean return {:.4f}); the returns' split-half Spearman {:.3f}\n",
                options.rollouts, report.return_states, report.critic_return_spearman, report.oracle_return_spearman,
-               report.model_return_spearman, report.critic_return_regret, report.mean_return);
+               report.model_return_spearman, report.critic_return_regret, report.mean_return,
+               report.return_split_spearman);
   fmt::print("wrote {}/ranking.json\n", o.out);
 }
 

@@ -72,6 +72,8 @@ TEST(RankingQuality, ReturnsJudgeTheCriticWhateverTheModel) {
   EXPECT_EQ(blind.return_states, exact.return_states);
   EXPECT_DOUBLE_EQ(blind.critic_return_spearman, exact.critic_return_spearman);
   EXPECT_DOUBLE_EQ(blind.oracle_return_spearman, exact.oracle_return_spearman);
+  EXPECT_DOUBLE_EQ(blind.return_split_spearman, exact.return_split_spearman);
+  EXPECT_LE(std::abs(exact.return_split_spearman), 1);
   EXPECT_DOUBLE_EQ(exact.model_return_spearman, exact.oracle_return_spearman);
   EXPECT_DOUBLE_EQ(blind.model_return_spearman, 0);
   EXPECT_GE(exact.critic_return_regret, 0);
