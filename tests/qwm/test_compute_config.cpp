@@ -37,5 +37,27 @@ TEST(ComputeConfig, ReachesTheAgentsCriticAndItsTarget) {
   }
 }
 
+// An agent's critic updates in bf16 follow its float32 twin's (same seed, same batch): the loss
+// after 30 updates within 2 %, for the two learners the paper's cpu profile runs (RLPD and EXPO).
+TEST(ComputeConfig, AgentCriticUpdatesInBfloat16TrackFloat32) {
+  torch::manual_seed(0);
+  auto obs = torch::randn({64, 3});
+  const Batch batch{obs, torch::tanh(obs.narrow(1, 0, 2)), (obs.select(1, 2) > 0).to(torch::kFloat32),
+                    torch::randn({64, 3}), torch::zeros({64})};
+  for (const char* kind : {"rlpd", "expo"}) {
+    double loss[2] = {0, 0};
+    for (int bf16 = 0; bf16 < 2; ++bf16) {
+      RunConfig config = load_run_config(
+          {}, {std::string("agent=") + kind, std::string("compute.dtype=") + (bf16 ? "bfloat16" : "float32"),
+               "critic.ensemble_size=4", "critic.hidden_sizes=[64,64]", "actor.hidden_sizes=[32,32]",
+               "flow.width=32", "flow.blocks=1", "flow.time_embedding_dim=8", "edit.hidden_sizes=[32,32]",
+               "train.lr=0.001", "train.backup_entropy=false"});
+      auto agent = make_agent(config, 3, 2);
+      for (int i = 0; i < 30; ++i) loss[bf16] = agent->update_critic(batch)[0].second;
+    }
+    EXPECT_NEAR(loss[1], loss[0], 0.02 * loss[0]) << kind << ": float32 " << loss[0] << ", bfloat16 " << loss[1];
+  }
+}
+
 }  // namespace
 }  // namespace qwm
