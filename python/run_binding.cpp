@@ -93,6 +93,7 @@ class PyRun {
       throw std::invalid_argument("world_model.kind=simulator: its states are the env's own; step the Env instead");
     if (config.world_model.kind == WorldModelKind::Learned && config.world_model.path.empty())
       throw std::invalid_argument("this run has no world model: set world_model.path (a `qwm train-wm` checkpoint) or world_model.kind=identity");
+    if (k < 1) throw std::invalid_argument(fmt::format("world_model: k must be >= 1, got {}", k));
     auto& model = policy(true).world_model();
     c10::InferenceMode guard;
     const auto [s, a] = rows_of(states, actions);

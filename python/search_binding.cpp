@@ -14,10 +14,11 @@ namespace qwm::python {
 
 namespace {
 
-// What a callable returned, as a tensor of `shape` (-1: any size there) in the states' dtype.
+// What a callable returned, as a tensor of `shape` (-1: any size there) in the states' dtype. NaN
+// may pass: the search ranks it as its own models' (docs/search.md, "Behaviour on NaN").
 torch::Tensor returned(const py::object& value, const std::string& what, const std::vector<int64_t>& shape,
                        const torch::Tensor& like) {
-  auto t = checked_values(value, what, {static_cast<int64_t>(shape.size())});
+  auto t = checked_values(value, what, {static_cast<int64_t>(shape.size())}, /*finite=*/false);
   for (size_t i = 0; i < shape.size(); ++i)
     if (shape[i] >= 0 && t.size(static_cast<int64_t>(i)) != shape[i])
       throw std::invalid_argument(fmt::format("{} returned shape [{}], expected [{}] (-1: any)", what,
@@ -96,6 +97,7 @@ class PyTreeSearch {
     out["candidates"] = result.candidates;
     out["scores"] = result.scores;
     out["q"] = result.q;
+    out["all_nan"] = result.all_nan;
     return out;
   }
   const search::SearchParams& params() const { return search_.params(); }
@@ -116,7 +118,7 @@ void bind_search(py::module_& m) {
            py::arg("world_model"), py::arg("critic"), py::kw_only(), py::arg("deterministic") = false,
            py::arg("seed") = 0, "keyword arguments: the search.* keys of a config (n, k, depth, beam, ...)")
       .def("search", &PyTreeSearch::search, py::arg("states"),
-           "dict: action [B, A], index [B], candidates [B, N, A], scores [B, N], q [B, N]")
+           "dict: action [B, A], index [B], candidates [B, N, A], scores [B, N], q [B, N], all_nan [B]")
       .def_property_readonly("depth", [](const PyTreeSearch& s) { return s.params().depth; })
       .def_property_readonly("n", [](const PyTreeSearch& s) { return s.params().n; });
 }

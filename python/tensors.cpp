@@ -37,7 +37,7 @@ torch::Tensor to_tensor(py::handle value, const std::string& what) {
   }
 }
 
-torch::Tensor checked_values(py::handle value, const std::string& what, const std::vector<int64_t>& dims) {
+torch::Tensor checked_values(py::handle value, const std::string& what, const std::vector<int64_t>& dims, bool finite) {
   auto t = to_tensor(value, what);
   if (std::find(dims.begin(), dims.end(), t.dim()) == dims.end())
     throw std::invalid_argument(fmt::format("{}: expected {} dimension(s), got shape {}", what, fmt::join(dims, " or "), shape_text(t)));
@@ -46,7 +46,7 @@ torch::Tensor checked_values(py::handle value, const std::string& what, const st
   if (!t.is_floating_point())
     throw std::invalid_argument(fmt::format("{}: expected floating-point values, got dtype {}", what, c10::toString(t.scalar_type())));
   t = t.to(torch::kCPU);
-  if (!torch::isfinite(t).all().item<bool>()) throw std::invalid_argument(fmt::format("{}: contains NaN or inf", what));
+  if (finite && !torch::isfinite(t).all().item<bool>()) throw std::invalid_argument(fmt::format("{}: contains NaN or inf", what));
   return t;
 }
 

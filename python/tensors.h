@@ -18,8 +18,10 @@ namespace py = pybind11;
 // A torch.Tensor as it is; a list or tuple as float64; anything else through torch.as_tensor (a
 // numpy array shares its memory). std::invalid_argument naming `what` for no array of numbers.
 torch::Tensor to_tensor(py::handle value, const std::string& what);
-// to_tensor, checked: one of `dims` dimensions, floating-point, every value finite; on the CPU.
-torch::Tensor checked_values(py::handle value, const std::string& what, const std::vector<int64_t>& dims);
+// to_tensor, checked: one of `dims` dimensions, dense, floating-point, every value finite (unless
+// `finite` is false); on the CPU.
+torch::Tensor checked_values(py::handle value, const std::string& what, const std::vector<int64_t>& dims,
+                             bool finite = true);
 // A checked 1-D value as float64 numbers (what the envs take).
 std::vector<double> double_values(py::handle value, const std::string& what);
 

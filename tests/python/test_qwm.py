@@ -216,6 +216,7 @@ def check_bad_inputs(work, dataset, folder):
     expect_error(RuntimeError, "no_such_run", lambda: qwm.load_run(missing))
     expect_error(RuntimeError, "no.such", lambda: qwm.load_run(folder, overrides=["no.such=1"]))
     run = qwm.load_run(folder)
+    run_identity = qwm.load_run(folder, overrides=["world_model.kind=identity"])
     expect_error(ValueError, "takes 2 values", lambda: run.act(torch.zeros(5)))
     expect_error(ValueError, "NaN", lambda: run.act(torch.tensor([float("nan"), 0.0])))
     expect_error(ValueError, "dimension", lambda: run.act(torch.zeros(1, 1, 2)))
@@ -233,10 +234,14 @@ def check_bad_inputs(work, dataset, folder):
     expect_error(ValueError, "world_model: expected 3 dimension", lambda: flat.search(torch.zeros(2, 2)))
     wide = qwm.TreeSearch(run.sample, lambda s, a, k: torch.zeros(s.shape[0], k, 3), run.critic, depth=1)
     expect_error(ValueError, "world_model returned shape", lambda: wide.search(torch.zeros(2, 2)))
+    nan_critic = qwm.TreeSearch(run.sample, identity, lambda s, a: torch.full((s.shape[0],), float("nan")), depth=1)
+    check(bool(nan_critic.search(torch.zeros(2, 2))["all_nan"].all()), "a NaN critic gives all_nan, as the C++ search does")
+    expect_error(ValueError, "k must be >= 1", lambda: run_identity.world_model(torch.zeros(2, 2), torch.zeros(2, 1), 0))
     failing = qwm.TreeSearch(run.sample, identity, lambda s, a: 1 / 0, depth=1)
     expect_error(ZeroDivisionError, "division", lambda: failing.search(torch.zeros(2, 2)))
     expect_error(ValueError, "actions", lambda: run.critic(torch.zeros(2, 2), torch.zeros(3, 1)))
     expect_error(ValueError, "no world model", lambda: run.world_model(torch.zeros(2, 2), torch.zeros(2, 1)))
+
 
 
 def main():
