@@ -28,4 +28,5 @@ target_compile_definitions(qwm_python PRIVATE TORCH_EXTENSION_NAME=_qwm)
 pybind11_extension(qwm_python)  # no "lib" prefix, the interpreter's suffix (.cpython-311-x86_64-linux-gnu.so)
 set_target_properties(qwm_python PROPERTIES OUTPUT_NAME _qwm LIBRARY_OUTPUT_DIRECTORY ${package_dir}
                       CXX_VISIBILITY_PRESET hidden)
-configure_file(qwm/__init__.py ${package_dir}/__init__.py COPYONLY)
+string(REGEX MATCH "^[0-9]+\\.[0-9]+" QWM_TORCH_VERSION "${Torch_VERSION}")  # 1.13: what __init__ checks torch against
+configure_file(qwm/__init__.py.in ${package_dir}/__init__.py @ONLY)

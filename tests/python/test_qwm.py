@@ -244,9 +244,18 @@ def check_bad_inputs(work, dataset, folder):
 
 
 
+def check_other_torch_refused():
+    """Another torch in the process is refused at import, in one line, before the module loads."""
+    code = "import torch; torch.__version__ = '9.9.0'; import qwm"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    last = out.stderr.strip().splitlines()[-1] if out.stderr.strip() else ""
+    check(out.returncode == 1 and last.startswith("ImportError: qwm was built with LibTorch"), f"another torch: {last!r}")
+
+
 def main():
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as work:
+        check_other_torch_refused()
         check_env_calls()
         dataset = check_rollout_equals_collect(work)
         folder, learned = check_run(work)
