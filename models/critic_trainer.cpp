@@ -17,6 +17,33 @@ const char* address_in(const torch::Tensor& flat, int64_t offset) {
   return static_cast<const char*>(flat.data_ptr()) + offset * flat.element_size();
 }
 
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define QWM_CPU_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define QWM_CPU_CLONES
+#endif
+
+// Adam then Polyak over [0, n) of the flat float32 buffers in one pass (the bfloat16 mode's update
+// on the CPU; docs/performance.md, "bfloat16 critic update"): the arithmetic of apply()'s op
+// sequence below, element by element, so five buffers stream through memory once, not ten times.
+// (This file is built with -fno-math-errno, models/CMakeLists.txt, so that the square root here may
+// be vectorised; v >= 0, so errno never matters, and no result changes.)
+QWM_CPU_CLONES void adam_polyak_rows(float* __restrict__ parameter, float* __restrict__ target,
+                                     const float* __restrict__ gradient, float* __restrict__ exp_avg,
+                                     float* __restrict__ exp_avg_sq, int64_t n, float beta1, float beta2, float step_size,
+                                     float inverse_sqrt_correction2, float eps, float tau) {
+  for (int64_t i = 0; i < n; ++i) {
+    const float g = gradient[i];
+    const float m = exp_avg[i] * beta1 + g * (1 - beta1);
+    const float v = exp_avg_sq[i] * beta2 + g * g * (1 - beta2);
+    exp_avg[i] = m;
+    exp_avg_sq[i] = v;
+    const float p = parameter[i] - step_size * m / (std::sqrt(v) * inverse_sqrt_correction2 + eps);
+    parameter[i] = p;
+    target[i] += tau * (p - target[i]);
+  }
+}
+
 // torch::optim::Adam keys its per-parameter state by the parameter's TensorImpl (which set_data keeps).
 std::string state_key(const torch::Tensor& parameter) {
   return c10::guts::to_string(parameter.unsafeGetTensorImpl());
@@ -150,14 +177,24 @@ void CriticTrainer::apply(double tau) {
   ++adam_steps_;
   const double correction1 = 1 - std::pow(beta1, static_cast<double>(adam_steps_));
   const double correction2 = 1 - std::pow(beta2, static_cast<double>(adam_steps_));
-  exp_avg_flat_.mul_(beta1).add_(gradient_flat_, 1 - beta1);
-  exp_avg_sq_flat_.mul_(beta2).addcmul_(gradient_flat_, gradient_flat_, 1 - beta2);
-  at::sqrt_out(denominator_, exp_avg_sq_flat_);
-  denominator_.div_(std::sqrt(correction2)).add_(options.eps());
-  online_flat_.addcdiv_(exp_avg_flat_, denominator_, -options.lr() / correction1);
+  const bool fused = online_->network()->compute_dtype() == torch::kBFloat16 && online_flat_.device().is_cpu() &&
+                     online_flat_.scalar_type() == torch::kFloat32;
+  if (fused) {  // bf16 mode only: float32 keeps the op sequence below, bit for bit
+    adam_polyak_rows(online_flat_.data_ptr<float>(), target_flat_.data_ptr<float>(), gradient_flat_.data_ptr<float>(),
+                     exp_avg_flat_.data_ptr<float>(), exp_avg_sq_flat_.data_ptr<float>(), online_flat_.numel(),
+                     static_cast<float>(beta1), static_cast<float>(beta2),
+                     static_cast<float>(options.lr() / correction1), static_cast<float>(1 / std::sqrt(correction2)),
+                     static_cast<float>(options.eps()), static_cast<float>(tau));
+  } else {
+    exp_avg_flat_.mul_(beta1).add_(gradient_flat_, 1 - beta1);
+    exp_avg_sq_flat_.mul_(beta2).addcmul_(gradient_flat_, gradient_flat_, 1 - beta2);
+    at::sqrt_out(denominator_, exp_avg_sq_flat_);
+    denominator_.div_(std::sqrt(correction2)).add_(options.eps());
+    online_flat_.addcdiv_(exp_avg_flat_, denominator_, -options.lr() / correction1);
+    target_flat_.lerp_(online_flat_, tau);  // target <- target + tau (online - target)
+  }
   auto& states = optimizer_.state();
   for (const auto& key : state_keys_) static_cast<torch::optim::AdamParamState&>(*states.at(key)).step(adam_steps_);
-  target_flat_.lerp_(online_flat_, tau);  // target <- target + tau (online - target)
   // Both were written through the flat buffers, which the networks' bf16 copies cannot see.
   online_->network()->weights_changed();
   target_->network()->weights_changed();

@@ -7,8 +7,11 @@
 // - float32 is the float32 path unchanged: bit-identical to a trainer that never heard of bf16.
 // - Parameters, gradients and Adam state stay float32, so checkpoints are float32 and load into a
 //   critic in either mode; the bf16 copies follow every change of the weights (a step, a load).
+// - Adam + Polyak, fused into one pass in bf16 mode, do float32 mode's arithmetic.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
+
+#include <c10/util/string_utils.h>
 
 #include <sstream>
 #include <string>
@@ -184,6 +187,38 @@ TEST(Bfloat16Critic, Float32IsTheUnchangedPath) {
     EXPECT_TRUE(torch::equal(ta[i], tb[i])) << "target parameter " << i;
   }
   EXPECT_EQ(explicit32->network()->compute_dtype(), torch::kFloat32);
+}
+
+// In bfloat16 mode Adam + Polyak run as one fused float32 pass on the CPU: the same arithmetic as
+// the float32 mode's op sequence, to float32 rounding, given the same gradients.
+TEST(Bfloat16Critic, FusedAdamAndPolyakDoTheFloat32Arithmetic) {
+  torch::manual_seed(18);
+  CriticEnsemble start(critic_options());
+  CriticEnsemble online32 = copy_of(start), online16 = copy_of(start);
+  CriticEnsemble target32 = start->clone_target(), target16 = start->clone_target();
+  CriticTrainer trainer32(online32, target32, torch::optim::AdamOptions(1e-2));
+  CriticTrainer trainer16(online16, target16, torch::optim::AdamOptions(1e-2), torch::kBFloat16);
+  for (int step = 0; step < 3; ++step) {
+    for (size_t i = 0; i < trainer32.gradients().size(); ++i) {
+      const torch::Tensor g = torch::randn(trainer32.gradients()[i].sizes());
+      trainer32.gradients()[i].copy_(g);
+      trainer16.gradients()[i].copy_(g);
+    }
+    trainer32.apply(0.1);
+    trainer16.apply(0.1);
+  }
+  const auto p32 = online32->parameters(), p16 = online16->parameters();
+  const auto t32 = target32->parameters(), t16 = target16->parameters();
+  for (size_t i = 0; i < p32.size(); ++i) {
+    EXPECT_TRUE(torch::allclose(p16[i], p32[i], 1e-5, 1e-6)) << "online " << i;
+    EXPECT_TRUE(torch::allclose(t16[i], t32[i], 1e-5, 1e-6)) << "target " << i;
+    const auto key = [](const torch::Tensor& p) { return c10::guts::to_string(p.unsafeGetTensorImpl()); };
+    const auto& a = static_cast<const torch::optim::AdamParamState&>(*trainer32.optimizer().state().at(key(p32[i])));
+    const auto& b = static_cast<const torch::optim::AdamParamState&>(*trainer16.optimizer().state().at(key(p16[i])));
+    EXPECT_TRUE(torch::allclose(b.exp_avg(), a.exp_avg(), 1e-5, 1e-7)) << "exp_avg " << i;
+    EXPECT_TRUE(torch::allclose(b.exp_avg_sq(), a.exp_avg_sq(), 1e-5, 1e-7)) << "exp_avg_sq " << i;
+    EXPECT_EQ(b.step(), 3);
+  }
 }
 
 TEST(Bfloat16Critic, TheBf16CopiesFollowEveryStepOfTheTrainer) {
