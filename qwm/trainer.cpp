@@ -13,6 +13,7 @@
 #include <utility>
 
 #include "envs/experts/expert.h"
+#include "envs/pixel_tasks.h"
 #include "qwm/actor_learner.h"
 #include "qwm/background_worker.h"
 #include "qwm/collector.h"
@@ -305,6 +306,10 @@ TrainSummary train(const RunConfig& config_in, const TrainOptions& options) {
 LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides) {
   LoadedRun run;
   run.config = load_run_config_for_resume(run_dir, overrides);
+  if (envs::is_pixel_task(run.config.task))
+    throw std::invalid_argument(fmt::format("run '{}' is a pixel run (task {}): only state runs load here (a pixel run is "
+                                            "evaluated by qwm train itself, train.eval_every; qwm export writes its policy)",
+                                            run_dir, run.config.task));
   auto env = make_task_env(run.config.task, static_cast<int>(run.config.train.horizon), run.config.train.dense_reward);
   run.state_dim = static_cast<int64_t>(observation_vector(env->reset(0), run.config.replay.obs_keys).size());
   run.action_dim = env->action_dim();

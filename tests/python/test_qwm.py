@@ -3,6 +3,7 @@ act() with the search on and off equals `qwm eval`, and every bad input raises a
 with a one-line message. Usage: test_qwm.py <path to qwm> (PYTHONPATH holds <build>/python)."""
 import json
 import os
+import shutil
 
 import h5py
 import numpy as np
@@ -215,6 +216,11 @@ def check_bad_inputs(work, dataset, folder):
     missing = os.path.join(work, "no_such_run")
     expect_error(RuntimeError, "no_such_run", lambda: qwm.load_run(missing))
     expect_error(RuntimeError, "no.such", lambda: qwm.load_run(folder, overrides=["no.such=1"]))
+    pixel_run = os.path.join(work, "pixel_run")  # the run folder, its config naming a pixel task
+    shutil.copytree(folder, pixel_run)
+    with open(os.path.join(folder, "config.yaml")) as f, open(os.path.join(pixel_run, "config.yaml"), "w") as out:
+        out.write(f.read().replace("task: reach1d", "task: libero_28"))
+    expect_error(ValueError, "is a pixel run", lambda: qwm.load_run(pixel_run))
     run = qwm.load_run(folder)
     run_identity = qwm.load_run(folder, overrides=["world_model.kind=identity"])
     expect_error(ValueError, "takes 2 values", lambda: run.act(torch.zeros(5)))
