@@ -80,7 +80,9 @@ def check_rollout_equals_collect(work):
     pixels = os.path.join(work, "libero.hdf5")
     run_qwm("collect", "--task", "libero_2", "--episodes", "1", "--seed", "1", "--all", "--horizon", "20", "--size", "16",
             "--out", pixels)
-    check(qwm.open_dataset(pixels).layout == "libero", "a LIBERO file's layout")
+    libero = qwm.open_dataset(pixels)
+    check(libero.layout == "libero" and libero.instruction == qwm.make_env("libero_2").instruction, "a LIBERO file")
+    check(tuple(libero.read_demo("demo_0")["robot_states"].shape)[1:] == (9,), "LiberoReader's robot_states")
     check(replays_collect(pixels, "libero_2", 1, 20, "agentview_rgb", image_width=16, image_height=16),
           "the Python rollout of libero_2 (images) equals qwm collect's")
     keys = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object"]
