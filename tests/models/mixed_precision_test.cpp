@@ -168,6 +168,38 @@ TEST(Bfloat16Critic, TenUpdatesTrackFloat32) {
   }
 }
 
+// Without LayerNorm (and with another activation for the forward) the bf16 path is plain ATen ops
+// instead of the fused CPU rows; the same bounds hold.
+TEST(Bfloat16Critic, TheUnfusedPathHoldsTheSameBounds) {
+  for (const Activation activation : {Activation::ReLU, Activation::SiLU}) {
+    torch::manual_seed(19);
+    CriticEnsembleOptions options = critic_options();
+    options.layer_norm = false;
+    options.activation = activation;
+    CriticEnsemble critic(options);
+    const Minibatch b = minibatch(256);
+    torch::Tensor q32, q16;
+    {
+      c10::InferenceMode guard;
+      q32 = critic->forward(b.s, b.a);
+      critic->network()->set_compute_dtype(torch::kBFloat16);
+      q16 = critic->forward(b.s, b.a);
+      critic->network()->set_compute_dtype(torch::kFloat32);
+    }
+    EXPECT_FALSE(torch::equal(q16, q32));
+    EXPECT_LT(relative_error(q16, q32), 1e-2) << activation_name(activation);
+    if (activation != Activation::ReLU) continue;  // the hand-written backward is ReLU's
+    CriticEnsemble online32 = copy_of(critic), online16 = copy_of(critic);
+    CriticTrainer trainer32(online32, critic->clone_target(), torch::optim::AdamOptions(1e-3));
+    CriticTrainer trainer16(online16, critic->clone_target(), torch::optim::AdamOptions(1e-3), torch::kBFloat16);
+    const auto step32 = trainer32.compute_gradients(b.s, b.a, b.y);
+    const auto step16 = trainer16.compute_gradients(b.s, b.a, b.y);
+    EXPECT_NEAR(step16.loss.item<double>(), step32.loss.item<double>(), 1e-2 * step32.loss.item<double>());
+    for (size_t i = 0; i < trainer32.gradients().size(); ++i)
+      EXPECT_LT(relative_error(trainer16.gradients()[i], trainer32.gradients()[i]), 0.1) << "gradient " << i;
+  }
+}
+
 TEST(Bfloat16Critic, Float32IsTheUnchangedPath) {
   torch::manual_seed(15);
   CriticEnsemble start(critic_options());
