@@ -223,6 +223,14 @@ def check_bad_inputs(work, dataset, folder):
     with open(os.path.join(folder, "config.yaml")) as f, open(os.path.join(pixel_run, "config.yaml"), "w") as out:
         out.write(f.read().replace("task: reach1d", "task: libero_28"))
     expect_error(ValueError, "is a pixel run", lambda: qwm.load_run(pixel_run))
+    damaged = os.path.join(work, "damaged_run")  # the run folder, its checkpoint cut to a third
+    shutil.copytree(folder, damaged)
+    checkpoint = os.path.join(damaged, "checkpoints", "latest.pt")
+    with open(checkpoint, "rb") as f:
+        data = f.read()
+    with open(checkpoint, "wb") as f:
+        f.write(data[: len(data) // 3])
+    expect_error(RuntimeError, "corrupt", lambda: qwm.load_run(damaged))
     run = qwm.load_run(folder)
     run_identity = qwm.load_run(folder, overrides=["world_model.kind=identity"])
     expect_error(ValueError, "takes 2 values", lambda: run.act(torch.zeros(5)))
