@@ -77,6 +77,8 @@ def check_rollout_equals_collect(work):
     data = qwm.open_dataset(path)
     check(data.demo_names == ["demo_0"] and data.layout == "robomimic", f"dataset: {data.demo_names} {data.layout}")
     check(replays_collect(path, "can", 3, 40, "object"), "the Python rollout of can equals qwm collect's")
+    check("train" in data.filter_keys and set(data.filter("train")) <= set(data.demo_names), "filter keys (masks)")
+    check("env_name" in json.loads(data.env_args), "env_args")
     pixels = os.path.join(work, "libero.hdf5")
     run_qwm("collect", "--task", "libero_2", "--episodes", "1", "--seed", "1", "--all", "--horizon", "20", "--size", "16",
             "--out", pixels)
