@@ -108,7 +108,7 @@ class EXPO : public detail::AgentBase {
     TorchScriptWriter writer("ExpoPolicy");
     writer.add_flow_sampler("flow", *flow_ema_);
     writer.add_mlp("edit", edit_->trunk());
-    writer.add_critic("critic", expo_.act_critic.target ? *target_critic_ : *critic_, exported_reduction());
+    writer.add_critic("act_critic", expo_.act_critic.target ? *target_critic_ : *critic_, exported_reduction());
     const auto& edit = edit_->options();
     const std::string edited = fmt::format("base + {:.17g} * torch.tanh(self.edit(torch.cat([s, base], -1)).narrow(-1, 0, {}))",
                                            edit.beta, action_dim_);
@@ -119,7 +119,7 @@ class EXPO : public detail::AgentBase {
     s = obs.unsqueeze(1).expand([batch, n, obs.size(1)])
     edited = {edited}
     candidates = torch.cat([base, edited], 1)
-    q = self.critic(torch.repeat_interleave(obs, 2 * n, 0), candidates.reshape([batch * 2 * n, {A}])).reshape([batch, 2 * n])
+    q = self.act_critic(torch.repeat_interleave(obs, 2 * n, 0), candidates.reshape([batch * 2 * n, {A}])).reshape([batch, 2 * n])
     best = torch.argmax(q, 1)
     return candidates[torch.arange(batch, device=obs.device), best]
 

@@ -82,12 +82,12 @@ class IDQL : public detail::AgentBase {
   void export_policy(const std::string& path, const ExportMetadata& metadata) override {
     TorchScriptWriter writer("IdqlPolicy");
     writer.add_flow_sampler("flow", *flow_);
-    writer.add_critic("critic", *critic_, TorchScriptWriter::CriticReduction::Min);
+    writer.add_critic("act_critic", *critic_, TorchScriptWriter::CriticReduction::Min);
     writer.add_method(fmt::format(R"(def act_from_noise(self, obs: Tensor, noise: Tensor) -> Tensor:
     batch = obs.size(0)
     n = noise.size(1)
     candidates = self.flow(obs, noise)
-    q = self.critic(torch.repeat_interleave(obs, n, 0), candidates.reshape([batch * n, {A}])).reshape([batch, n])
+    q = self.act_critic(torch.repeat_interleave(obs, n, 0), candidates.reshape([batch * n, {A}])).reshape([batch, n])
     best = torch.argmax(q, 1)
     return candidates[torch.arange(batch, device=obs.device), best]
 

@@ -9,7 +9,9 @@
 
 #include "envs/pixel_tasks.h"
 #include "models/atomic_file.h"
+#include "search/adapters.h"
 #include "qwm/pixel_trainer.h"
+#include "qwm/qwm_policy.h"
 #include "qwm/trainer.h"
 
 namespace qwm {
@@ -73,13 +75,9 @@ void TorchScriptWriter::add_mlp(const std::string& name, models::MLPImpl& mlp) {
   add_method(fmt::format("def {}(self, x: Tensor) -> Tensor:\n{}    return x\n", name, body));
 }
 
-void TorchScriptWriter::add_critic(const std::string& name, models::CriticEnsembleImpl& critic,
-                                   CriticReduction reduction) {
-  auto& network = *critic.network();
-  const auto& options = critic.options();
-  const int64_t members = options.ensemble_size;
-  std::string body = fmt::format(
-      "    x = torch.cat([s, a], -1)\n    h = x.unsqueeze(0).expand([{}, x.size(0), x.size(1)])\n", members);
+void TorchScriptWriter::add_stacked_mlp(const std::string& name, models::StackedMLPImpl& network) {
+  const auto& options = network.options();
+  std::string body = fmt::format("    h = x.unsqueeze(0).expand([{}, x.size(0), x.size(1)])\n", options.ensemble_size);
   const size_t layers = options.hidden_sizes.size() + 1;
   for (size_t l = 0; l < layers; ++l) {
     const auto weight = add_tensor(fmt::format("{}_weight{}", name, l), named_parameter(network, fmt::format("weight_{}", l)));
@@ -93,8 +91,37 @@ void TorchScriptWriter::add_critic(const std::string& name, models::CriticEnsemb
     }
     body += fmt::format("    h = {}\n", activation_source(options.activation, "h"));
   }
-  const char* reduce = reduction == CriticReduction::Mean ? "h.squeeze(-1).mean(0)" : "torch.amin(h.squeeze(-1), 0)";
-  add_method(fmt::format("def {}(self, s: Tensor, a: Tensor) -> Tensor:\n{}    return {}\n", name, body, reduce));
+  add_method(fmt::format("def {}(self, x: Tensor) -> Tensor:\n{}    return h\n", name, body));
+}
+
+void TorchScriptWriter::add_critic(const std::string& name, models::CriticEnsembleImpl& critic,
+                                   CriticReduction reduction) {
+  add_stacked_mlp(name + "_network", *critic.network());
+  const char* reduce = reduction == CriticReduction::Mean ? "q.mean(0)" : "torch.amin(q, 0)";
+  add_method(fmt::format(R"(def {0}(self, s: Tensor, a: Tensor) -> Tensor:
+    q = self.{0}_network(torch.cat([s, a], -1)).squeeze(-1)
+    return {1}
+)", name, reduce));
+}
+
+void TorchScriptWriter::add_dynamics(const std::string& name, models::DynamicsModelImpl& model) {
+  add_stacked_mlp(name + "_network", named_child<models::StackedMLPImpl>(model, "network"));
+  // The mean head (the first S outputs; a Gaussian head's log-std follows), then as predict_members.
+  add_method(fmt::format(R"(def {name}(self, s: Tensor, a: Tensor) -> Tensor:
+    x = torch.cat([(s - {s_mean}) / {s_std}, (a - {a_mean}) / {a_std}], -1)
+    delta = self.{name}_network(x).narrow(-1, 0, {S})
+    return (s + delta * {delta_std} + {delta_mean}).mean(0)
+)", fmt::arg("name", name), fmt::arg("S", model.options().state_dim),
+      fmt::arg("s_mean", add_tensor(name + "_s_mean", model.s_mean())), fmt::arg("s_std", add_tensor(name + "_s_std", model.s_std())),
+      fmt::arg("a_mean", add_tensor(name + "_a_mean", model.a_mean())), fmt::arg("a_std", add_tensor(name + "_a_std", model.a_std())),
+      fmt::arg("delta_mean", add_tensor(name + "_delta_mean", model.delta_mean())),
+      fmt::arg("delta_std", add_tensor(name + "_delta_std", model.delta_std()))));
+}
+
+std::vector<std::string> TorchScriptWriter::add_search_methods(const SearchModules& search) {
+  add_dynamics("world_model", *search.world_model.ptr());
+  add_critic("critic", *search.critic.ptr(), search.reduction);
+  return {"world_model", "critic"};
 }
 
 void TorchScriptWriter::add_flow_sampler(const std::string& name, models::FlowPolicyImpl& flow) {
@@ -208,6 +235,10 @@ void TorchScriptWriter::save(const std::string& path, const ExportMetadata& meta
   module_.register_attribute("obs_keys", c10::ListType::ofStrings(), keys);
   module_.register_attribute("state_dim", c10::IntType::get(), metadata.state_dim);
   module_.register_attribute("action_dim", c10::IntType::get(), metadata.action_dim);
+  c10::List<std::string> search_methods;
+  if (metadata.search)
+    for (const auto& method : add_search_methods(*metadata.search)) search_methods.push_back(method);
+  module_.register_attribute("search_methods", c10::ListType::ofStrings(), search_methods);
   try {
     module_.define(source_);
   } catch (const c10::Error& error) {
@@ -220,10 +251,36 @@ void TorchScriptWriter::save(const std::string& path, const ExportMetadata& meta
   write_file_atomically(path, bytes.str());
 }
 
+namespace {
+
+// The world model and critic that the run's search uses (make_qwm_policy), or none without
+// world_model.path. Throws one line for a missing or mismatched world model and for a critic
+// that the export cannot reduce as the search does.
+std::optional<SearchModules> search_modules(LoadedRun& run) {
+  if (run.config.world_model.path.empty()) return std::nullopt;
+  SearchModules modules;
+  modules.world_model = load_frozen_world_model(run.config.world_model.path, run.state_dim, run.action_dim, torch::kCPU);
+  const auto* critic = dynamic_cast<const search::EnsembleCritic*>(&run.agent->search_critic());
+  if (critic == nullptr)
+    throw std::runtime_error(fmt::format("qwm export: agent {} searches with a critic that is not a Q ensemble; only "
+                                         "its policy exports (a run without world_model.path)", run.agent->kind()));
+  using Kind = search::CriticReduction::Kind;
+  const auto& reduction = critic->reduction();
+  if (reduction.kind != Kind::Mean && reduction.kind != Kind::Min)
+    throw std::runtime_error(fmt::format("qwm export: search.critic = {} is not exported (mean and min are, of either ensemble)",
+                                         search::to_string(reduction)));
+  modules.critic = critic->ensemble();
+  modules.reduction = reduction.kind == Kind::Mean ? ExportedReduction::Mean : ExportedReduction::Min;
+  return modules;
+}
+
+}  // namespace
+
 void export_run(const std::string& run_dir, const std::string& out) {
   if (envs::is_pixel_task(load_run_config_for_resume(run_dir, {}).task)) return export_pixel_run(run_dir, out);
   auto run = load_run_agent(run_dir);
   ExportMetadata metadata{run.agent->kind(), run.config.task, run.config.replay.obs_keys, run.state_dim, run.action_dim};
+  metadata.search = search_modules(run);
   run.agent->export_policy(out, metadata);
 }
 

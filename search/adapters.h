@@ -107,6 +107,8 @@ class EnsembleCritic : public Critic {
   // q as configured, spread = the std over all E members (unbiased), from one ensemble pass.
   Estimate q_with_spread(const State& states, const torch::Tensor& actions) override;
   const CriticReduction& reduction() const { return reduction_; }
+  // The ensemble that reduction() reduces (the target one for target_*): qwm export writes it.
+  const models::CriticEnsemble& ensemble() const { return ensemble_; }
 
  private:
   torch::Tensor reduce(const torch::Tensor& members, const torch::Tensor& spread) const;

@@ -1,6 +1,6 @@
 // `qwm export`: the TorchScript policy written by Agent::export_policy gives the native act(obs,
 // Eval) outputs in C++ (torch::jit::load) and in Python (torch.jit.load, Debian's python3-torch),
-// for every agent.
+// for every agent; a QWM run's archive also carries the search's world model and critic.
 #include <gtest/gtest.h>
 #include <torch/script.h>
 #include <torch/torch.h>
@@ -9,12 +9,17 @@
 #include <filesystem>
 #include <fstream>
 
+#include "error_of.h"
+#include "models/checkpoint.h"
 #include "models/random.h"
 #include "qwm/agent.h"
 #include "qwm/pixel_agent.h"
+#include "qwm/qwm_policy.h"
 #include "qwm/run_config.h"
 #include "qwm/torchscript_export.h"
 #include "qwm/trainer.h"
+#include "reach_toy_config.h"
+#include "search/state.h"
 
 namespace fs = std::filesystem;
 
@@ -188,6 +193,114 @@ TEST(ExportErrors, RunWithoutCheckpointOrWithACorruptOneSaysSo) {
     EXPECT_NE(std::string(e.what()).find("corrupt"), std::string::npos) << e.what();
   }
   EXPECT_FALSE(fs::exists(dir / "p.pt"));
+}
+
+// A QWM run (world_model.path) exports the search's world model and critic beside the policy
+// (docs/training.md "Deploying QWM: the world model and the critic").
+struct SearchExportCase {
+  std::string agent, critic;  // critic: search.critic
+  bool gaussian;              // world model: Gaussian ensemble (its mean head) or deterministic
+};
+
+// A frozen world model of the reach toy (state 2, action 1) with non-trivial normalisation.
+std::string save_toy_world_model(const fs::path& dir, bool gaussian) {
+  models::DynamicsModelOptions options;
+  options.state_dim = 2;
+  options.action_dim = 1;
+  options.hidden_sizes = {16, 16};
+  options.layer_norm = gaussian;
+  options.gaussian = gaussian;
+  options.ensemble_size = gaussian ? 3 : 1;
+  models::DynamicsModel model(options);
+  torch::manual_seed(5);
+  model->set_normalization(torch::randn({2}), torch::rand({2}) + 0.5, torch::randn({1}), torch::rand({1}) + 0.5,
+                           torch::randn({2}) * 0.1, torch::rand({2}) + 0.1);
+  const std::string path = (dir / "world_model.pt").string();
+  models::save_model(model, path);
+  return path;
+}
+
+// A few env steps of `agent` on the reach toy with export_config's small networks; returns the run folder.
+std::string train_toy_run(const std::string& name, const std::string& agent, const std::string& world_model_path,
+                          const std::string& search_critic = "mean") {
+  auto config = reach_toy_config(name, "qwm_export_runs");
+  const auto small = export_config(agent);
+  config.agent = agent;
+  config.critic = small.critic, config.actor = small.actor, config.flow = small.flow;
+  config.edit = small.edit, config.expo = small.expo;
+  config.train.env_steps = 30, config.train.start_steps = 20, config.train.batch = 16, config.train.eval_every = 0;
+  config.world_model.path = world_model_path;
+  config.search.at = SearchAt::None;
+  config.search.critic = search::parse_critic_reduction(search_critic);
+  return train(config).run_dir;
+}
+
+class SearchExport : public ::testing::TestWithParam<SearchExportCase> {};
+
+TEST_P(SearchExport, WorldModelAndCriticMatchTheSearchsModules) {
+  const auto& c = GetParam();
+  const fs::path dir = fs::temp_directory_path() / ("qwm_search_export_" + c.agent);
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string wm_path = save_toy_world_model(dir, c.gaussian);
+  const std::string run_dir = train_toy_run("search_export_" + c.agent, c.agent, wm_path, c.critic);
+  const std::string out = (dir / "qwm.pt").string();
+  export_run(run_dir, out);
+
+  auto loaded = torch::jit::load(out);
+  const auto methods = loaded.attr("search_methods").toListRef();
+  ASSERT_EQ(methods.size(), 2u);
+  EXPECT_EQ(methods[0].toStringRef(), "world_model");
+  EXPECT_EQ(methods[1].toStringRef(), "critic");
+  torch::manual_seed(13);
+  const auto obs = torch::randn({kBatch, 2}), actions = torch::rand({kBatch, 1}) * 2 - 1;
+  auto world_model = load_frozen_world_model(wm_path, 2, 1, torch::kCPU);
+  const auto next = world_model->predict(obs, actions);
+  EXPECT_TRUE(torch::allclose(loaded.run_method("world_model", obs, actions).toTensor(), next, 1e-5, 1e-5));
+  EXPECT_GT((next - obs).abs().max().item<float>(), 1e-3f);  // the model moves the state
+  auto run = load_run_agent(run_dir);
+  const auto q = run.agent->search_critic().q(search::State(obs), actions);
+  const auto exported_q = loaded.run_method("critic", obs, actions).toTensor();
+  ASSERT_EQ(exported_q.sizes(), q.sizes());
+  EXPECT_TRUE(torch::allclose(exported_q, q, 1e-5, 1e-5)) << exported_q << q;
+  EXPECT_EQ(loaded.forward({obs}).toTensor().sizes(), actions.sizes());  // the policy is still there
+  fs::remove_all(dir);
+}
+
+INSTANTIATE_TEST_SUITE_P(Agents, SearchExport,
+                         ::testing::Values(SearchExportCase{"rlpd", "mean", false}, SearchExportCase{"expo", "min", true}),
+                         [](const auto& info) { return info.param.agent; });
+
+TEST(SearchExport, RunWithoutWorldModelExportsThePolicyAlone) {
+  const fs::path dir = fs::temp_directory_path() / "qwm_search_export_none";
+  fs::create_directories(dir);
+  const std::string out = (dir / "policy.pt").string();
+  export_run(train_toy_run("search_export_none", "rlpd", ""), out);
+  auto loaded = torch::jit::load(out);
+  EXPECT_EQ(loaded.attr("search_methods").toListRef().size(), 0u);
+  EXPECT_FALSE(loaded.find_method("world_model").has_value());
+  EXPECT_FALSE(loaded.find_method("critic").has_value());
+  EXPECT_TRUE(loaded.find_method("forward").has_value());
+  fs::remove_all(dir);
+}
+
+TEST(SearchExport, MissingOrCorruptWorldModelIsOneLineAndWritesNothing) {
+  const fs::path dir = fs::temp_directory_path() / "qwm_search_export_bad";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string wm_path = save_toy_world_model(dir, false);
+  const std::string run_dir = train_toy_run("search_export_bad", "rlpd", wm_path);
+  const std::string out = (dir / "qwm.pt").string();
+  fs::remove(wm_path);
+  auto error = test_util::error_of<std::runtime_error>([&] { export_run(run_dir, out); });
+  EXPECT_NE(error.find("does not exist"), std::string::npos) << error;
+  EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+  std::ofstream(wm_path) << "not a world model";
+  error = test_util::error_of<std::runtime_error>([&] { export_run(run_dir, out); });
+  EXPECT_NE(error.find(wm_path), std::string::npos) << error;
+  EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+  EXPECT_FALSE(fs::exists(out));
+  fs::remove_all(dir);
 }
 
 }  // namespace
