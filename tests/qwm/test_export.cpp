@@ -264,6 +264,16 @@ TEST_P(SearchExport, WorldModelAndCriticMatchTheSearchsModules) {
   ASSERT_EQ(exported_q.sizes(), q.sizes());
   EXPECT_TRUE(torch::allclose(exported_q, q, 1e-5, 1e-5)) << exported_q << q;
   EXPECT_EQ(loaded.forward({obs}).toTensor().sizes(), actions.sizes());  // the policy is still there
+
+  torch::jit::Module fixture("__torch__.SearchExportFixture");
+  for (const auto& [name, value] : {std::pair{"obs", obs}, {"actions", actions}, {"next_obs", next}, {"q", q}})
+    fixture.register_buffer(name, value);
+  fixture.save((dir / "fixture.pt").string());
+  const std::string python = python_with_torch();
+  ASSERT_FALSE(python.empty()) << "no python3 with torch (Debian python3-torch; run tools/setup)";
+  const std::string command = python + " " + QWM_SOURCE_DIR + "/tests/qwm/check_search_export.py " + out + " " +
+                              (dir / "fixture.pt").string();
+  EXPECT_EQ(std::system(command.c_str()), 0) << command;
   fs::remove_all(dir);
 }
 
