@@ -17,6 +17,12 @@
 namespace qwm {
 namespace {
 
+// The methods a QWM run's archive adds for the search (attribute search_methods).
+const std::vector<std::string>& search_method_names() {
+  static const std::vector<std::string> names{"world_model", "critic"};
+  return names;
+}
+
 std::string activation_source(models::Activation activation, const std::string& x) {
   switch (activation) {
     case models::Activation::ReLU: return fmt::format("torch.relu({})", x);
@@ -119,9 +125,9 @@ void TorchScriptWriter::add_dynamics(const std::string& name, models::DynamicsMo
 }
 
 std::vector<std::string> TorchScriptWriter::add_search_methods(const SearchModules& search) {
-  add_dynamics("world_model", *search.world_model.ptr());
-  add_critic("critic", *search.critic.ptr(), search.reduction);
-  return {"world_model", "critic"};
+  add_dynamics(search_method_names()[0], *search.world_model.ptr());
+  add_critic(search_method_names()[1], *search.critic.ptr(), search.reduction);
+  return search_method_names();
 }
 
 void TorchScriptWriter::add_flow_sampler(const std::string& name, models::FlowPolicyImpl& flow) {
@@ -276,12 +282,16 @@ std::optional<SearchModules> search_modules(LoadedRun& run) {
 
 }  // namespace
 
-void export_run(const std::string& run_dir, const std::string& out) {
-  if (envs::is_pixel_task(load_run_config_for_resume(run_dir, {}).task)) return export_pixel_run(run_dir, out);
+std::vector<std::string> export_run(const std::string& run_dir, const std::string& out) {
+  if (envs::is_pixel_task(load_run_config_for_resume(run_dir, {}).task)) {
+    export_pixel_run(run_dir, out);
+    return {};
+  }
   auto run = load_run_agent(run_dir);
   ExportMetadata metadata{run.agent->kind(), run.config.task, run.config.replay.obs_keys, run.state_dim, run.action_dim};
   metadata.search = search_modules(run);
   run.agent->export_policy(out, metadata);
+  return metadata.search ? search_method_names() : std::vector<std::string>{};
 }
 
 }  // namespace qwm

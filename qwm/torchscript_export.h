@@ -95,7 +95,8 @@ void export_flow_policy(const std::string& class_name, models::FlowPolicyImpl& f
                         const ExportMetadata& metadata);
 
 // `qwm export`: the acting policy of a run's latest checkpoint, written to `out`; with
-// world_model.path, also the world model and the search critic (ExportMetadata::search).
-void export_run(const std::string& run_dir, const std::string& out);
+// world_model.path, also the world model and the search critic (ExportMetadata::search). Returns
+// the names of those methods (attribute search_methods; empty without a world model).
+std::vector<std::string> export_run(const std::string& run_dir, const std::string& out);
 
 }  // namespace qwm

@@ -1,5 +1,5 @@
 // `qwm export`: a run's acting policy as TorchScript, loadable with torch::jit::load (C++) and
-// torch.jit.load (Python) without QWM.
+// torch.jit.load (Python) without QWM; with a world model, also the search's world model and critic.
 #include <fmt/format.h>
 
 #include <memory>
@@ -17,10 +17,12 @@ qwm::cli::Command export_command("export", "write a run's acting policy as Torch
       cmd.add_option("--run", *run, "run folder (runs/<name>) with a checkpoint")->required();
       cmd.add_option("--out", *out, "TorchScript file to write (policy.pt)")->required();
       cmd.callback([run, out] {
-        qwm::export_run(*run, *out);
+        const auto search_methods = qwm::export_run(*run, *out);
         fmt::print("wrote {}: policy(obs) -> actions [B, A]; its obs_keys attribute lists the inputs (a state run: obs "
                    "[B, S], the keys concatenated; a pixel run: each camera uint8 [B, S, S, 3], proprio [B, P], tokens [B, L])\n",
                    *out);
+        if (!search_methods.empty())  // docs/training.md, "Deploying QWM: the world model and the critic"
+          fmt::print("  and the search's world_model(obs, action) -> next_obs [B, S] and critic(obs, action) -> q [B]\n");
       });
     });
 

@@ -245,7 +245,7 @@ TEST_P(SearchExport, WorldModelAndCriticMatchTheSearchsModules) {
   const std::string wm_path = save_toy_world_model(dir, c.gaussian);
   const std::string run_dir = train_toy_run("search_export_" + c.agent, c.agent, wm_path, c.critic);
   const std::string out = (dir / "qwm.pt").string();
-  export_run(run_dir, out);
+  EXPECT_EQ(export_run(run_dir, out), (std::vector<std::string>{"world_model", "critic"}));
 
   auto loaded = torch::jit::load(out);
   const auto methods = loaded.attr("search_methods").toListRef();
@@ -285,7 +285,7 @@ TEST(SearchExport, RunWithoutWorldModelExportsThePolicyAlone) {
   const fs::path dir = fs::temp_directory_path() / "qwm_search_export_none";
   fs::create_directories(dir);
   const std::string out = (dir / "policy.pt").string();
-  export_run(train_toy_run("search_export_none", "rlpd", ""), out);
+  EXPECT_TRUE(export_run(train_toy_run("search_export_none", "rlpd", ""), out).empty());
   auto loaded = torch::jit::load(out);
   EXPECT_EQ(loaded.attr("search_methods").toListRef().size(), 0u);
   EXPECT_FALSE(loaded.find_method("world_model").has_value());
@@ -309,6 +309,18 @@ TEST(SearchExport, MissingOrCorruptWorldModelIsOneLineAndWritesNothing) {
   error = test_util::error_of<std::runtime_error>([&] { export_run(run_dir, out); });
   EXPECT_NE(error.find(wm_path), std::string::npos) << error;
   EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+  EXPECT_FALSE(fs::exists(out));
+  fs::remove_all(dir);
+}
+
+TEST(SearchExport, AnUnexportedSearchCriticIsOneLineAndWritesNothing) {
+  const fs::path dir = fs::temp_directory_path() / "qwm_search_export_min2";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string run_dir = train_toy_run("search_export_min2", "rlpd", save_toy_world_model(dir, false), "min2");
+  const std::string out = (dir / "qwm.pt").string();
+  const auto error = test_util::error_of<std::runtime_error>([&] { export_run(run_dir, out); });
+  EXPECT_NE(error.find("search.critic = min2 is not exported"), std::string::npos) << error;
   EXPECT_FALSE(fs::exists(out));
   fs::remove_all(dir);
 }
