@@ -183,7 +183,9 @@ std::string task_section(const SweepPlan& plan, size_t t, const std::vector<RunR
   }
   for (const auto& note : task.notes) out << "- " << note << "\n";
   if (!options.figures_dir.empty()) {
-    const auto name = fmt::format("{}-{}.png", plan.study, task_name);
+    // Named by the plan, not the study: two plans may share a study's store (lift-expo-bf16).
+    const auto stem = options.plan_path.empty() ? plan.study : fs::path(options.plan_path).stem().string();
+    const auto name = fmt::format("{}-{}.png", stem, task_name);
     fs::create_directories(options.figures_dir);
     write_task_figure(fmt::format("{}: {} (mean +- 1 std over seeds)", plan.study, task_name), task,
                       (fs::path(options.figures_dir) / name).string());

@@ -17,7 +17,7 @@ namespace qwm::results {
 
 struct ReportOptions {
   std::string plan_path;          // named in the report's header
-  std::string figures_dir;        // non-empty: one PNG per task, <figures_dir>/<study>-<task>.png
+  std::string figures_dir;        // non-empty: one PNG per task, <figures_dir>/<plan file stem>-<task>.png
   std::string figures_link;       // how the markdown links the figures (default: figures_dir)
 };
 

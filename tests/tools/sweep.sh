@@ -73,7 +73,7 @@ out=$("$qwm" report --plan "$work/plan.yaml" --store "$work/results" --out "$wor
   fail "report failed: $out"
 grep -q "| rlpd | 2/2 |" "$work/report.md" || fail "the report lacks the rlpd row: $(cat "$work/report.md")"
 grep -q "rlpd - rlpd-e2\*\* over 2 seeds" "$work/report.md" || fail "the report lacks the pair: $(cat "$work/report.md")"
-[ -s "$work/figures/toy-reach1d.png" ] || fail "no figure"
+[ -s "$work/figures/plan-reach1d.png" ] || fail "no figure named by the plan"
 
 # Demos that are missing and cannot be made: the cell fails with the reason, the sweep exits 1.
 cat >"$work/nodemos.yaml" <<PLAN
