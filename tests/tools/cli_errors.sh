@@ -96,6 +96,14 @@ expect_error_matching "needs a video world model" "${pixel[@]}" replay.offline_d
 expect_error_matching "unknown env 'libero_3'" "${pixel[@]}" task=libero_3
 expect_error_matching "image_size" "${pixel[@]}" pixel.image_size=8
 [ -e "$scratch/runs" ] && { echo "FAIL: a failed pixel run left $scratch/runs behind"; failures=$((failures + 1)); }
+# eval --variant takes one setting per flag: key=value words after the last --variant are overrides
+# of every arm, not one more variant (CLI11's vector options would take them all).
+"$qwm" train --config "$root/configs/reach1d/rlpd.yaml" train.env_steps=20 train.start_steps=10 train.eval_every=0 \
+  train.eval_episodes=1 train.progress=false runs_dir="$scratch/toy" name=reach >/dev/null 2>&1
+variants=$("$qwm" eval --run "$scratch/toy/reach" --episodes 1 --compare-search --variant "search.depth=0" \
+  search.n=2 --json 2>/dev/null | /usr/bin/python3 -c 'import json, sys; print(len(json.load(sys.stdin)["variants"]))')
+if [ "$variants" = "1" ]; then echo "ok: eval --variant X k=v -> 1 variant"
+else echo "FAIL: eval --variant X k=v -> ${variants:-no JSON} variants, expected 1"; failures=$((failures + 1)); fi
 rm -rf "$scratch"
 
 echo "$failures failed"
