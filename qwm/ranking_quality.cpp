@@ -66,6 +66,10 @@ class ReturnEstimator {
   ReturnEstimator(const EnvFactory& make_env, std::vector<std::string> obs_keys, const RankingOptions& o)
       : obs_keys_(std::move(obs_keys)), o_(o) {
     for (int i = 0; i < o.candidates * o.rollouts; ++i) envs_.push_back(make_env());
+    if (!envs_.empty()) {
+      state_size_ = static_cast<int64_t>(envs_[0]->get_state().size());
+      width_ = static_cast<int64_t>(simulator_state(*envs_[0]).size());
+    }
   }
 
   // G of each candidate [N, A] from the simulator state `row` [F]: the mean over all rollouts, then
@@ -90,7 +94,7 @@ class ReturnEstimator {
     };
     for (size_t e = 0; e < envs_.size(); ++e) {
       envs_[e]->reset(0);
-      restore_simulator_state(*envs_[e], r.data_ptr<double>());
+      restore_simulator_state(*envs_[e], r.data_ptr<double>(), state_size_, width_);
       const double* candidate = a.data_ptr<double>() + static_cast<int64_t>(e / o_.rollouts) * action_dim;
       take(e, {candidate, candidate + action_dim}, 0);
     }
@@ -113,6 +117,7 @@ class ReturnEstimator {
 
  private:
   std::vector<std::unique_ptr<envs::Env>> envs_;
+  int64_t state_size_ = 0, width_ = 0;  // of a simulator state row (restore_simulator_state)
   std::vector<std::string> obs_keys_;
   RankingOptions o_;
 };

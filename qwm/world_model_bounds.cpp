@@ -93,10 +93,9 @@ search::State SimulatorWorldModel::step(const search::State& states, const torch
   return search::State({copies(next_states.to(states[0].options()), k), copies(next_simulator.to(states[1].options()), k)});
 }
 
-void restore_simulator_state(envs::Env& env, const double* row) {
-  const size_t state_size = env.get_state().size(), hidden_size = env.get_hidden_state().size();
+void restore_simulator_state(envs::Env& env, const double* row, int64_t state_size, int64_t width) {
   env.set_state({row, row + state_size});
-  env.set_hidden_state({row + state_size, row + state_size + hidden_size});
+  env.set_hidden_state({row + state_size, row + width});
 }
 
 void SimulatorWorldModel::restore(const double* row) {
@@ -104,7 +103,7 @@ void SimulatorWorldModel::restore(const double* row) {
     env_->reset(0);
     episode_over_ = false;
   }
-  restore_simulator_state(*env_, row);
+  restore_simulator_state(*env_, row, state_size_, width_);
 }
 
 void SimulatorWorldModel::step_row(const double* row, const double* action, float* next_state,

@@ -29,8 +29,9 @@ class IdentityWorldModel : public search::WorldModel {
 std::vector<double> simulator_state(const envs::Env& env);
 // simulator_state of each env, as rows [M, F] float64.
 torch::Tensor simulator_states(const std::vector<const envs::Env*>& envs);
-// Puts `env` (of the row's task, in an episode) in the state of a simulator_state row.
-void restore_simulator_state(envs::Env& env, const double* row);
+// Puts `env` (of the row's task, in an episode) in the state of a simulator_state row, whose
+// sizes are fixed per task: state_size = env.get_state().size(), width = simulator_state(env).size().
+void restore_simulator_state(envs::Env& env, const double* row, int64_t state_size, int64_t width);
 
 // The oracle. Its states have two members: 0 the state vectors the policy sees [B, S] (obs_keys
 // concatenated, float32), 1 the simulator states [B, F] float64. Each row is restored into the
