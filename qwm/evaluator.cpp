@@ -107,6 +107,17 @@ EvalResult run_state_episodes(const EnvFactory& make_env, const std::vector<std:
   return run_on_envs(make_env, options, state_actor, state_observer);
 }
 
+// Whether a variant's own overrides set search.at to none (the last one naming it wins, as in
+// the config), read with the config's own parser so that any spelling it accepts counts.
+bool turns_search_off(const std::vector<std::string>& overrides) {
+  bool off = false;
+  for (const auto& o : overrides) {
+    const auto eq = o.find('=');
+    if (eq != std::string::npos && o.substr(0, eq) == "search.at") off = parse_search_at(o.substr(eq + 1)) == SearchAt::None;
+  }
+  return off;
+}
+
 }  // namespace
 
 EvalResult run_observed_episodes(const EnvFactory& make_env, const EvalOptions& options,
@@ -230,7 +241,7 @@ SearchComparison compare_search(const std::string& run_dir, const EvalRunOptions
     arm.overrides = options.overrides;
     arm.overrides.insert(arm.overrides.end(), overrides.begin(), overrides.end());
     const auto searched = load_run_config_for_resume(run_dir, arm.overrides);
-    variant.searched = std::find(overrides.begin(), overrides.end(), "search.at=none") == overrides.end();
+    variant.searched = !turns_search_off(overrides);
     arm.search = variant.searched ? "on" : "off";
     variant.world_model = to_string(searched.world_model.kind);
     variant.planner = search::to_string(searched.search.planner);
