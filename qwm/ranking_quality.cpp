@@ -129,7 +129,7 @@ struct StateMeasure {
   double model_mse = 0, copy_mse = 0;
   bool returns_differ = false;
   double critic_return_spearman = 0, oracle_return_spearman = 0, model_return_spearman = 0;
-  double critic_return_regret = 0, mean_return = 0, return_split_spearman = 0;
+  double critic_return_regret = 0, mean_return = 0, return_split_spearman = 0, noise_return_spearman = 0;
 };
 
 void judge_by_returns(StateMeasure& m, const ReturnEstimator::Returns& returns, const std::vector<double>& q0,
@@ -141,6 +141,9 @@ void judge_by_returns(StateMeasure& m, const ReturnEstimator::Returns& returns, 
   m.critic_return_spearman = spearman_correlation(q0, g);
   m.oracle_return_spearman = spearman_correlation(v_true, g);
   m.model_return_spearman = spearman_correlation(v_model, g);
+  std::vector<double> less_noise(g.size());
+  for (size_t i = 0; i < g.size(); ++i) less_noise[i] = -static_cast<double>(i);
+  m.noise_return_spearman = spearman_correlation(less_noise, g);
   m.critic_return_regret = g[argmax(g)] - g[argmax(q0)];
 }
 
@@ -149,7 +152,8 @@ StateMeasure measure_state(Agent& agent, search::WorldModel& model, SimulatorWor
                            const RankingOptions& o, at::Generator& g) {
   const int64_t n = o.candidates;
   const search::State root({state.unsqueeze(0), simulator.unsqueeze(0)});
-  const auto actions = agent.search_sampler().sample(search::State(state.unsqueeze(0)), n, g)[0];  // [N, A]
+  auto actions = agent.search_sampler().sample(search::State(state.unsqueeze(0)), n, g)[0];  // [N, A]
+  if (o.candidate_noise > 0) actions = noise_ladder(actions, o.candidate_noise, g);
   const auto roots = root.repeat_interleave(n);
   const auto truth = oracle.step(roots, actions, 1, g).flatten_batch(2)[0];
   // Only the oracle reads the simulator member; the other models take the state vectors alone.
@@ -191,6 +195,7 @@ void add(RankingReport& r, const StateMeasure& m) {
     r.critic_return_regret += m.critic_return_regret;
     r.mean_return += m.mean_return;
     r.return_split_spearman += m.return_split_spearman;
+    r.noise_return_spearman += m.noise_return_spearman;
   }
   if (m.tied) {
     ++r.tied_states;
@@ -208,7 +213,7 @@ void average(RankingReport& r) {
   for (double* sum : {&r.spearman, &r.depth0_spearman, &r.top1, &r.regret}) *sum /= ranked;
   const double judged = std::max(r.return_states, 1);
   for (double* sum : {&r.critic_return_spearman, &r.oracle_return_spearman, &r.model_return_spearman,
-                      &r.critic_return_regret, &r.mean_return, &r.return_split_spearman})
+                      &r.critic_return_regret, &r.mean_return, &r.return_split_spearman, &r.noise_return_spearman})
     *sum /= judged;
 }
 
@@ -227,19 +232,28 @@ double spearman_correlation(const std::vector<double>& a, const std::vector<doub
   return aa > 0 && bb > 0 ? ab / std::sqrt(aa * bb) : 0;
 }
 
+torch::Tensor noise_ladder(const torch::Tensor& candidates, double max_std, at::Generator& g) {
+  const auto n = candidates.size(0);
+  const auto ladder = torch::linspace(0, max_std, n, candidates.options()).unsqueeze(1);
+  return (candidates + ladder * at::randn(candidates.sizes(), g, candidates.options())).clamp(-1, 1);
+}
+
 nlohmann::json RankingReport::to_json() const {
   return {{"states", states}, {"tied_states", tied_states}, {"spearman", spearman}, {"depth0_spearman", depth0_spearman},
           {"top1", top1}, {"regret", regret}, {"difference_error", difference_error}, {"true_spread", true_spread},
           {"model_mse", model_mse}, {"copy_mse", copy_mse}, {"return_states", return_states},
           {"critic_return_spearman", critic_return_spearman}, {"oracle_return_spearman", oracle_return_spearman},
           {"model_return_spearman", model_return_spearman}, {"critic_return_regret", critic_return_regret},
-          {"mean_return", mean_return}, {"return_split_spearman", return_split_spearman}};
+          {"mean_return", mean_return}, {"return_split_spearman", return_split_spearman},
+          {"noise_return_spearman", noise_return_spearman}};
 }
 
 RankingReport measure_ranking(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,
                               const EnvFactory& make_env, const std::vector<std::string>& obs_keys,
                               const RankingOptions& options) {
   if (options.candidates < 2) throw std::invalid_argument("measure_ranking: at least 2 candidates to rank");
+  if (!(options.candidate_noise >= 0 && std::isfinite(options.candidate_noise)))
+    throw std::invalid_argument("measure_ranking: candidate noise must be a finite std >= 0");
   if (options.rollouts < 0 || options.rollout_horizon < 1)
     throw std::invalid_argument("measure_ranking: rollouts >= 0 and a rollout horizon >= 1");
   c10::InferenceMode guard;

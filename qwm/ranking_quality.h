@@ -18,6 +18,8 @@
 // correlation with G of the critic alone Q(s, a_i), of V(s1) under the simulator (a depth-1
 // look-ahead with a perfect model) and of V(s1) under the model, at the states whose candidates'
 // returns differ.
+#include <ATen/core/Generator.h>
+
 #include <cstdint>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -40,6 +42,10 @@ struct RankingOptions {
   int rollouts = 0;        // Monte-Carlo rollouts per candidate (0: no returns)
   int rollout_horizon = 100;  // env steps of a rollout, the candidate's own included
   double gamma = 0.99;     // discount of a rollout's success (ranking_of_run: the run's train.gamma)
+  // Candidates wider than the policy's own samples: candidate i gets Gaussian noise of std
+  // candidate_noise * i / (N - 1) (a ladder from the policy's sample itself to the full std),
+  // clamped to [-1, 1]. 0: the sampler's candidates as they are.
+  double candidate_noise = 0;
 };
 
 struct RankingReport {
@@ -55,12 +61,19 @@ struct RankingReport {
   // The returns' own reliability: the rank correlation of the first half of the rollouts' G with
   // the second half's, the most any ranker's correlation with G can be expected to reach.
   double return_split_spearman = 0;
+  // With candidate_noise: the rank correlation of G with the ladder's own order (less noise
+  // ranked higher), the ranking a critic must at least match to tell the perturbed candidates apart.
+  double noise_return_spearman = 0;
   nlohmann::json to_json() const;
 };
 
 // Spearman's rank correlation (ties, values equal to 1e-6 relative, take their mean rank); 0 when
 // either side has no spread.
 double spearman_correlation(const std::vector<double>& a, const std::vector<double>& b);
+
+// candidate_noise's ladder: row i of `candidates` [N, A] plus Gaussian noise of std
+// max_std * i / (N - 1), clamped to the action box [-1, 1]; row 0 is returned as it is.
+torch::Tensor noise_ladder(const torch::Tensor& candidates, double max_std, at::Generator& g);
 
 // The agent acts alone (ActMode::Eval) on envs from `make_env`; `model` is the world model under
 // test, `oracle` steps the truth. Both take states of the oracle's two members.

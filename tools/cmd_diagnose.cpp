@@ -41,6 +41,9 @@ void run_ranking(const DiagnoseCommand& o) {
                options.rollouts, report.return_states, report.critic_return_spearman, report.oracle_return_spearman,
                report.model_return_spearman, report.critic_return_regret, report.mean_return,
                report.return_split_spearman);
+  if (options.rollouts > 0 && options.candidate_noise > 0)
+    fmt::print("candidates on a noise ladder up to std {}: Spearman of the return with less noise {:.3f}\n",
+               options.candidate_noise, report.noise_return_spearman);
   fmt::print("wrote {}/ranking.json\n", o.out);
 }
 
@@ -72,6 +75,9 @@ qwm::cli::Command diagnose_command(
           ->check(CLI::Range(1, 100000));
       cmd.add_option("--candidates", o->ranking_options.candidates, "with --ranking: root candidates (default search.n)")
           ->check(CLI::Range(2, 4096));
+      cmd.add_option("--candidate-noise", o->ranking_options.candidate_noise,
+                     "with --ranking: candidate i gets Gaussian noise of std x * i / (N - 1), clamped to [-1, 1] (0: none)")
+          ->check(CLI::Range(0.0, 10.0));
       cmd.add_option("overrides", o->overrides, "key=value overrides of the run's config");
       cmd.callback([o] {
         if (o->ranking) return run_ranking(*o);

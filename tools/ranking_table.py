@@ -15,6 +15,7 @@ COLUMNS = [("states", "states", "{}"), ("return_states", "states whose returns d
            ("oracle_return_spearman", "V(s1), simulator", "{:+.3f}"),
            ("model_return_spearman", "V(s1), learned model", "{:+.3f}"),
            ("return_split_spearman", "G's split-half Spearman", "{:+.3f}"),
+           ("noise_return_spearman", "less noise (--candidate-noise)", "{:+.3f}"),
            ("critic_return_regret", "G lost by the critic's pick", "{:.3f}"),
            ("mean_return", "mean G", "{:.3f}")]
 

@@ -1,6 +1,7 @@
 // Ranking quality (`qwm diagnose --ranking`, docs/search.md "Ranking quality"): Spearman on samples
 // worked by hand, and the two bounds on the reach toy: a model that is the simulator ranks the
 // candidates exactly as the simulator does, the identity model not at all.
+#include <ATen/CPUGeneratorImpl.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -20,6 +21,19 @@ TEST(RankingQuality, SpearmanOfSamplesWorkedByHand) {
   // Ties take their mean rank: ranks (0.5, 0.5, 2) against (0, 1, 2), r = 1.5 / sqrt(1.5 * 2).
   EXPECT_NEAR(spearman_correlation({1, 1, 2}, {1, 2, 3}), std::sqrt(3.0) / 2, 1e-12);
   EXPECT_THROW(spearman_correlation({1}, {1}), std::invalid_argument);
+}
+
+// The noise ladder keeps the policy's own sample first and perturbs the others more the further
+// down the list they are, inside the action box.
+TEST(RankingQuality, TheNoiseLadderWidensTheCandidatesStepByStep) {
+  auto g = at::make_generator<at::CPUGeneratorImpl>(3);
+  const auto candidates = torch::full({5, 4000}, 0.25, torch::kDouble);
+  const auto widened = noise_ladder(candidates, 0.4, g);
+  EXPECT_TRUE(widened[0].equal(candidates[0]));
+  EXPECT_LE(widened.abs().max().item<double>(), 1);
+  for (int64_t i = 1; i < 5; ++i)  // std 0.1 i, measured on 4,000 draws (clamping at 1 barely bites)
+    EXPECT_NEAR((widened[i] - candidates[i]).std().item<double>(), 0.1 * static_cast<double>(i), 0.01) << "row " << i;
+  EXPECT_DOUBLE_EQ(noise_ladder(torch::full({2, 1}, 5.0, torch::kDouble), 0.0, g)[1].item<double>(), 1);  // clamped
 }
 
 TEST(RankingQuality, TheSimulatorRanksLikeTheSimulatorAndTheIdentityNotAtAll) {
