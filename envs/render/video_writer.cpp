@@ -51,12 +51,20 @@ VideoWriter::VideoWriter(const std::string& path, int width, int height, double 
     throw std::runtime_error("cannot open video file '" + path + "' for writing: folder '" +
                              folder.string() + "' does not exist");
   }
-  const int fourcc = cv::VideoWriter::fourcc('m', 'p', '4', 'v');
-  if (!impl_->writer.open(path, cv::CAP_FFMPEG, fourcc, fps, cv::Size(width, height), true) &&
-      !impl_->writer.open(path, fourcc, fps, cv::Size(width, height), true)) {
+  // H.264 plays in browsers, GitHub and Jupyter; it needs even sizes (4:2:0) and an encoder in
+  // OpenCV's FFmpeg (Debian's links libx264). mp4v is the fallback.
+  const cv::Size size(width, height);
+  if (width % 2 == 0 && height % 2 == 0 &&
+      impl_->writer.open(path, cv::CAP_FFMPEG, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps, size, true)) {
+    codec_ = "avc1";
+    return;
+  }
+  const int mp4v = cv::VideoWriter::fourcc('m', 'p', '4', 'v');
+  if (!impl_->writer.open(path, cv::CAP_FFMPEG, mp4v, fps, size, true) && !impl_->writer.open(path, mp4v, fps, size, true)) {
     throw std::runtime_error("cannot open video file '" + path +
                              "' for writing (does the folder exist and is it writable?)");
   }
+  codec_ = "mp4v";
 }
 
 VideoWriter::~VideoWriter() { close(); }

@@ -1,5 +1,5 @@
 #pragma once
-// Rollout videos (MP4, mp4v codec, through OpenCV) and single pictures (PNG) from env Images.
+// Rollout videos (MP4: H.264 where OpenCV's FFmpeg has an encoder, else mp4v) and single pictures (PNG) from env Images.
 #include <memory>
 #include <string>
 
@@ -11,7 +11,8 @@ class VideoWriter {
  public:
   // Opens `path` (.mp4) for frames of width x height RGB at `fps`. Throws std::runtime_error
   // naming the path if the file cannot be opened (missing folder, no write permission, no
-  // mp4v encoder in this OpenCV build).
+  // encoder in this OpenCV build). H.264 (avc1) when the sizes are even and the encoder is there,
+  // else mp4v; codec() says which.
   VideoWriter(const std::string& path, int width, int height, double fps = 20.0);
   ~VideoWriter();  // closes the file
   VideoWriter(const VideoWriter&) = delete;
@@ -22,11 +23,12 @@ class VideoWriter {
   void close();  // flushes; idempotent
   int frames_written() const { return frames_; }
   const std::string& path() const { return path_; }
+  const std::string& codec() const { return codec_; }  // "avc1" or "mp4v"
 
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
-  std::string path_;
+  std::string path_, codec_;
   int width_, height_, frames_ = 0;
 };
 
