@@ -189,123 +189,138 @@ std::vector<PixelDemo> load_libero_pixel_demos(const std::string& path, const st
   return demos;
 }
 
-TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
-  const auto& tc = config.train;
-  const fs::path run_dir = fs::path(config.runs_dir) / config.run_name();
-  auto env = make_pixel_env(config);
-  const auto first = pixel_observation(env->reset(0), config.pixel);
-  const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
+namespace {
 
-  PixelAgent agent = naming_out_of_memory("the network sizes (critic.*, actor.*, flow.*, edit.*, pixel.*)",
-                                         [&] { return PixelAgent(config, proprio_dim, action_dim); });
-  PixelSearchPolicy policy(agent, config, proprio_dim, action_dim);  // the search only chooses actions
-  const auto spec = pixel_replay_spec(config.pixel, proprio_dim, action_dim);
-  PixelReplayBuffer replay = naming_out_of_memory("replay.capacity (or pixel.image_size)", [&] {
-    return PixelReplayBuffer(spec, config.replay.capacity, config.replay.offline_ratio);
-  });
+// The proprioception size of the env's observations under `pixel` (from its episode with seed 0).
+int64_t proprio_dim_of(envs::Env& env, const PixelConfig& pixel) {
+  return pixel_observation(env.reset(0), pixel).proprio.size(1);
+}
+
+// The loop of one pixel run: one env, a PixelAgent behind the search policy, the pixel replay;
+// the run folder, counters, checkpoints, rows and progress are its RunSession's
+// (qwm/run/run_session.h). A checkpoint waits for the end of the episode that crosses it.
+class PixelTrainer {
+ public:
+  explicit PixelTrainer(const RunConfig& config);
+  TrainSummary run(bool resume);
+
+ private:
+  void start_episode();
+  bool step();  // one env step, stored and learnt from; whether it ended the episode
+  void evaluate();
+  void write_body(torch::serialize::OutputArchive& archive);
+
+  const RunConfig& config_;
+  const TrainConfig& tc_;
+  std::unique_ptr<envs::Env> env_;
+  const int64_t proprio_dim_, action_dim_;
+  PixelAgent agent_;
+  PixelSearchPolicy policy_;  // the search only chooses actions
+  const PixelReplaySpec spec_;
+  PixelReplayBuffer replay_;
+  RunSession session_;
+  Metrics last_update_;
+  bool running_ = false;               // an episode is under way
+  models::PixelObservation stacked_;   // the latest frame with its history: what the agent sees
+  FrameHistory history_;
+  PixelBatch batch_;                   // reused: no per-step allocation
+};
+
+PixelTrainer::PixelTrainer(const RunConfig& config)
+    : config_(config),
+      tc_(config.train),
+      env_(make_pixel_env(config)),
+      proprio_dim_(proprio_dim_of(*env_, config.pixel)),
+      action_dim_(env_->action_dim()),
+      agent_(naming_out_of_memory("the network sizes (critic.*, actor.*, flow.*, edit.*, pixel.*)",
+                                  [&] { return PixelAgent(config, proprio_dim_, action_dim_); })),
+      policy_(agent_, config, proprio_dim_, action_dim_),
+      spec_(pixel_replay_spec(config.pixel, proprio_dim_, action_dim_)),
+      replay_(naming_out_of_memory("replay.capacity (or pixel.image_size)", [&] {
+        return PixelReplayBuffer(spec_, config.replay.capacity, config.replay.offline_ratio);
+      })),
+      session_(config, RunKind::Pixel),
+      history_(config.pixel.frame_stack) {
   if (!config.replay.offline_data.empty())
-    replay.set_offline(load_libero_pixel_demos(config.replay.offline_data, config.task, config.pixel));
+    replay_.set_offline(load_libero_pixel_demos(config.replay.offline_data, config.task, config.pixel));
+}
 
-  int64_t env_steps = 0, updates = 0, episodes = 0;
-  int64_t next_checkpoint = tc.checkpoint_every > 0 ? tc.checkpoint_every : -1;
-  std::vector<double> resumed_success;  // the recent-success window of a resumed run
-  std::unique_ptr<RunMetrics> metrics;   // opened once the run folder exists
-  auto save_checkpoint = [&] {
-    save_run_checkpoint(run_dir.string(), RunKind::Pixel, {env_steps, updates, episodes, metrics->recent_success()},
-                        config, [&](torch::serialize::OutputArchive& archive) {
-                          agent.save(archive);
-                          replay.save(archive);
-                        });
-  };
-  std::optional<UnstartedRunCleanup> cleanup;  // a new run that fails to start leaves nothing
-  if (options.resume) {
-    const auto counters = load_run_checkpoint(run_dir.string(), RunKind::Pixel, [&](torch::serialize::InputArchive& archive) {
-      agent.load(archive);
-      replay.load(archive);
+void PixelTrainer::write_body(torch::serialize::OutputArchive& archive) {
+  agent_.save(archive);
+  replay_.save(archive);
+}
+
+// The e-th episode of the run resets with seed * 1000003 + e, as the state trainer's.
+void PixelTrainer::start_episode() {
+  const uint64_t seed = static_cast<uint64_t>(config_.seed) * 1'000'003ULL + static_cast<uint64_t>(session_.episodes());
+  const auto initial = pixel_observation(env_->reset(seed), config_.pixel);
+  replay_.begin_episode(0, initial);
+  stacked_ = history_.start(initial);
+  running_ = true;
+}
+
+bool PixelTrainer::step() {
+  const auto action = policy_.act(stacked_, ActMode::Sample).to(torch::kCPU);
+  auto step = env_->step(action_values(action[0]));
+  session_.count_env_step();
+  if (!step.unstable) {
+    const auto next = pixel_observation(step.obs, config_.pixel);
+    replay_.add_step(0, action[0].to(torch::kFloat32), step.reward, step.terminated, next);
+    stacked_ = history_.push(next);
+  }
+  if (session_.env_steps() >= tc_.start_steps) {
+    last_update_ = naming_out_of_memory("train.batch (x train.utd) or the network sizes", [&] {
+      replay_.sample_into(tc_.batch, tc_.utd, agent_.generator(), batch_);
+      return agent_.update(batch_, tc_.utd);
     });
-    env_steps = counters.env_steps;
-    updates = counters.updates;
-    episodes = counters.episodes;
-    resumed_success = counters.recent_success;
-    next_checkpoint = tc.checkpoint_every > 0 ? (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every : -1;
-    truncate_metrics_after(run_dir.string(), env_steps);
-  } else {
-    start_run_folder(run_dir.string(), config);
-    cleanup.emplace(run_dir.string());
+    session_.count_updates(tc_.utd);
   }
-  metrics = std::make_unique<RunMetrics>(run_dir.string());
-  metrics->set_recent_success(resumed_success);
-  TrainSummary summary;
-  summary.run_dir = run_dir.string();
-  EvalOptions eval_options;
-  eval_options.episodes = static_cast<int>(tc.eval_episodes);
-  eval_options.parallel = static_cast<int>(tc.eval_parallel);
-  auto run_eval = [&] {
-    FirstEpisodeFrames first_episode;
-    const auto result = evaluate_pixel(policy, config, eval_options, tc.eval_video ? &first_episode : nullptr);
-    metrics->write_eval(env_steps, result);
-    metrics->write_eval_frames(env_steps, first_episode.frames());
-    summary.last_eval = result;
-  };
+  const bool episode_over = step.terminated || step.truncated || step.unstable;
+  if (episode_over) {
+    running_ = false;
+    session_.episode_ended(step.success);
+  }
+  return episode_over;
+}
 
-  ProgressLine progress(tc.progress, tc.env_steps, env_steps, updates);
-  Metrics last_update;
-  bool running = false;
-  models::PixelObservation stacked;  // the latest frame with its history: what the agent sees
-  FrameHistory history(config.pixel.frame_stack);
-  PixelBatch batch = allocate_pixel_batch(spec, tc.batch * tc.utd);  // reused: no per-step allocation
+void PixelTrainer::evaluate() {
+  EvalOptions options;
+  options.episodes = static_cast<int>(tc_.eval_episodes);
+  options.parallel = static_cast<int>(tc_.eval_parallel);
+  FirstEpisodeFrames first_episode;
+  session_.record_eval(evaluate_pixel(policy_, config_, options, tc_.eval_video ? &first_episode : nullptr));
+  session_.metrics().write_eval_frames(session_.env_steps(), first_episode.frames());
+}
+
+TrainSummary PixelTrainer::run(bool resume) {
+  session_.open(resume, [this](torch::serialize::InputArchive& archive) {
+    agent_.load(archive);
+    replay_.load(archive);
+  });
+  batch_ = allocate_pixel_batch(spec_, tc_.batch * tc_.utd);
+  const auto write = [this](torch::serialize::OutputArchive& archive) { write_body(archive); };
   for (;;) {
-    if (!running) {
-      if (env_steps >= tc.env_steps) break;
-      const uint64_t episode_seed = static_cast<uint64_t>(config.seed) * 1'000'003ULL + static_cast<uint64_t>(episodes);
-      const auto initial = pixel_observation(env->reset(episode_seed), config.pixel);
-      replay.begin_episode(0, initial);
-      stacked = history.start(initial);
-      running = true;
+    if (!running_) {
+      if (session_.env_steps() >= tc_.env_steps) break;
+      start_episode();
     }
-    const auto action = policy.act(stacked, ActMode::Sample).to(torch::kCPU);
-    auto step = env->step(action_values(action[0]));
-    ++env_steps;
-    if (!step.unstable) {
-      const auto next = pixel_observation(step.obs, config.pixel);
-      replay.add_step(0, action[0].to(torch::kFloat32), step.reward, step.terminated, next);
-      stacked = history.push(next);
-    }
-    if (env_steps >= tc.start_steps) {
-      last_update = naming_out_of_memory("train.batch (x train.utd) or the network sizes", [&] {
-        replay.sample_into(tc.batch, tc.utd, agent.generator(), batch);
-        return agent.update(batch, tc.utd);
-      });
-      updates += tc.utd;
-    }
-    const bool episode_over = step.terminated || step.truncated || step.unstable;
-    if (episode_over) {
-      running = false;
-      ++episodes;
-      metrics->episode_ended(step.success);
-    }
-    if (env_steps % tc.log_every == 0) metrics->write_training(env_steps, episodes, updates, last_update, progress);
-    if (tc.eval_every > 0 && env_steps % tc.eval_every == 0) run_eval();
-    if (episode_over && next_checkpoint > 0 && env_steps >= next_checkpoint) {
-      save_checkpoint();
-      next_checkpoint = (env_steps / tc.checkpoint_every + 1) * tc.checkpoint_every;
-    }
-    progress.update(env_steps, updates, summary.last_eval ? summary.last_eval->success_rate : -1, episodes);
+    const bool episode_over = step();
+    session_.after_steps(session_.env_steps() - 1, last_update_, [this] { evaluate(); });
+    if (episode_over && session_.checkpoint_due()) session_.checkpoint(write);
   }
-  progress.finish();
-  if (tc.eval_every == 0) run_eval();
-  save_checkpoint();
-  summary.env_steps = env_steps;
-  summary.updates = updates;
-  summary.episodes = episodes;
-  return summary;
+  return session_.finish([this] { evaluate(); }, write);
+}
+
+}  // namespace
+
+TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
+  return PixelTrainer(config).run(options.resume);
 }
 
 void export_pixel_run(const std::string& run_dir, const std::string& out) {
   const auto config = load_run_config_for_resume(run_dir, {});
   auto env = make_pixel_env(config);
-  const auto first = pixel_observation(env->reset(0), config.pixel);
-  const int64_t proprio_dim = first.proprio.size(1), action_dim = env->action_dim();
+  const int64_t proprio_dim = proprio_dim_of(*env, config.pixel), action_dim = env->action_dim();
   PixelAgent agent(config, proprio_dim, action_dim);
   load_run_checkpoint(run_dir, RunKind::Pixel, [&](torch::serialize::InputArchive& archive) { agent.load(archive); });
   ExportMetadata metadata{agent.inner().kind(), config.task, config.pixel.cameras, proprio_dim, action_dim};

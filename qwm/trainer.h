@@ -7,7 +7,8 @@
 // always sits on an episode boundary and `--resume` continues exactly where the run stood (replay, optimisers,
 // temperature, RNG, counters, episode seeds), giving the same metrics as an uninterrupted run.
 // Evaluation happens at every multiple of train.eval_every over fixed seeded episodes; it runs on
-// its own seeded generator, so evaluating never changes the training stream.
+// its own seeded generator, so evaluating never changes the training stream. The folder, counters,
+// checkpoint schedule, rows and progress are a RunSession's (qwm/run/run_session.h).
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -21,6 +22,7 @@
 #include "qwm/learning_curves.h"  // MetricRow, read_metrics
 #include "qwm/replay.h"
 #include "qwm/run_config.h"
+#include "qwm/run/run_session.h"  // TrainSummary
 #include "qwm/run_folder.h"
 
 namespace qwm {
@@ -49,13 +51,6 @@ struct TrainOptions {
   std::function<void(const ReplayBuffer&)> on_finish;  // sees the replay at the end
   // Several processes (qwm/actor_learner.h): rank 0 learns, the others act. Null: one process.
   ProcessGroup* group = nullptr;
-};
-
-struct TrainSummary {
-  std::string run_dir;
-  int64_t env_steps = 0, updates = 0, episodes = 0;
-  std::optional<EvalResult> last_eval;
-  bool stopped = false;  // stop_requested() (qwm/runtime.h) ended it early, checkpointed: resume it
 };
 
 // With options.group, rank 0 runs the loop on its actors' steps (its on_env_step sees what it
