@@ -76,6 +76,19 @@ void FrameAutoencoderImpl::reset() {
   latent_std_ = register_buffer("latent_std", torch::ones({options_.latent_channels}));
 }
 
+void FrameAutoencoderImpl::set_compute(const ConvCompute& compute) {
+  compute.validate();
+  compute_ = compute;
+}
+
+torch::Tensor FrameAutoencoderImpl::run(torch::nn::Sequential& layers, torch::Tensor x) {
+  for (auto& layer : *layers) {
+    if (const auto* conv = layer.ptr()->as<torch::nn::Conv2d>()) x = conv2d(*conv, x, compute_);
+    else x = layer.forward(widen(x));
+  }
+  return widen(x);
+}
+
 torch::Tensor FrameAutoencoderImpl::check_images(const torch::Tensor& images) const {
   const int64_t s = options_.image_size;
   detail::require(images.defined() && images.dim() == 4 && images.size(1) == s && images.size(2) == s &&
@@ -86,7 +99,7 @@ torch::Tensor FrameAutoencoderImpl::check_images(const torch::Tensor& images) co
 }
 
 torch::Tensor FrameAutoencoderImpl::raw_latents(const torch::Tensor& images) {
-  return encoder_->forward(check_images(images));
+  return run(encoder_, check_images(images));
 }
 
 torch::Tensor FrameAutoencoderImpl::encode(const torch::Tensor& images) {
@@ -103,12 +116,12 @@ torch::Tensor FrameAutoencoderImpl::decode(const torch::Tensor& latents) {
                       detail::shape_string(latents));
   const auto shape = std::vector<int64_t>{1, options_.latent_channels, 1, 1};
   const auto raw = latents * latent_std_.view(shape) + latent_mean_.view(shape);
-  return (decoder_->forward(raw) * 255.0).permute({0, 2, 3, 1});
+  return (run(decoder_, raw) * 255.0).permute({0, 2, 3, 1});
 }
 
 torch::Tensor FrameAutoencoderImpl::reconstruction_loss(const torch::Tensor& images) {
   const auto target = check_images(images);
-  return torch::mse_loss(decoder_->forward(encoder_->forward(target)), target);
+  return torch::mse_loss(run(decoder_, run(encoder_, target)), target);
 }
 
 void FrameAutoencoderImpl::set_latent_statistics(const torch::Tensor& images) {

@@ -14,12 +14,19 @@
 // h = H / 2^downsamples, standardised per channel by statistics held in buffers
 // (set_latent_statistics), so that the world model's noise has the latents' scale; decode()
 // undoes the standardisation and returns float images [B, H, W, 3] in [0, 255].
+//
+// Compute (models/module_utils.h ConvCompute, set_compute; docs/performance.md "Pixel networks:
+// channels-last and bfloat16"): channels-last by default; in bfloat16 only the convolutions see
+// bf16 (SiLU, upsampling, sigmoid and the standardisation run in float32: LibTorch 1.13's bf16
+// SiLU is 3x to 8x slower than its float32 one here). Latents and images are float32 in every mode.
 #include <nlohmann/json_fwd.hpp>
 #include <torch/nn/cloneable.h>
 #include <torch/nn/modules/container/sequential.h>
 #include <torch/nn/pimpl.h>
 
 #include <cstdint>
+
+#include "models/module_utils.h"
 
 namespace qwm::models {
 
@@ -52,6 +59,10 @@ class FrameAutoencoderImpl : public torch::nn::Cloneable<FrameAutoencoderImpl> {
   // floored at 1e-3); call once after training, before the world model is fit.
   void set_latent_statistics(const torch::Tensor& images);
 
+  // How the convolutions run (not saved: a checkpoint loads in either mode).
+  void set_compute(const ConvCompute& compute);
+  const ConvCompute& compute() const { return compute_; }
+
   const FrameAutoencoderOptions& options() const { return options_; }
   torch::Tensor latent_mean() const { return latent_mean_; }
   torch::Tensor latent_std() const { return latent_std_; }
@@ -59,8 +70,10 @@ class FrameAutoencoderImpl : public torch::nn::Cloneable<FrameAutoencoderImpl> {
  private:
   torch::Tensor check_images(const torch::Tensor& images) const;  // -> float [B, 3, H, W] in [0, 1]
   torch::Tensor raw_latents(const torch::Tensor& images);
+  torch::Tensor run(torch::nn::Sequential& layers, torch::Tensor x);  // -> float32
 
   FrameAutoencoderOptions options_;
+  ConvCompute compute_;
   torch::nn::Sequential encoder_{nullptr}, decoder_{nullptr};
   torch::Tensor latent_mean_, latent_std_;  // buffers [latent_channels]
 };

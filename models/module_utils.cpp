@@ -71,4 +71,40 @@ FrozenParameters::~FrozenParameters() {
   for (auto& p : frozen_) p.set_requires_grad(true);
 }
 
+void ConvCompute::validate() const {
+  if (dtype != torch::kFloat32 && dtype != torch::kBFloat16)
+    throw std::invalid_argument(std::string("ConvCompute: dtype must be float32 or bfloat16, got ") +
+                                c10::toString(dtype));
+}
+
+namespace {
+
+// `t` in compute.dtype; undefined stays undefined, and float32 mode leaves any dtype alone.
+torch::Tensor operand(const torch::Tensor& t, const ConvCompute& compute) {
+  return t.defined() && compute.low_precision() ? t.to(torch::kBFloat16) : t;
+}
+
+}  // namespace
+
+torch::Tensor conv_input(const torch::Tensor& x, const ConvCompute& compute) {
+  return operand(x, compute).contiguous(compute.memory_format());
+}
+
+torch::Tensor conv2d(const torch::nn::Conv2dImpl& conv, const torch::Tensor& x, const ConvCompute& compute) {
+  const auto& o = conv.options;
+  if (!c10::get_if<torch::ExpandingArray<2>>(&o.padding()) || !c10::get_if<torch::enumtype::kZeros>(&o.padding_mode()))
+    throw std::invalid_argument("conv2d: ConvCompute takes convolutions with integer zero padding only");
+  const auto& padding = c10::get<torch::ExpandingArray<2>>(o.padding());
+  return torch::conv2d(conv_input(x, compute), operand(conv.weight, compute), operand(conv.bias, compute), o.stride(),
+                       padding, o.dilation(), o.groups());
+}
+
+torch::Tensor linear(const torch::nn::LinearImpl& linear, const torch::Tensor& x, const ConvCompute& compute) {
+  return widen(torch::linear(operand(x, compute), operand(linear.weight, compute), operand(linear.bias, compute)));
+}
+
+torch::Tensor widen(const torch::Tensor& x) {
+  return x.scalar_type() == torch::kBFloat16 ? x.to(torch::kFloat32) : x;
+}
+
 }  // namespace qwm::models

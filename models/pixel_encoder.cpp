@@ -133,7 +133,16 @@ void PixelEncoderImpl::reset() {
   linear_->bias.zero_();
 }
 
-torch::Tensor PixelEncoderImpl::conv_features(const torch::Tensor& images) {
+void PixelEncoderImpl::set_compute(const ConvCompute& compute) {
+  compute.validate();
+  detail::require(!compute.low_precision() || linear_->weight.scalar_type() == torch::kFloat32,
+                  "PixelEncoder::set_compute: bfloat16 compute needs float32 parameters (the master weights)");
+  compute_ = compute;
+}
+
+torch::Tensor PixelEncoderImpl::conv_features(const torch::Tensor& images) { return widen(trunk(images)); }
+
+torch::Tensor PixelEncoderImpl::trunk(const torch::Tensor& images) {
   const int64_t size = options_.image_size, channels = options_.input_channels();
   detail::require(images.defined() && images.dim() == 4 && images.size(1) == size &&
                       images.size(2) == size && images.size(3) == channels,
@@ -142,14 +151,14 @@ torch::Tensor PixelEncoderImpl::conv_features(const torch::Tensor& images) {
                       std::to_string(options_.channels) + " x frame_stack " +
                       std::to_string(options_.frame_stack) + "), got " + detail::shape_string(images));
   torch::Tensor h = images.permute({0, 3, 1, 2}).to(linear_->weight.scalar_type()).div(255.0).sub(0.5);
-  for (auto& conv : convs_) h = torch::relu(conv->forward(h));
+  for (auto& conv : convs_) h = torch::relu(conv2d(*conv, h, compute_));
   return h;
 }
 
 torch::Tensor PixelEncoderImpl::encode(const torch::Tensor& images, const OptionalGenerator& generator) {
   const bool shift = is_training() && options_.augment && options_.shift_pad > 0;
   const torch::Tensor input = shift ? random_shift(images, options_.shift_pad, generator) : images;
-  return torch::tanh(norm_->forward(linear_->forward(conv_features(input).flatten(1))));
+  return torch::tanh(norm_->forward(linear(*linear_, trunk(input).flatten(1), compute_)));
 }
 
 torch::Tensor PixelEncoderImpl::forward(const torch::Tensor& images, bool detach,
@@ -219,6 +228,10 @@ void from_json(const nlohmann::json& json, MultiCameraEncoderOptions& o) {
 
 // ---------------------------------------------------------------------------------------------
 // MultiCameraEncoder
+
+void MultiCameraEncoderImpl::set_compute(const ConvCompute& compute) {
+  for (auto& encoder : encoders_) encoder->set_compute(compute);
+}
 
 MultiCameraEncoderImpl::MultiCameraEncoderImpl(MultiCameraEncoderOptions options)
     : options_(std::move(options)) {

@@ -21,6 +21,11 @@
 // .detach() or calls forward(obs, /*detach=*/true), which runs the encoder under NoGradGuard (no
 // graph is kept, no gradient can reach the encoder or the instruction embedding). The TD target's
 // next-observation features are computed under NoGradGuard by the caller (or with detach = true).
+//
+// Compute (models/module_utils.h ConvCompute, set_compute; docs/performance.md "Pixel networks:
+// channels-last and bfloat16"): channels-last by default; in bfloat16 the conv trunk runs in bf16
+// from the first convolution to the Linear (ReLU on a bf16 value is exact), and LayerNorm and tanh
+// in float32. The features are float32 in every mode.
 #include <nlohmann/json_fwd.hpp>
 #include <torch/nn/cloneable.h>
 #include <torch/nn/modules/conv.h>
@@ -33,6 +38,7 @@
 #include <string>
 #include <vector>
 
+#include "models/module_utils.h"
 #include "models/random.h"
 
 namespace qwm::models {
@@ -79,8 +85,12 @@ class PixelEncoderImpl : public torch::nn::Cloneable<PixelEncoderImpl> {
   // comment.
   torch::Tensor forward(const torch::Tensor& images, bool detach = false,
                         const OptionalGenerator& generator = c10::nullopt);
-  // The conv trunk alone, no augmentation: images [B, H, W, C] -> [B, conv_channels, h, h].
+  // The conv trunk alone, no augmentation: images [B, H, W, C] -> float [B, conv_channels, h, h].
   torch::Tensor conv_features(const torch::Tensor& images);
+
+  // How the convolutions run (not saved: a checkpoint loads in either mode).
+  void set_compute(const ConvCompute& compute);
+  const ConvCompute& compute() const { return compute_; }
 
   const PixelEncoderOptions& options() const { return options_; }
   int64_t feature_dim() const { return options_.feature_dim; }
@@ -88,8 +98,10 @@ class PixelEncoderImpl : public torch::nn::Cloneable<PixelEncoderImpl> {
 
  private:
   torch::Tensor encode(const torch::Tensor& images, const OptionalGenerator& generator);
+  torch::Tensor trunk(const torch::Tensor& images);  // conv_features in compute_.dtype
 
   PixelEncoderOptions options_;
+  ConvCompute compute_;
   std::vector<torch::nn::Conv2d> convs_;
   torch::nn::Linear linear_{nullptr};
   torch::nn::LayerNorm norm_{nullptr};
@@ -147,6 +159,9 @@ class MultiCameraEncoderImpl : public torch::nn::Cloneable<MultiCameraEncoderImp
   int64_t feature_dim() const { return options_.feature_dim(); }
   PixelEncoder& camera(size_t index) { return encoders_.at(index); }
   torch::nn::Embedding& instruction_embedding() { return embedding_; }
+  // Every camera's encoder (PixelEncoderImpl::set_compute).
+  void set_compute(const ConvCompute& compute);
+  const ConvCompute& compute() const { return encoders_.front()->compute(); }
 
  private:
   torch::Tensor encode(const PixelObservation& obs, const OptionalGenerator& generator);

@@ -54,6 +54,7 @@ void VideoWorldModelOptions::validate() const {
     throw std::invalid_argument("VideoWorldModelOptions.sampling_steps must be in [1, 4], got " +
                                 std::to_string(sampling_steps));
   if (!(context_noise >= 0)) throw std::invalid_argument("VideoWorldModelOptions.context_noise must be >= 0");
+  compute.validate();
 }
 
 void to_json(nlohmann::json& json, const VideoWorldModelOptions& o) {
@@ -102,6 +103,13 @@ VideoState VideoState::repeat_rows(int64_t times) const {
   return {repeat(latents), repeat(proprio), repeat(tokens)};
 }
 
+// The U-Net's convolutions take compute.dtype but stay NCHW: at the latent grid (16 x 16) its
+// time goes to GroupNorm and the broadcast modulation, which LibTorch 1.13 runs 1.2x slower in
+// channels-last (docs/performance.md, "Pixel networks: channels-last and bfloat16").
+namespace {
+ConvCompute unet_compute(const ConvCompute& compute) { return {compute.dtype, false}; }
+}  // namespace
+
 // ---------------------------------------------------------------------------------------------
 // Adaptive residual block
 
@@ -129,10 +137,10 @@ void AdaptiveResBlockImpl::reset() {
 torch::Tensor AdaptiveResBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& condition) {
   auto modulate = [&](const torch::Tensor& h, torch::nn::Linear& modulation) {
     const auto scale_shift = modulation->forward(condition).unsqueeze(-1).unsqueeze(-1).chunk(2, 1);
-    return torch::silu(torch::group_norm(h, groups_) * (1 + scale_shift[0]) + scale_shift[1]);
+    return torch::silu(torch::group_norm(widen(h), groups_) * (1 + scale_shift[0]) + scale_shift[1]);
   };
-  const auto h = conv1_->forward(modulate(x, modulation1_));
-  return skip_->forward(x) + conv2_->forward(modulate(h, modulation2_));
+  const auto h = conv2d(*conv1_, modulate(x, modulation1_), compute_);
+  return widen(conv2d(*skip_, x, compute_)) + widen(conv2d(*conv2_, modulate(h, modulation2_), compute_));
 }
 
 }  // namespace detail
@@ -143,6 +151,13 @@ torch::Tensor AdaptiveResBlockImpl::forward(const torch::Tensor& x, const torch:
 VideoWorldModelImpl::VideoWorldModelImpl(VideoWorldModelOptions options) : options_(std::move(options)) {
   options_.validate();
   reset();
+}
+
+void VideoWorldModelImpl::set_compute(const ConvCompute& compute) {
+  compute.validate();
+  options_.compute = compute;
+  for (auto& autoencoder : autoencoders_) autoencoder->set_compute(compute);
+  for (auto* block : {&block_high_, &block_low_, &block_mid_, &block_up_}) (*block)->set_compute(unet_compute(compute));
 }
 
 void VideoWorldModelImpl::reset() {
@@ -185,6 +200,7 @@ void VideoWorldModelImpl::reset() {
   proprio_std_ = register_buffer("proprio_std", torch::ones({p}));
   delta_mean_ = register_buffer("delta_mean", torch::zeros({p}));
   delta_std_ = register_buffer("delta_std", torch::ones({p}));
+  set_compute(o.compute);
 }
 
 namespace {
@@ -281,11 +297,12 @@ std::pair<torch::Tensor, torch::Tensor> VideoWorldModelImpl::denoise(const torch
                   "VideoWorldModel::denoise: noisy latents " + detail::shape_string(noisy) + " differ from the state's " +
                       detail::shape_string(state.latents));
   const auto c = condition(t, state, actions);
-  const auto high = block_high_->forward(stem_->forward(torch::cat({noisy, state.latents}, 1)), c);
-  const auto mid = block_mid_->forward(block_low_->forward(down_->forward(high), c), c);
-  const auto upsampled = up_->forward(torch::upsample_nearest2d(mid, {high.size(2), high.size(3)}));
+  const auto compute = unet_compute(options_.compute);
+  const auto high = block_high_->forward(conv2d(*stem_, torch::cat({noisy, state.latents}, 1), compute), c);
+  const auto mid = block_mid_->forward(block_low_->forward(conv2d(*down_, high, compute), c), c);
+  const auto upsampled = widen(conv2d(*up_, torch::upsample_nearest2d(mid, {high.size(2), high.size(3)}), compute));
   const auto merged = block_up_->forward(torch::cat({upsampled, high}, 1), c);
-  const auto clean = state.latents + out_->forward(torch::silu(out_norm_->forward(merged)));
+  const auto clean = state.latents + widen(conv2d(*out_, torch::silu(out_norm_->forward(merged)), compute));
   torch::Tensor proprio_change;
   if (options_.proprio_dim > 0) proprio_change = proprio_head_->forward(torch::cat({mid.mean({2, 3}), c}, 1));
   else proprio_change = torch::zeros({noisy.size(0), 0}, noisy.options());

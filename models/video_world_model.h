@@ -25,6 +25,13 @@
 // clean prediction at t = 0 itself. K samples come from K independent noise draws. Context-noise
 // augmentation: during training the current latents get Gaussian noise of a std drawn uniformly
 // in [0, context_noise] per row, so the model learns to predict from imperfect (its own) frames.
+//
+// Compute (models/module_utils.h ConvCompute; docs/performance.md "Pixel networks: channels-last
+// and bfloat16"): options.compute (not saved: a checkpoint loads in either mode) or set_compute,
+// for the autoencoders (dtype and layout) and the U-Net (dtype only: it stays NCHW, which measured
+// faster at the latent grid). In bfloat16 only the convolutions see bf16; GroupNorm, the
+// modulation, SiLU, the residual sums, the small MLPs (time, action, proprio, instruction: a few
+// thousand FLOPs a row) and the loss stay float32.
 #include <nlohmann/json_fwd.hpp>
 #include <torch/nn/cloneable.h>
 #include <torch/nn/modules/container/sequential.h>
@@ -56,6 +63,9 @@ struct VideoWorldModelOptions {
   int64_t groups = 8;                   // GroupNorm groups (divide width)
   int64_t sampling_steps = 1;           // Euler steps at inference, 1 to 4
   double context_noise = 0.1;           // max std of the training noise on the current latents
+  // How the convolutions run: a runtime choice, neither written to JSON nor read from it
+  // (load_run_config sets it from compute.*; a loaded checkpoint has the default).
+  ConvCompute compute;
 
   void validate() const;
   int64_t streams() const { return static_cast<int64_t>(cameras.size()); }
@@ -91,10 +101,12 @@ class AdaptiveResBlockImpl : public torch::nn::Cloneable<AdaptiveResBlockImpl> {
  public:
   AdaptiveResBlockImpl(int64_t in, int64_t out, int64_t condition_dim, int64_t groups);
   void reset() override;
-  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& condition);
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& condition);  // -> float32
+  void set_compute(const ConvCompute& compute) { compute_ = compute; }
 
  private:
   int64_t in_, out_, condition_dim_, groups_;
+  ConvCompute compute_;
   torch::nn::Conv2d conv1_{nullptr}, conv2_{nullptr}, skip_{nullptr};
   torch::nn::Linear modulation1_{nullptr}, modulation2_{nullptr};  // c -> (gamma, beta)
 };
@@ -131,6 +143,9 @@ class VideoWorldModelImpl : public torch::nn::Cloneable<VideoWorldModelImpl> {
 
   // Proprio standardisation for the head: statistics of proprio [N, P] and of its change [N, P].
   void set_proprio_statistics(const torch::Tensor& proprio, const torch::Tensor& next_proprio);
+
+  // How the convolutions run, here and in the autoencoders (options().compute follows).
+  void set_compute(const ConvCompute& compute);
 
   const VideoWorldModelOptions& options() const { return options_; }
   FrameAutoencoder& autoencoder(size_t camera) { return autoencoders_.at(camera); }
