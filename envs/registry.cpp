@@ -1,6 +1,7 @@
 #include "envs/env.h"
 
 #include "envs/mujoco_util.h"
+#include "envs/pixel_tasks.h"
 #include "envs/tasks/tasks.h"
 
 #include <fmt/format.h>
@@ -43,7 +44,25 @@ const DenseReward& dense_reward_of(const std::string& task) {
                                           fmt::join(dense_reward_tasks(), ", ")));
 }
 
+const std::vector<std::pair<std::string, std::string>>& robosuite_names() {
+  static const std::vector<std::pair<std::string, std::string>> table = {
+      {"lift", "Lift"}, {"can", "PickPlaceCan"}, {"square", "NutAssemblySquare"}, {"tool_hang", "ToolHang"}};
+  return table;
+}
+
 }  // namespace
+
+std::string robosuite_name(const std::string& task) {
+  for (const auto& [ours, theirs] : robosuite_names())
+    if (ours == task) return theirs;
+  return is_pixel_task(task) ? pixel_task_info(task).env_name() : task;
+}
+
+std::string task_of_env_name(const std::string& env_name) {
+  for (const auto& task : env_names())
+    if (robosuite_name(task) == env_name) return task;
+  return "";
+}
 
 std::vector<std::string> env_names() {
   std::vector<std::string> names;

@@ -454,7 +454,7 @@ void apply_override(YAML::Node root, const std::string& assignment) {
   const auto equals = assignment.find('=');
   if (equals == std::string::npos || equals == 0)
     throw ConfigError(fmt::format(
-        "override '{}' is not of the form key=value (e.g. critic.ensemble=10)", assignment));
+        "override '{}' is not of the form key=value (e.g. critic.ensemble_size=10)", assignment));
   const std::string key = assignment.substr(0, equals);
   const std::string value_text = assignment.substr(equals + 1);
   std::vector<std::string> segments;

@@ -23,6 +23,13 @@ namespace {
 using EnvActor = std::function<torch::Tensor(const std::vector<const envs::Observation*>& obs,
                                              const std::vector<int>& episodes, const std::vector<const envs::Env*>& envs)>;
 
+// One frame of an evaluation video: each of the cameras at video_size, side by side.
+envs::Image video_frame(envs::Env& env, const EvalOptions& options) {
+  std::vector<envs::Image> views;
+  for (const auto& camera : options.video_cameras) views.push_back(env.render(camera, options.video_size, options.video_size));
+  return envs::side_by_side(views);
+}
+
 EvalResult run_on_envs(const EnvFactory& make_env, const EvalOptions& options, const EnvActor& act,
                        const std::function<void(const ObservedStep&)>& observe) {
   if (options.episodes < 1) throw std::invalid_argument("evaluation needs at least 1 episode");
@@ -41,9 +48,10 @@ EvalResult run_on_envs(const EnvFactory& make_env, const EvalOptions& options, c
     for (int j = 0; j < count; ++j) {
       obs[j] = envs[j]->reset(options.seed + static_cast<uint64_t>(wave + j));
       if (!options.video_dir.empty()) {
-        videos[j] = std::make_unique<envs::VideoWriter>(
-            fmt::format("{}/episode_{:03}.mp4", options.video_dir, wave + j), options.video_size, options.video_size);
-        videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
+        const auto first = video_frame(*envs[j], options);
+        videos[j] = std::make_unique<envs::VideoWriter>(fmt::format("{}/episode_{:03}.mp4", options.video_dir, wave + j),
+                                                        first.width, first.height);
+        videos[j]->write(first);
       }
     }
     for (;;) {
@@ -70,7 +78,7 @@ EvalResult run_on_envs(const EnvFactory& make_env, const EvalOptions& options, c
         const bool done = step.terminated || step.truncated || step.unstable || step.success;
         if (observe) observe({wave + j, step_index, obs[j], action, step, done});
         obs[j] = step.obs;
-        if (videos[j]) videos[j]->write(envs[j]->render("agentview", options.video_size, options.video_size));
+        if (videos[j]) videos[j]->write(video_frame(*envs[j], options));
         if (done) {
           live[j] = false;
           result.successes += step.success ? 1 : 0;

@@ -31,8 +31,9 @@ struct EvalOptions {
   int episodes = 50;
   int parallel = 10;             // envs stepped in lockstep, one batched act per step
   uint64_t seed = 1'000'000'007;  // episode i resets with seed + i (the same episodes every time)
-  std::string video_dir;          // non-empty: one MP4 per episode (agentview camera)
-  int video_size = 256;
+  std::string video_dir;          // non-empty: one MP4 per episode
+  int video_size = 256;           // per camera, square
+  std::vector<std::string> video_cameras = {"agentview"};  // side by side, left to right
 };
 
 // What an episode loop shows its observer after every env step of one episode.

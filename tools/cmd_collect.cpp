@@ -41,15 +41,6 @@ struct CollectOptions {
   int gzip = 4;
 };
 
-// Robosuite's environment names, so that Robomimic's tooling recognises the task.
-std::string robosuite_name(const std::string& task) {
-  static const std::map<std::string, std::string> names = {
-      {"lift", "Lift"}, {"can", "PickPlaceCan"}, {"square", "NutAssemblySquare"},
-      {"tool_hang", "ToolHang"}};
-  const auto it = names.find(task);
-  return it == names.end() ? task : it->second;
-}
-
 nlohmann::json make_env_args(const CollectOptions& o, int horizon) {
   const bool images = !o.cameras.empty();
   nlohmann::json controller = {
@@ -59,7 +50,7 @@ nlohmann::json make_env_args(const CollectOptions& o, int horizon) {
       {"kp", 150},                 {"damping", 1},
       {"impedance_mode", "fixed"}, {"control_delta", true},
       {"uncouple_pos_ori", true},  {"interpolation", nullptr}};
-  return {{"env_name", robosuite_name(o.task)},
+  return {{"env_name", qwm::envs::robosuite_name(o.task)},
           {"type", 1},  // robomimic EnvType.ROBOSUITE_TYPE
           {"env_type", "qwm_mujoco"},
           {"qwm", {{"task", o.task}, {"quality", o.quality}, {"seed", o.seed},

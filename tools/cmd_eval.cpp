@@ -91,7 +91,14 @@ qwm::cli::Command eval_command(
           ->allow_extra_args(false)
           ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
       cmd.add_flag("--json", o->json, "print one JSON object (per-episode outcomes included)");
-      cmd.add_option("--video", o->options.eval.video_dir, "write one MP4 per episode into this folder");
+      auto* video = cmd.add_option("--video", o->options.eval.video_dir, "write one MP4 per episode into this folder");
+      cmd.add_option("--camera", o->options.eval.video_cameras,
+                     "with --video: camera (agentview, robot0_eye_in_hand, frontview); repeat for several side by side")
+          ->capture_default_str()
+          ->needs(video)
+          ->expected(1)  // one camera per --camera, so that key=value overrides may follow
+          ->allow_extra_args(false)
+          ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
       cmd.add_option("--seed", o->options.eval.seed, "first episode seed");
       cmd.add_option("overrides", o->options.overrides, "key=value overrides of the run's config");
       cmd.callback([o] {

@@ -3,7 +3,6 @@
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
-#include <algorithm>
 #include <iostream>
 #include <memory>
 
@@ -35,17 +34,7 @@ void run_render(const RenderCommandOptions& o) {
   std::vector<std::string> cameras = o.cameras;
   if (cameras.empty()) cameras = env->pixel_cameras();
   if (cameras.empty()) cameras = {"agentview"};
-  qwm::envs::Image tiled;  // the cameras left to right
-  tiled.height = height;
-  tiled.width = o.width * static_cast<int>(cameras.size());
-  tiled.pixels.resize(static_cast<size_t>(tiled.width) * height * 3);
-  for (size_t c = 0; c < cameras.size(); ++c) {
-    const auto image = renderer.render(env->data(), cameras[c]);
-    for (int row = 0; row < height; ++row) {
-      std::copy_n(image.pixels.begin() + static_cast<size_t>(row) * o.width * 3, o.width * 3,
-                  tiled.pixels.begin() + (static_cast<size_t>(row) * tiled.width + c * o.width) * 3);
-    }
-  }
+  const auto tiled = qwm::envs::side_by_side(renderer.render(env->data(), cameras));  // left to right
   qwm::envs::write_png(o.out, tiled);
   std::cout << fmt::format("wrote {} ({}x{}, task {}, cameras {}, seed {})\n", o.out, tiled.width,
                            height, o.task, fmt::join(cameras, ","), o.seed);

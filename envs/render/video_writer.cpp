@@ -4,6 +4,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include <algorithm>
 #include <filesystem>
 #include <stdexcept>
 
@@ -34,6 +35,29 @@ void check_image(const Image& image, const std::string& what) {
                                 std::to_string(image.pixels.size()) +
                                 " bytes); expected uint8 HWC with 1 or 3 channels");
   }
+}
+
+Image side_by_side(const std::vector<Image>& images) {
+  if (images.empty()) throw std::invalid_argument("side_by_side: no image");
+  Image out;
+  out.height = images[0].height;
+  out.channels = images[0].channels;
+  for (const auto& image : images) {
+    check_image(image, "side_by_side");
+    if (image.height != out.height || image.channels != out.channels)
+      throw std::invalid_argument("side_by_side: images of different heights or channel counts");
+    out.width += image.width;
+  }
+  out.pixels.resize(static_cast<size_t>(out.width) * out.height * out.channels);
+  size_t left = 0;  // bytes into a row of `out` where the next image starts
+  for (const auto& image : images) {
+    const size_t row_bytes = static_cast<size_t>(image.width) * image.channels;
+    for (int row = 0; row < out.height; ++row)
+      std::copy_n(image.pixels.begin() + row * row_bytes, row_bytes,
+                  out.pixels.begin() + static_cast<size_t>(row) * out.width * out.channels + left);
+    left += row_bytes;
+  }
+  return out;
 }
 
 struct VideoWriter::Impl {

@@ -2,6 +2,7 @@
 // Rollout videos (MP4: H.264 where OpenCV's FFmpeg has an encoder, else mp4v) and single pictures (PNG) from env Images.
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "envs/env.h"
 
@@ -36,6 +37,10 @@ class VideoWriter {
 void write_png(const std::string& path, const Image& image);
 // Reads a PNG/JPEG as RGB. Throws std::runtime_error naming the path if it cannot be read.
 Image read_image(const std::string& path);
+
+// Images of the same height placed left to right (several cameras of one moment in one frame).
+// Throws std::invalid_argument for none, or for heights or channel counts that differ.
+Image side_by_side(const std::vector<Image>& images);
 
 // Checks that pixels.size() == height * width * channels and channels is 1 or 3.
 void check_image(const Image& image, const std::string& what);

@@ -104,6 +104,12 @@ variants=$("$qwm" eval --run "$scratch/toy/reach" --episodes 1 --compare-search 
   search.n=2 --json 2>/dev/null | /usr/bin/python3 -c 'import json, sys; print(len(json.load(sys.stdin)["variants"]))')
 if [ "$variants" = "1" ]; then echo "ok: eval --variant X k=v -> 1 variant"
 else echo "FAIL: eval --variant X k=v -> ${variants:-no JSON} variants, expected 1"; failures=$((failures + 1)); fi
+# eval --video with two --camera flags: the cameras side by side in one MP4 an episode, and the
+# overrides after them still overrides; --camera without --video is refused.
+"$qwm" eval --run "$scratch/toy/reach" --episodes 1 --video "$scratch/videos" --camera agentview --camera agentview \
+  search.n=2 >/dev/null 2>"$scratch/err" || { echo "FAIL: eval --video --camera: $(tail -1 "$scratch/err")"; failures=$((failures + 1)); }
+[ -s "$scratch/videos/episode_000.mp4" ] || { echo "FAIL: eval --video wrote no episode_000.mp4"; failures=$((failures + 1)); }
+expect_error eval --run "$scratch/toy/reach" --episodes 1 --camera agentview
 rm -rf "$scratch"
 
 echo "$failures failed"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # End to end through the qwm program: collect two Lift demos, read them back with `qwm info`,
-# render a scene picture with `qwm render`, and check that bad inputs give one-line errors. Usage: collect_info.sh <path to qwm>
+# render a scene picture with `qwm render`, play demos back with `qwm playback`, and check that bad inputs give one-line errors. Usage: collect_info.sh <path to qwm>
 set -u
 qwm=$1
 work=$(mktemp -d)
@@ -23,6 +23,19 @@ grep -q "obs/object *\[N, 10\]" "$work/info.out" || fail "info does not show obs
 [ "$(head -c 4 "$work/lift.png" | tail -c 3)" = "PNG" ] || fail "render did not write a PNG"
 [ "$(od -An -tu1 -j16 -N8 "$work/lift.png" | tr -s ' ')" = " 0 0 0 96 0 0 0 64" ] || fail "render PNG is not 96 x 64"
 
+# qwm playback: a demo re-rendered from its states in its own scene (model_file), one H.264 frame
+# a state; and a LIBERO demo's stored frames, both cameras side by side.
+frames_of() { /usr/bin/python3 -c "import h5py, sys; print(h5py.File(sys.argv[1], 'r')['data/demo_' + sys.argv[2] + '/actions'].shape[0])" "$@"; }
+check_playback() {  # <file> <demo> <qwm playback arguments...>
+  local file=$1 demo=$2; shift 2
+  "$qwm" playback --data "$file" --demo "$demo" --out "$work/playback.mp4" "$@" >"$work/pb.out" 2>"$work/pb.err" \
+    || fail "playback $* exited non-zero: $(tail -1 "$work/pb.err")"
+  [ -s "$work/pb.err" ] && fail "playback $* said: $(cat "$work/pb.err")"  # e.g. a model_file that did not compile
+  grep -q "($(frames_of "$file" "$demo") frames of" "$work/pb.out" || fail "playback $*: not one frame a step: $(cat "$work/pb.out")"
+  grep -qa avc1 "$work/playback.mp4" || fail "playback $*: not H.264"
+}
+check_playback "$work/lift.hdf5" 1 --size 64 --camera agentview --camera robot0_eye_in_hand
+
 # A pixel task writes LIBERO's layout with both cameras at the requested size, readable by h5py.
 "$qwm" collect --task libero_28 --episodes 2 --size 64 --out "$work/l28.hdf5" 2>"$work/collect.err" >/dev/null \
   || fail "collect libero_28 exited non-zero: $(tail -1 "$work/collect.err")"
@@ -41,6 +54,9 @@ assert demo["obs/agentview_rgb"].shape[1:] == (64, 64, 3) and demo["obs/eye_in_h
 assert demo["obs/joint_states"].shape[1] == 7 and demo["actions"].shape[1] == 7
 assert demo["dones"][-1] == 1 and demo["dones"][:-1].sum() == 0 and demo["rewards"][-1] == 1
 PY
+
+check_playback "$work/l28.hdf5" 0 --frames stored --camera agentview --camera robot0_eye_in_hand
+check_playback "$work/l28.hdf5" 1 --size 32
 
 # train-vwm on those two demos (one held out), a few steps at 32 px: every output, then a resume.
 vwm=(train-vwm --data "$work/l28.hdf5" --out "$work/vwm" pixel.image_size=32 video_world_model.autoencoder_steps=3
@@ -72,6 +88,10 @@ for args in "info $work/junk.hdf5" "info $work/missing.hdf5" \
             "collect --task libero_3 --episodes 1 --out $work/x.hdf5" \
             "render --task lfit --out $work/x.png" "render --task lift --camera nope --out $work/x.png" \
             "render --task lift --out $work/no-such-folder/x.png" \
+            "playback --data $work/lift.hdf5 --demo 7 --out $work/x.mp4" "playback --data $work/junk.hdf5 --demo 0 --out $work/x.mp4" \
+            "playback --data $work/lift.hdf5 --demo 0 --frames stored --out $work/x.mp4" \
+            "playback --data $work/lift.hdf5 --demo 0 --camera nope --out $work/x.mp4" \
+            "playback --data $work/l28.hdf5 --demo 0 --frames stored --camera frontview --out $work/x.mp4" \
             "train-vwm --data $work/junk.hdf5 --out $work/v2" "train-vwm --data $work/missing.hdf5 --out $work/v2" \
             "train-vwm --data $work/l28.hdf5 --out $work/v3 --resume" \
             "train-vwm --data $work/l28.hdf5 --out $work/v4 video_world_model.model.sampling_steps=9"; do
