@@ -38,6 +38,7 @@ PixelAgent::PixelAgent(const RunConfig& config, int64_t proprio_dim, int64_t act
   feature_dim_ = options.feature_dim();
   inner_ = make_agent(config, feature_dim_, action_dim);  // seeds torch's generator for its weights
   encoder_ = models::MultiCameraEncoder(options);
+  encoder_->set_compute(config.compute.conv());  // compute.dtype, compute.channels_last: docs/performance.md
   encoder_->to(inner_->device());
   encoder_optimizer_ = std::make_unique<torch::optim::Adam>(encoder_->parameters(),
                                                             torch::optim::AdamOptions(config.train.lr));

@@ -416,8 +416,12 @@ void ComputeConfig::describe(config::FieldVisitor& v) {
             else throw std::invalid_argument("must be float32 or bfloat16");
           }},
          "float32 | bfloat16: bfloat16 runs the critic ensemble's matrix multiplies (its update, TD targets, search "
-         "and acting) in bf16 with float32 accumulation, weights, Adam, LayerNorm and losses; CPU only "
-         "(docs/performance.md \"bfloat16 critic update\")");
+         "and acting) in bf16 with float32 accumulation, weights, Adam, LayerNorm and losses, and the pixel "
+         "networks' convolutions; CPU only (docs/performance.md \"bfloat16 critic update\")");
+  v.field("channels_last", channels_last,
+          "the pixel encoder and the frame autoencoders keep activations in NHWC, oneDNN's fast layout (the video "
+          "world model's U-Net stays NCHW, faster there; docs/performance.md \"Pixel networks: channels-last and "
+          "bfloat16\")");
 }
 
 std::string RunConfig::run_name() const {
@@ -533,6 +537,7 @@ RunConfig load_run_config(const std::vector<std::string>& files,
   if (run.compute.dtype == c10::ScalarType::BFloat16 && run.device != "cpu")
     throw config::ConfigError(fmt::format("compute.dtype = bfloat16 is the CPU's (oneDNN) mixed precision; on '{}' "
                                           "use float32 (docs/performance.md \"bfloat16 critic update\")", run.device));
+  run.video_world_model.training.model.compute = run.compute.conv();  // reaches train-vwm's model
   if (run.name == "." || run.name == ".." || run.name.find('/') != std::string::npos)
     throw config::ConfigError(fmt::format("name '{}' must be a folder name inside runs_dir (no '/', not . or ..)", run.name));
   try {

@@ -214,9 +214,13 @@ struct VideoWorldModelConfig {
 // Mixed precision (docs/performance.md, "bfloat16 critic update"): float32, or bfloat16 for the
 // critic ensemble's matrix multiplies (its update, its TD-target and search forwards) with float32
 // accumulation, master weights, Adam state, LayerNorm, losses and Polyak. CPU only (oneDNN).
+// The pixel networks take the same dtype, and channels_last (docs/performance.md, "Pixel networks:
+// channels-last and bfloat16").
 struct ComputeConfig {
   c10::ScalarType dtype = c10::ScalarType::Float;  // kFloat32 | kBFloat16
+  bool channels_last = true;                       // the pixel encoder and autoencoders in NHWC
   void describe(config::FieldVisitor& v);
+  models::ConvCompute conv() const { return {dtype, channels_last}; }
 };
 
 struct RunConfig {

@@ -1,11 +1,14 @@
 // compute.dtype (docs/performance.md, "bfloat16 critic update"): float32 by default, bfloat16 on
-// request, refused off the CPU, and handed to the agents' critic ensemble and its target.
+// request, refused off the CPU, and handed to the agents' critic ensemble and its target; with
+// compute.channels_last, to the pixel networks (docs/performance.md, "Pixel networks:
+// channels-last and bfloat16").
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
 #include "error_of.h"
 #include "qwm/agent.h"
 #include "qwm/agent_base.h"
+#include "qwm/pixel_agent.h"
 #include "qwm/run_config.h"
 
 namespace qwm {
@@ -23,6 +26,36 @@ TEST(ComputeConfig, Bfloat16IsRefusedOffTheCpu) {
   const std::string message = test_util::error_of<config::ConfigError>(
       [] { load_run_config({}, {"compute.dtype=bfloat16", "device=cuda"}); });
   EXPECT_NE(message.find("compute.dtype = bfloat16"), std::string::npos) << message;
+}
+
+TEST(ComputeConfig, ChannelsLastByDefaultContiguousOnRequest) {
+  EXPECT_TRUE(load_run_config({}, {}).compute.channels_last);
+  EXPECT_FALSE(load_run_config({}, {"compute.channels_last=false"}).compute.channels_last);
+  // Channels-last is a layout, not a precision: any device takes it.
+  EXPECT_NO_THROW(load_run_config({}, {"compute.channels_last=true", "device=cuda"}));
+}
+
+// The pixel encoder of a PixelAgent and the video world model train-vwm builds (its options come
+// from video_world_model.model) compute as the config says; the parameters stay float32.
+TEST(ComputeConfig, ReachesThePixelNetworks) {
+  for (const char* dtype : {"float32", "bfloat16"})
+    for (const char* layout : {"true", "false"}) {
+      RunConfig config = load_run_config(
+          {}, {"task=libero_28", "agent=rlpd", std::string("compute.dtype=") + dtype,
+               std::string("compute.channels_last=") + layout, "pixel.image_size=32", "pixel.conv_channels=4",
+               "pixel.feature_dim=8", "critic.ensemble_size=2", "critic.hidden_sizes=[16,16]",
+               "actor.hidden_sizes=[16]"});
+      const auto expected = config.compute.conv();
+      PixelAgent agent(config, 15, 7);
+      for (size_t k = 0; k < agent.encoder()->options().cameras.size(); ++k) {
+        EXPECT_EQ(agent.encoder()->camera(k)->compute().dtype, expected.dtype) << dtype;
+        EXPECT_EQ(agent.encoder()->camera(k)->compute().channels_last, expected.channels_last) << layout;
+      }
+      for (const auto& p : agent.encoder()->parameters()) EXPECT_EQ(p.scalar_type(), torch::kFloat32);
+      const auto& model = config.video_world_model.training.model;
+      EXPECT_EQ(model.compute.dtype, expected.dtype);
+      EXPECT_EQ(model.compute.channels_last, expected.channels_last);
+    }
 }
 
 TEST(ComputeConfig, ReachesTheAgentsCriticAndItsTarget) {
