@@ -60,7 +60,7 @@ PixelSearchPolicy::PixelSearchPolicy(PixelAgent& agent, const RunConfig& config,
   world_ = std::make_unique<search::VideoWorldModelAdapter>(world_model_);
   sampler_ = std::make_unique<search::PixelFeatureSampler>(agent.encoder(), &agent.inner().search_sampler(), layout);
   critic_ = std::make_unique<search::PixelFeatureCritic>(agent.encoder(), &agent.inner().search_critic(), layout);
-  search_ = std::make_unique<search::BudgetedSearch>(
+  planner_ = std::make_unique<search::TreePlanner>(
       config.search.params, search::SearchModels{sampler_.get(), world_.get(), critic_.get()}, config.search.budget_ms);
 }
 
@@ -72,11 +72,11 @@ bool PixelSearchPolicy::search_active(ActMode mode) const {
 
 torch::Tensor PixelSearchPolicy::act(const models::PixelObservation& obs, ActMode mode) {
   if (!search_active(mode)) return agent_.act(obs, mode);
-  const torch::Tensor anchor = search_->params().anchor ? agent_.act(obs, mode) : torch::Tensor();
+  const torch::Tensor anchor = planner_->params().anchor ? agent_.act(obs, mode) : torch::Tensor();
   c10::InferenceMode guard;
   ++search_calls_;
   const auto root = search::make_pixel_root(world_model_, obs.to(agent_.device()));
-  return search_->search(root, agent_.generator(), anchor).action;
+  return planner_->search(root, agent_.generator(), anchor).action;
 }
 
 }  // namespace qwm

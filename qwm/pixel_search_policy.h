@@ -1,5 +1,5 @@
 #pragma once
-// QWM from pixels: a PixelAgent + a frozen video world model + TreeSearch over pixel states
+// QWM from pixels: a PixelAgent + a frozen video world model + the tree planner over pixel states
 // (docs/search.md "From pixels"). As QwmPolicy for the state tasks, it decides per call whether the
 // search chooses the action (search.at); it only chooses actions, and nothing the world model
 // predicts reaches the replay or a TD target.
@@ -12,7 +12,7 @@
 #include "qwm/pixel_agent.h"
 #include "qwm/run_config.h"
 #include "search/pixel_adapters.h"
-#include "search/latency_budget.h"
+#include "search/tree_planner.h"
 
 namespace qwm {
 
@@ -43,7 +43,7 @@ class PixelSearchPolicy {
   std::unique_ptr<search::WorldModel> world_;
   std::unique_ptr<search::PixelFeatureSampler> sampler_;
   std::unique_ptr<search::PixelFeatureCritic> critic_;
-  std::unique_ptr<search::BudgetedSearch> search_;
+  std::unique_ptr<search::TreePlanner> planner_;
   int64_t search_calls_ = 0;
 };
 

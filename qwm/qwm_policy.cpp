@@ -1,9 +1,5 @@
 #include "qwm/qwm_policy.h"
 
-#include "search/adapters.h"
-#include "search/gumbel_search.h"
-#include "search/mppi.h"
-
 #include <fmt/format.h>
 #include <torch/torch.h>
 
@@ -11,6 +7,10 @@
 
 #include "models/checkpoint.h"
 #include "models/module_utils.h"
+#include "search/adapters.h"
+#include "search/gumbel_search.h"
+#include "search/mppi.h"
+#include "search/tree_planner.h"
 
 namespace qwm {
 
@@ -47,7 +47,7 @@ QwmPolicy::QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<s
   }
   models.world_model = world_model_.get();
   if (search.planner == search::PlannerKind::Tree) {
-    planner_ = std::make_unique<search::BudgetedSearch>(params_, models, search.budget_ms);
+    planner_ = std::make_unique<search::TreePlanner>(params_, models, search.budget_ms);
     return;
   }
   if (search.planner == search::PlannerKind::Gumbel) {

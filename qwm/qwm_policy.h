@@ -1,9 +1,9 @@
 #pragma once
-// QWM = any Agent + a frozen world model + a planner: the tree search, or MPPI (search.planner;
-// docs/search.md "Where the search is used", "Planners"). The policy decides per call whether the
-// planner chooses the action (search.at: sample, eval, both, none); otherwise the agent acts
-// alone. It only ever chooses actions: nothing the world model predicts reaches the replay buffer
-// or a TD target (the trainer stores real env transitions only).
+// QWM = any Agent + a frozen world model + a planner: the tree search, MPPI or the Gumbel search
+// (search.planner; docs/search.md "Where the search is used", "Planners"). The policy decides per
+// call whether the planner chooses the action (search.at: sample, eval, both, none); otherwise the
+// agent acts alone. It only ever chooses actions: nothing the world model predicts reaches the
+// replay buffer or a TD target (the trainer stores real env transitions only).
 #include <torch/types.h>
 
 #include <memory>
@@ -16,9 +16,8 @@
 #include "qwm/evaluator.h"  // EnvFactory
 #include "qwm/run_config.h"
 #include "qwm/world_model_bounds.h"  // IdentityWorldModel, SimulatorWorldModel
-#include "search/latency_budget.h"
-#include "search/params.h"
 #include "search/planner.h"
+#include "search/tree_params.h"
 
 namespace qwm {
 
@@ -38,7 +37,7 @@ class QwmPolicy {
  public:
   // The planner search.planner names over the agent's search sampler and critic. `world_model`
   // may be null when the search is off or the tree's depth is 0. With the tree, budget_ms > 0
-  // makes each decision shrink N, then K and N_leaf, then D, to fit that many milliseconds (search/latency_budget.h);
+  // makes each decision shrink N, then K and N_leaf, then D, to fit that many milliseconds (search/tree_planner.h);
   // MPPI's samples = 0 is resolved here to match the tree's network rows (search/mppi.h).
   QwmPolicy(Agent& agent, const SearchConfig& search, std::shared_ptr<search::WorldModel> world_model,
             int64_t action_dim);

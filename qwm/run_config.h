@@ -21,7 +21,11 @@
 #include "models/value_net.h"
 #include "qwm/config.h"
 #include "qwm/video_world_model_training.h"
-#include "search/params.h"
+#include "search/adapter_params.h"  // expo.proposal, search.critic
+#include "search/gumbel_params.h"
+#include "search/mppi_params.h"
+#include "search/planner.h"  // PlannerKind
+#include "search/tree_params.h"
 
 namespace qwm {
 

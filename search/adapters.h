@@ -16,7 +16,7 @@
 #include "models/tdmpc2_model.h"
 #include "models/value_net.h"
 #include "search/interfaces.h"
-#include "search/params.h"
+#include "search/adapter_params.h"
 
 namespace qwm::search {
 

@@ -4,7 +4,7 @@
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 
-#include "search/params.h"
+#include "search/tree_params.h"
 
 namespace qwm::search {
 

@@ -20,7 +20,7 @@
 
 #include <cstdint>
 
-#include "search/params.h"
+#include "search/gumbel_params.h"
 #include "search/planner.h"
 
 namespace qwm::search {

@@ -1,6 +1,6 @@
 #pragma once
-// MPPI over QWM's own world model, policy and critic (docs/search.md, "Planners: the tree search
-// and MPPI"), the planner of TD-MPC2 (Hansen et al. 2024) as batched tensors: every iteration
+// MPPI over QWM's own world model, policy and critic (search.planner = mppi; docs/search.md,
+// "Planners"), the planner of TD-MPC2 (Hansen et al. 2024) as batched tensors: every iteration
 // evaluates one [B, samples, H, A] tensor of action sequences, each rolled through the world model
 // (one sample, k = 1) and scored by
 //   G = sum_t discount^t r(s_t, a_t) + discount^H Q(s_H, pi(s_H)),
@@ -17,12 +17,13 @@
 #include <map>
 
 #include "search/interfaces.h"
-#include "search/params.h"
+#include "search/mppi_params.h"
 #include "search/planner.h"
 
 namespace qwm::search {
 
-// network_rows() of one MPPI decision per root state (no reward model).
+// The network rows of one MPPI decision per root state (no reward model), counted as the tree's
+// network_rows (search/tree_search.h) counts them.
 int64_t network_rows(const MppiParams& params);
 // The samples that make MPPI's network_rows match `tree_rows`, at the params' horizon, iterations
 // and policy_samples (rounded down). Throws std::invalid_argument when even one sampled sequence

@@ -1,7 +1,8 @@
 #pragma once
-// The decision-time planner (docs/search.md, "Planners: the tree search and MPPI"): the one
-// interface the agents decide through, whichever planner `search.planner` names. Both planners use
-// the same four ingredients (search/interfaces.h) and report their decision as a SearchResult.
+// The decision-time planner (docs/search.md, "Planners"): the one interface the agents decide
+// through, whichever planner `search.planner` names (the tree, search/tree_planner.h; MPPI,
+// search/mppi.h; the Gumbel search, search/gumbel_search.h). Every planner runs over the same four
+// ingredients (search/interfaces.h) and reports its decision as a SearchResult.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 
@@ -9,10 +10,38 @@
 #include <string>
 #include <vector>
 
+#include "search/interfaces.h"
 #include "search/state.h"
-#include "search/tree_search.h"
 
 namespace qwm::search {
+
+// search.planner: which planner decides.
+enum class PlannerKind { Tree, Mppi, Gumbel };
+PlannerKind parse_planner_kind(const std::string& text);  // "tree", "mppi", "gumbel"
+std::string to_string(PlannerKind kind);
+
+// One decision for each of B root states. A planner fills what it has: candidates are the root
+// actions it chose among, scores what it ranked them by.
+struct SearchResult {
+  torch::Tensor action;      // [B, A]: the chosen root candidate of every environment
+  torch::Tensor index;       // [B] int64: its position among the root candidates
+  torch::Tensor candidates;  // [B, N, A]: the root candidates a_0^n
+  torch::Tensor scores;      // [B, N]: the search scores Q_ts(s_0, a_0^n)
+  torch::Tensor q;           // [B, N]: the plain Q(s_0, a_0^n) (diagnostics)
+  torch::Tensor spread;      // [B, N]: the critic's spread at the root (undefined if it has none)
+  torch::Tensor all_nan;     // [B] bool: every score NaN, so index 0 was taken (see docs)
+  torch::Tensor visits;      // [B, N] int64: simulations of each candidate (the gumbel planner; else undefined)
+};
+
+// The ingredients of one search. Non-owning; `reward` may be null (r = 0).
+struct SearchModels {
+  ActionSampler* sampler = nullptr;
+  WorldModel* world_model = nullptr;
+  Critic* critic = nullptr;
+  RewardModel* reward = nullptr;
+
+  void check() const;  // throws std::invalid_argument when a required model is missing
+};
 
 // What a decision may know beside the root states.
 struct PlanContext {
@@ -30,11 +59,5 @@ class Planner {
   // Forgets whatever was kept across calls (an evaluation starts or ends).
   virtual void reset() {}
 };
-
-// The (state, action) rows the sampler, the critic and the world model see in one decision, per
-// root state, with no reward model: the unit in which the two planners' budgets are matched.
-// `deterministic_world_model`: the tree search then calls the world model with k = 1 when
-// collapse_deterministic is on.
-int64_t network_rows(const SearchParams& params, bool deterministic_world_model);
 
 }  // namespace qwm::search

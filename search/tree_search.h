@@ -2,35 +2,18 @@
 // The batched world-model tree search of docs/search.md: the full tree (beam = 0) and the beam
 // (beam = J >= 1). Every depth makes one world-model call, one sampler call and one critic call
 // (plus one reward call when a reward model is given) for the whole layer of all environments.
+// The planner that decides with it (search.planner = tree) is search/tree_planner.h.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
 
+#include <cstdint>
+
 #include "search/interfaces.h"
-#include "search/params.h"
+#include "search/planner.h"  // SearchModels, SearchResult
 #include "search/state.h"
+#include "search/tree_params.h"
 
 namespace qwm::search {
-
-struct SearchResult {
-  torch::Tensor action;      // [B, A]: the chosen root candidate of every environment
-  torch::Tensor index;       // [B] int64: its position among the root candidates
-  torch::Tensor candidates;  // [B, N, A]: the root candidates a_0^n
-  torch::Tensor scores;      // [B, N]: the search scores Q_ts(s_0, a_0^n)
-  torch::Tensor q;           // [B, N]: the plain Q(s_0, a_0^n) (diagnostics)
-  torch::Tensor spread;      // [B, N]: the critic's spread at the root (undefined if it has none)
-  torch::Tensor all_nan;     // [B] bool: every score NaN, so index 0 was taken (see docs)
-  torch::Tensor visits;      // [B, N] int64: simulations of each candidate (the gumbel planner; else undefined)
-};
-
-// The ingredients of one search. Non-owning; `reward` may be null (r = 0).
-struct SearchModels {
-  ActionSampler* sampler = nullptr;
-  WorldModel* world_model = nullptr;
-  Critic* critic = nullptr;
-  RewardModel* reward = nullptr;
-
-  void check() const;  // throws std::invalid_argument when a required model is missing
-};
 
 class TreeSearch {
  public:
@@ -68,5 +51,11 @@ class TreeSearch {
   SearchParams params_;
   SearchModels models_;
 };
+
+// The (state, action) rows the sampler, the critic and the world model see in one decision, per
+// root state, with no reward model: the unit in which the planners' budgets are matched (MPPI's
+// search.mppi.samples = 0, search/mppi.h). `deterministic_world_model`: the search then calls the
+// world model with k = 1 when collapse_deterministic is on.
+int64_t network_rows(const SearchParams& params, bool deterministic_world_model);
 
 }  // namespace qwm::search

@@ -21,11 +21,11 @@
 
 #include "qwm/runtime.h"
 #include "search/adapters.h"
-#include "search/latency_budget.h"
 #include "search/gumbel_search.h"
 #include "search/mppi.h"
 #include "search/pixel_adapters.h"
 #include "search/reference_search.h"
+#include "search/tree_planner.h"
 #include "search/tree_search.h"
 #include "tools/command_registry.h"
 
@@ -385,7 +385,7 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
       if (mppi.samples == 0) mppi.samples = matched_samples(mppi, network_rows(c.params, world.is_deterministic()));
       planner = std::make_unique<MppiPlanner>(mppi, models, kActionDim);
     } else {
-      planner = std::make_unique<BudgetedSearch>(c.params, models);
+      planner = std::make_unique<TreePlanner>(c.params, models);
     }
     const State roots = make_roots(c.batch);
     counter.reset();
@@ -525,7 +525,7 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
   }
 }
 
-// search.budget_ms: decisions of the paper search (random weights) through BudgetedSearch, as
+// search.budget_ms: decisions of the paper search (random weights) through TreePlanner, as
 // QwmPolicy makes them; the second half of the decisions is reported (the first is warm-up).
 void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uint64_t seed) {
   torch::manual_seed(seed);
@@ -540,7 +540,7 @@ void run_budget_benchmark(bool json_output, double budget_ms, int decisions, uin
   for (const auto& [name, sampler, batch] : std::vector<std::tuple<std::string, ActionSampler*, int64_t>>{
            {"gaussian-paper-B1", &gaussian, 1}, {"expo-paper-B1", &expo, 1}, {"gaussian-paper-B16", &gaussian, 16}}) {
     const SearchModels models{sampler, &world, &critic, nullptr};
-    BudgetedSearch search(paper, models, budget_ms);
+    TreePlanner search(paper, models, budget_ms);
     State roots;
     {
       c10::InferenceMode guard;

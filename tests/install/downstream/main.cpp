@@ -4,7 +4,7 @@
 
 #include "models/critic_ensemble.h"
 #include "qwm/config.h"
-#include "search/params.h"
+#include "search/tree_params.h"
 
 #include <torch/torch.h>
 

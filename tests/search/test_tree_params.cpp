@@ -3,7 +3,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "search/params.h"
+#include "search/tree_params.h"
 
 namespace qwm::search {
 namespace {

@@ -1,7 +1,9 @@
 #pragma once
-// A time budget per decision (search.budget_ms; docs/search.md, "A time budget per decision"): the
-// search settings of each decision are chosen from a ladder that keeps D longest, then K and
-// N_leaf (halved together), and shrinks N first:
+// The tree planner (search.planner = tree; docs/search.md, "Planners"): each decision is a
+// TreeSearch (search/tree_search.h) of the configured settings or, with a time budget per decision
+// (search.budget_ms; docs/search.md, "A time budget per decision"), of the settings the
+// LatencyBudget picks. Those come from a ladder that keeps D longest, then K and N_leaf (halved
+// together), and shrinks N first:
 //   at each depth from D down to 1, for each width (K, N_leaf), (K/2, N_leaf/2), ..., (1, 1),
 //   N from N down to 2; then depth 0 with N down to 2;
 // as the first rung whose predicted time fits the budget (the last one when none does). A rung's
@@ -20,8 +22,8 @@
 #include <tuple>
 #include <vector>
 
-#include "search/params.h"
 #include "search/planner.h"
+#include "search/tree_params.h"
 #include "search/tree_search.h"
 
 namespace qwm::search {
@@ -68,11 +70,11 @@ class LatencyBudget {
   std::map<int64_t, BatchTimes> batches_;  // per batch size: training and evaluation envs apart
 };
 
-// The tree planner (search.planner = tree): a TreeSearch of the configured settings, or, with
-// budget_ms > 0, one of the LatencyBudget's rung for each decision, timed and recorded.
-class BudgetedSearch : public Planner {
+// The tree planner: a TreeSearch of the configured settings, or, with budget_ms > 0, one of the
+// LatencyBudget's rung for each decision, timed and recorded.
+class TreePlanner : public Planner {
  public:
-  BudgetedSearch(const SearchParams& params, const SearchModels& models, double budget_ms = 0);
+  TreePlanner(const SearchParams& params, const SearchModels& models, double budget_ms = 0);
   SearchResult search(const State& root, at::Generator& generator, const torch::Tensor& anchor = {});
   // search(root, generator, context.anchor): the tree keeps nothing across calls and has no
   // exploration noise of its own.

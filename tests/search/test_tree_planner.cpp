@@ -1,15 +1,16 @@
-// search.budget_ms: the ladder keeps D, then K and N_leaf, and shrinks N first; each decision
-// takes the first rung whose predicted time fits, on a clock whose answer is known by hand: a
-// decision takes u ms per unit of cost (unless a test slows one rung down), and with K 1, J 1 and
-// N_leaf 2 a search of N at depth 2 costs N + N^2 + 2 N rows plus 8 for each of its 8 network
-// calls, at depth 1 N + 2 N rows (N + N with N_leaf 1) plus 8 x 5.
+// The tree planner and its time budget (search/tree_planner.h). search.budget_ms: the ladder
+// keeps D, then K and N_leaf, and shrinks N first; each decision takes the first rung whose
+// predicted time fits, on a clock whose answer is known by hand: a decision takes u ms per unit of
+// cost (unless a test slows one rung down), and with K 1, J 1 and N_leaf 2 a search of N at depth
+// 2 costs N + N^2 + 2 N rows plus 8 for each of its 8 network calls, at depth 1 N + 2 N rows
+// (N + N with N_leaf 1) plus 8 x 5.
 #include <gtest/gtest.h>
 
 #include <stdexcept>
 #include <tuple>
 #include <vector>
 
-#include "search/latency_budget.h"
+#include "search/tree_planner.h"
 #include "toy_models.h"
 
 namespace qwm::search {
@@ -106,9 +107,9 @@ TEST(LatencyBudget, FollowsTheLoadAndKeepsBatchSizesApart) {
   EXPECT_EQ(decide(budget, 1, 0.2), Rung(2, 1, 1, 1));
 }
 
-// BudgetedSearch: without a budget it is the configured TreeSearch; with one nothing can meet,
+// TreePlanner: without a budget it is the configured TreeSearch; with one nothing can meet,
 // the decisions after the first are best-of-2 by Q, and each is that rung's own search.
-TEST(BudgetedSearch, IsTheConfiguredSearchOrTheBudgetsRung) {
+TEST(TreePlanner, IsTheConfiguredSearchOrTheBudgetsRung) {
   toy::TableSampler sampler;
   toy::LinearWorldModel world;
   toy::GoalCritic critic;
@@ -116,11 +117,11 @@ TEST(BudgetedSearch, IsTheConfiguredSearchOrTheBudgetsRung) {
   const State root(toy::root_states(3));
   const SearchParams params = configured(4, 2);
   auto g1 = toy::make_generator(7), g2 = toy::make_generator(7);
-  BudgetedSearch unbudgeted(params, models);
+  TreePlanner unbudgeted(params, models);
   EXPECT_TRUE(torch::equal(unbudgeted.search(root, g1).scores, TreeSearch(params, models).search(root, g2).scores));
   EXPECT_EQ(rung_of(unbudgeted.last_params()), Rung(4, 2, 1, 2));
 
-  BudgetedSearch budgeted(params, models, 1e-9);
+  TreePlanner budgeted(params, models, 1e-9);
   budgeted.search(root, g1);
   EXPECT_EQ(rung_of(budgeted.last_params()), Rung(4, 2, 1, 2));  // measured first
   auto best_of_two = params;

@@ -1,4 +1,4 @@
-#include "search/latency_budget.h"
+#include "search/tree_planner.h"
 
 #include <fmt/format.h>
 
@@ -108,12 +108,12 @@ void LatencyBudget::record(int64_t batch, double milliseconds) {
   ++rung.uses;
 }
 
-BudgetedSearch::BudgetedSearch(const SearchParams& params, const SearchModels& models, double budget_ms)
+TreePlanner::TreePlanner(const SearchParams& params, const SearchModels& models, double budget_ms)
     : models_(models), configured_(params, models) {
   if (budget_ms > 0) budget_.emplace(params, budget_ms);
 }
 
-SearchResult BudgetedSearch::search(const State& root, at::Generator& generator, const torch::Tensor& anchor) {
+SearchResult TreePlanner::search(const State& root, at::Generator& generator, const torch::Tensor& anchor) {
   if (!budget_) return configured_.search(root, generator, anchor);
   const int64_t batch = root.batch_size();
   const auto& params = budget_->next(batch);
