@@ -14,6 +14,8 @@
 //     pi' = softmax(sigma(completed Q)), an unvisited child's Q completed by the node's own V.
 //   - The walk's return r_1 + gamma r_2 + ... + gamma^d V is backed up along it; the arm's return is
 //     what sequential halving sees.
+// A simulation is written in mctx's steps (google-deepmind/mctx): select (with expand on the way),
+// evaluate, back up; search/gumbel_search.cpp's SearchTree has one function for each.
 // Collecting (context.explore) draws the Gumbel noise when params.noise is on; evaluating uses none.
 #include <ATen/core/Generator.h>
 #include <torch/types.h>
@@ -45,6 +47,9 @@ class GumbelPlanner : public Planner {
   const GumbelParams& params() const { return params_; }
 
  private:
+  // The arms [B, m, A] (see above); `anchor` [B, A], when defined, replaces arm 0.
+  torch::Tensor draw_arms(const State& root, const torch::Tensor& anchor, at::Generator& generator) const;
+
   GumbelParams params_;
   SearchModels models_;
 };
