@@ -10,6 +10,7 @@
 #include "qwm/qwm_policy.h"
 #include "qwm/run_config.h"
 #include "qwm/runtime.h"
+#include "qwm/seed_schedule.h"
 #include "qwm/trainer.h"
 
 namespace qwm {
@@ -68,8 +69,7 @@ std::vector<CollectedStep> decode_steps(const torch::Tensor& message, int64_t st
 // An actor that restarts at env step `env_steps` draws from this seed on; a resumed run restarts
 // its actors at the same env step, so it acts as the uninterrupted run did.
 uint64_t actor_generator_seed(int64_t seed, int rank, int64_t env_steps) {
-  return static_cast<uint64_t>(seed) * 7919ULL + 1'000'003ULL * static_cast<uint64_t>(rank) +
-         1'000'000'007ULL * static_cast<uint64_t>(env_steps);
+  return seed_of(static_cast<uint64_t>(seed), SeedStream::actor(rank), static_cast<uint64_t>(env_steps));
 }
 
 ActorOrders receive_orders(ProcessGroup& group, Agent& agent) {
@@ -127,7 +127,7 @@ int64_t run_actor(const RunConfig& config, const TrainOptions& options, ProcessG
   const int rank = group.rank();
   EnvFactory make_env = options.make_env ? options.make_env : task_env_factory(config);
   // Rank r's e-th episode resets with this base + e: apart from every other rank's episodes.
-  const uint64_t seed_base = static_cast<uint64_t>(config.seed) * 1'000'003ULL + 1'000'000'000ULL * rank;
+  const uint64_t seed_base = seed_of(static_cast<uint64_t>(config.seed), SeedStream::episodes(rank));
   const int num_envs = static_cast<int>(config.train.num_envs);
   Collector collector(make_env, num_envs, config.replay.obs_keys, seed_base, 0);
   const int64_t state_dim = collector.state_dim(), action_dim = collector.action_dim();

@@ -7,6 +7,7 @@
 
 #include "qwm/agent_base.h"
 #include "qwm/device.h"
+#include "qwm/seed_schedule.h"
 
 namespace qwm {
 
@@ -58,7 +59,7 @@ AgentBase::AgentBase(const RunConfig& config, int64_t state_dim, int64_t action_
       state_dim_(state_dim),
       action_dim_(action_dim),
       device_(qwm::parse_device(config.device)),
-      generator_(at::make_generator<at::CPUGeneratorImpl>(static_cast<uint64_t>(config.seed) * 7919 + 17)),
+      generator_(at::make_generator<at::CPUGeneratorImpl>(seed_of(static_cast<uint64_t>(config.seed), SeedStream::agent()))),
       target_entropy_(-config.train.target_entropy_scale * static_cast<double>(action_dim)) {
   // Module initialisation draws from torch's global generator: seed it for reproducible weights.
   torch::manual_seed(static_cast<uint64_t>(config.seed));
