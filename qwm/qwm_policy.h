@@ -67,8 +67,6 @@ class QwmPolicy {
     agent_.reset_plans();
   }
   bool search_active(ActMode mode) const;
-  void set_search_at(SearchAt at) { at_ = at; }
-  SearchAt search_at() const { return at_; }
   int64_t search_calls() const { return search_calls_; }
   Agent& agent() { return agent_; }
   // The world model the planner steps (the identity when the run gave none).
