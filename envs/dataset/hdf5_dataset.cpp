@@ -130,12 +130,34 @@ std::string DatasetWriter::write_demo(const Demo& demo) {
   return name;
 }
 
+namespace {
+
+// A filter key's demo names as Robomimic writes them: fixed-length, null-padded ASCII, what
+// np.array(names, dtype='S') gives.
+void write_names(H5::Group& mask, const std::string& key, const std::vector<std::string>& names) {
+  size_t width = 1;
+  for (const auto& name : names) width = std::max(width, name.size());
+  H5::StrType type(H5::PredType::C_S1, width);
+  type.setStrpad(H5T_STR_NULLPAD);
+  type.setCset(H5T_CSET_ASCII);
+  std::vector<char> buffer(names.size() * width, '\0');
+  for (size_t i = 0; i < names.size(); ++i) std::copy(names[i].begin(), names[i].end(), buffer.begin() + i * width);
+  const hsize_t dims[1] = {names.size()};
+  H5::DataSet ds = mask.createDataSet(key, type, H5::DataSpace(1, dims));
+  if (!buffer.empty()) ds.write(buffer.data(), type);
+}
+
+void check_filter_key_name(const std::string& key) {
+  if (key.empty() || key.find('/') != std::string::npos)
+    throw std::invalid_argument("filter key '" + key + "' must be a non-empty name without '/'");
+}
+
+}  // namespace
+
 void DatasetWriter::write_filter_key(const std::string& key,
                                      const std::vector<std::string>& demo_names) {
   if (committed_) throw std::logic_error("DatasetWriter: write_filter_key after commit");
-  if (key.empty() || key.find('/') != std::string::npos) {
-    throw std::invalid_argument("filter key '" + key + "' must be a non-empty name without '/'");
-  }
+  check_filter_key_name(key);
   for (const auto& demo : demo_names) {
     if (std::find(names_.begin(), names_.end(), demo) == names_.end()) {
       throw std::invalid_argument("filter key '" + key + "' names demo '" + demo +
@@ -147,19 +169,7 @@ void DatasetWriter::write_filter_key(const std::string& key,
       impl_->mask = impl_->file.createGroup("mask");
       impl_->has_mask = true;
     }
-    // Fixed-length, null-padded ASCII: what np.array(names, dtype='S') gives in Robomimic.
-    size_t width = 1;
-    for (const auto& demo : demo_names) width = std::max(width, demo.size());
-    H5::StrType type(H5::PredType::C_S1, width);
-    type.setStrpad(H5T_STR_NULLPAD);
-    type.setCset(H5T_CSET_ASCII);
-    std::vector<char> buffer(demo_names.size() * width, '\0');
-    for (size_t i = 0; i < demo_names.size(); ++i) {
-      std::copy(demo_names[i].begin(), demo_names[i].end(), buffer.begin() + i * width);
-    }
-    const hsize_t dims[1] = {demo_names.size()};
-    H5::DataSet ds = impl_->mask.createDataSet(key, type, H5::DataSpace(1, dims));
-    if (!buffer.empty()) ds.write(buffer.data(), type);
+    write_names(impl_->mask, key, demo_names);
   } catch (const H5::Exception& e) {
     throw std::runtime_error("writing filter key '" + key + "' failed: " + e.getDetailMsg());
   }
@@ -403,6 +413,27 @@ std::map<std::string, std::vector<std::string>> standard_filter_keys(
     split(subset, keys["20_percent_train"], keys["20_percent_valid"]);
   }
   return keys;
+}
+
+void add_filter_key(const std::string& path, const std::string& key, const std::vector<std::string>& demos, bool replace) {
+  check_filter_key_name(key);
+  {
+    const DatasetReader reader(path);  // the file opens, and names the demos it has
+    for (const auto& demo : demos)
+      if (std::find(reader.demo_names().begin(), reader.demo_names().end(), demo) == reader.demo_names().end())
+        throw std::invalid_argument("filter key '" + key + "' names demo '" + demo + "', which '" + path + "' does not have");
+    const auto keys = reader.filter_keys();
+    if (!replace && std::find(keys.begin(), keys.end(), key) != keys.end())
+      throw std::invalid_argument("'" + path + "' already has filter key '" + key + "' (--replace to overwrite it)");
+  }
+  try {
+    H5::H5File file(path, H5F_ACC_RDWR);
+    H5::Group mask = link_exists(file, "mask") ? file.openGroup("mask") : file.createGroup("mask");
+    if (link_exists(mask, key)) mask.unlink(key);
+    write_names(mask, key, demos);
+  } catch (const H5::Exception& e) {
+    throw std::runtime_error("writing filter key '" + key + "' into '" + path + "' failed: " + e.getDetailMsg());
+  }
 }
 
 }  // namespace qwm::envs::dataset

@@ -152,4 +152,10 @@ class DatasetReader {
 std::map<std::string, std::vector<std::string>> standard_filter_keys(
     const std::vector<std::string>& demo_names, double valid_fraction = 0.1, uint64_t seed = 0);
 
+// Adds filter key `key` (mask/<key>, the demo names as Robomimic's split scripts write them) to an
+// existing file, in place. Every demo must be in the file; an existing key is an error unless
+// `replace`. std::invalid_argument / std::runtime_error naming the file.
+void add_filter_key(const std::string& path, const std::string& key, const std::vector<std::string>& demos,
+                    bool replace = false);
+
 }  // namespace qwm::envs::dataset

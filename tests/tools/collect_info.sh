@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # End to end through the qwm program: collect two Lift demos, read them back with `qwm info`,
-# render a scene picture with `qwm render`, play demos back with `qwm playback`, and check that bad inputs give one-line errors. Usage: collect_info.sh <path to qwm>
+# render a scene picture with `qwm render`, play demos back with `qwm playback`, add filter keys with `qwm dataset mask`, and check that bad inputs give one-line errors. Usage: collect_info.sh <path to qwm>
 set -u
 qwm=$1
 work=$(mktemp -d)
@@ -22,6 +22,18 @@ grep -q "obs/object *\[N, 10\]" "$work/info.out" || fail "info does not show obs
   || fail "render exited non-zero: $(tail -1 "$work/render.err")"
 [ "$(head -c 4 "$work/lift.png" | tail -c 3)" = "PNG" ] || fail "render did not write a PNG"
 [ "$(od -An -tu1 -j16 -N8 "$work/lift.png" | tr -s ' ')" = " 0 0 0 96 0 0 0 64" ] || fail "render PNG is not 96 x 64"
+
+# qwm dataset mask: a filter key added in place, read back by qwm and by h5py as robomimic would.
+"$qwm" dataset mask --data "$work/lift.hdf5" --name 1_demos --first 1 >/dev/null 2>"$work/err" || fail "dataset mask: $(cat "$work/err")"
+"$qwm" dataset mask --data "$work/lift.hdf5" --name picked --demos 1,demo_0 >/dev/null 2>"$work/err" || fail "dataset mask --demos: $(cat "$work/err")"
+"$qwm" dataset mask --data "$work/lift.hdf5" --name picked --demos 1 --replace >/dev/null 2>"$work/err" || fail "dataset mask --replace: $(cat "$work/err")"
+/usr/bin/python3 - "$work/lift.hdf5" <<'PY' || fail "h5py check of the filter keys"
+import sys, h5py
+m = h5py.File(sys.argv[1], "r")["mask"]
+assert [x.decode() for x in m["1_demos"][:]] == ["demo_0"], m["1_demos"][:]
+assert [x.decode() for x in m["picked"][:]] == ["demo_1"], m["picked"][:]
+assert "train" in m and "valid" in m  # the keys collect wrote are still there
+PY
 
 # qwm playback: a demo re-rendered from its states in its own scene (model_file), one H.264 frame
 # a state; and a LIBERO demo's stored frames, both cameras side by side.
@@ -88,6 +100,10 @@ for args in "info $work/junk.hdf5" "info $work/missing.hdf5" \
             "collect --task libero_3 --episodes 1 --out $work/x.hdf5" \
             "render --task lfit --out $work/x.png" "render --task lift --camera nope --out $work/x.png" \
             "render --task lift --out $work/no-such-folder/x.png" \
+            "dataset mask --data $work/lift.hdf5 --name 1_demos --first 1" \
+            "dataset mask --data $work/lift.hdf5 --name more --first 5" "dataset mask --data $work/lift.hdf5 --name x --demos 9" \
+            "dataset mask --data $work/lift.hdf5 --name a/b --first 1" "dataset mask --data $work/junk.hdf5 --name x --first 1" \
+            "dataset mask --data $work/lift.hdf5 --name x" \
             "playback --data $work/lift.hdf5 --demo 7 --out $work/x.mp4" "playback --data $work/junk.hdf5 --demo 0 --out $work/x.mp4" \
             "playback --data $work/lift.hdf5 --demo 0 --frames stored --out $work/x.mp4" \
             "playback --data $work/lift.hdf5 --demo 0 --camera nope --out $work/x.mp4" \
