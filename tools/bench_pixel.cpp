@@ -262,6 +262,7 @@ std::string rate_text(const nlohmann::json& v, const std::string& name, const ch
 }
 
 void run_bench_pixel(const BenchPixelOptions& o) {
+  variants(o);  // a bad --dtypes / --layouts fails before anything renders
   nlohmann::json result;
   result["task"] = qwm::load_run_config(o.configs, {}).task;
   result["threads"] = torch::get_num_threads();
