@@ -1,6 +1,7 @@
 #include "qwm/replay.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -70,6 +71,28 @@ dataset::Array float64_array(const torch::Tensor& tensor) {
   return dataset::Array::float64(shape, std::vector<double>(t.data_ptr<double>(), t.data_ptr<double>() + t.numel()));
 }
 
+// next_obs of a demo without it: each step's next row is the following step's obs, the last step's
+// its own (what robomimic's loader does; the last step is a terminal, so its next state is unused).
+torch::Tensor next_step_rows(const torch::Tensor& obs) {
+  return torch::cat({obs.narrow(0, 1, obs.size(0) - 1), obs.narrow(0, obs.size(0) - 1, 1)});
+}
+
+// rewards or dones of a demo without them: 1 at its last step, 0 before (a demo ends at success).
+torch::Tensor last_step_flag(int64_t length) {
+  auto flag = torch::zeros({length}, torch::kFloat32);
+  flag[length - 1] = 1;
+  return flag;
+}
+
+void say_derived(const std::string& path, bool next_obs, bool rewards, bool dones) {
+  std::vector<std::string> said;
+  if (next_obs) said.push_back("next_obs from the next step's obs (the last step's its own)");
+  if (rewards) said.push_back("rewards 1 at each demo's last step, 0 before");
+  if (dones) said.push_back("dones at each demo's last step");
+  if (!said.empty())
+    fmt::print(stderr, "note: '{}' lacks parts of some demos, derived: {} (docs/datasets.md)\n", path, fmt::join(said, "; "));
+}
+
 }  // namespace
 
 DemoData load_robomimic_demos(const std::string& path, const std::string& filter_key,
@@ -92,18 +115,25 @@ DemoData load_robomimic_demos(const std::string& path, const std::string& filter
   DemoData data;
   std::vector<torch::Tensor> obs, next_obs, actions, rewards, terminals;
   int64_t row = 0;
+  bool derived_next_obs = false, derived_rewards = false, derived_dones = false;
   for (const auto& name : names) {
     const std::string where = fmt::format("{}:data/{}", path, name);
     const auto action_array = reader.read_array(name, "actions");
     const int64_t length = static_cast<int64_t>(action_array.rows());
     if (length == 0) throw std::runtime_error(fmt::format("{} has no samples (its actions have no rows)", where));
     actions.push_back(float_rows(action_array, length, where + "/actions"));
-    for (const std::string group : {"obs", "next_obs"}) {
+    const auto info = reader.demo_info(name);
+    auto group_rows = [&](const std::string& group) {
       std::vector<torch::Tensor> parts;
       for (const auto& key : obs_keys)
         parts.push_back(float_rows(reader.read_array(name, group + "/" + key), length, where + "/" + group + "/" + key));
-      (group == "obs" ? obs : next_obs).push_back(torch::cat(parts, 1));
-    }
+      return torch::cat(parts, 1);
+    };
+    obs.push_back(group_rows("obs"));
+    // Robomimic's --exclude-next-obs files and raw robosuite demos lack next_obs, rewards or
+    // dones: derived as docs/datasets.md "Files without next_obs, rewards or dones" says.
+    const bool has_next_obs = info.datasets.count("next_obs/" + obs_keys.front()) > 0;
+    next_obs.push_back(has_next_obs ? group_rows("next_obs") : next_step_rows(obs.back()));
     // Every demo has the columns of the first one, and next_obs those of obs.
     if (obs.back().size(1) != next_obs.back().size(1) || obs.back().size(1) != obs.front().size(1) ||
         actions.back().size(1) != actions.front().size(1))
@@ -111,14 +141,21 @@ DemoData load_robomimic_demos(const std::string& path, const std::string& filter
           "{}: obs/next_obs/actions have {}/{}/{} columns but data/{} has {}/{}/{}", where, obs.back().size(1),
           next_obs.back().size(1), actions.back().size(1), names.front(), obs.front().size(1),
           next_obs.front().size(1), actions.front().size(1)));
-    rewards.push_back(float_steps(reader.read_array(name, "rewards"), length, where + "/rewards"));
-    terminals.push_back((float_steps(reader.read_array(name, "dones"), length, where + "/dones") > 0.5).to(torch::kFloat32));
+    const bool has_rewards = info.datasets.count("rewards") > 0, has_dones = info.datasets.count("dones") > 0;
+    rewards.push_back(has_rewards ? float_steps(reader.read_array(name, "rewards"), length, where + "/rewards")
+                                  : last_step_flag(length));
+    terminals.push_back(has_dones ? (float_steps(reader.read_array(name, "dones"), length, where + "/dones") > 0.5).to(torch::kFloat32)
+                                  : last_step_flag(length));
+    derived_next_obs |= !has_next_obs;
+    derived_rewards |= !has_rewards;
+    derived_dones |= !has_dones;
     data.episode_starts.push_back(row);
     data.episode_lengths.push_back(length);
     data.demo_names.push_back(name);
     row += length;
   }
   data.transitions = {torch::cat(obs), torch::cat(actions), torch::cat(rewards), torch::cat(next_obs), torch::cat(terminals)};
+  say_derived(path, derived_next_obs, derived_rewards, derived_dones);
   if (!torch::isfinite(data.transitions.obs).all().item<bool>() ||
       !torch::isfinite(data.transitions.actions).all().item<bool>() ||
       !torch::isfinite(data.transitions.next_obs).all().item<bool>())

@@ -5,6 +5,8 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <H5Cpp.h>
+
 #include <set>
 
 #include "envs/dataset/hdf5_dataset.h"
@@ -203,6 +205,33 @@ TEST(Replay, RobomimicFileRoundTripWithFilterKey) {
             std::string::npos);
   EXPECT_NE(error_of([&] { load_robomimic_demos("/nonexistent/x.hdf5", "", {"state"}); }).find("/nonexistent/x.hdf5"),
             std::string::npos);
+}
+
+// Robomimic's --exclude-next-obs files and raw robosuite demos lack next_obs, rewards or dones: a
+// demo's next_obs is then its next step's obs (the last step's its own), and its reward and done
+// are 1 at its last step, 0 before.
+TEST(Replay, AFileWithoutNextObsRewardsOrDonesTrainsOnDerivedOnes) {
+  const auto demos = reach_expert_demos(2, 5);
+  const std::string path = ::testing::TempDir() + "qwm_demos_stripped.hdf5";
+  save_robomimic_demos(path, demos, "state", {});
+  {
+    H5::H5File file(path, H5F_ACC_RDWR);
+    for (const std::string demo : {"demo_0", "demo_1"})
+      for (const std::string part : {"next_obs", "rewards", "dones"}) file.openGroup("data/" + demo).unlink(part);
+  }
+  const auto loaded = load_robomimic_demos(path, "", {"state"});
+  ASSERT_EQ(loaded.episode_lengths, demos.episode_lengths);
+  const auto& t = loaded.transitions;
+  EXPECT_TRUE(torch::equal(t.obs, demos.transitions.obs));
+  for (size_t k = 0; k < 2; ++k) {
+    const int64_t start = loaded.episode_starts[k], n = loaded.episode_lengths[k];
+    EXPECT_TRUE(torch::equal(t.next_obs.narrow(0, start, n - 1), t.obs.narrow(0, start + 1, n - 1))) << "demo " << k;
+    EXPECT_TRUE(torch::equal(t.next_obs[start + n - 1], t.obs[start + n - 1]));
+    auto last = torch::zeros({n});
+    last[n - 1] = 1;
+    EXPECT_TRUE(torch::equal(t.rewards.narrow(0, start, n), last));
+    EXPECT_TRUE(torch::equal(t.terminals.narrow(0, start, n), last));
+  }
 }
 
 // train.dense_reward: a Lift demo recorded under the sparse reward gets, from its states, exactly
