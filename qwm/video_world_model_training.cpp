@@ -8,16 +8,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <filesystem>
 #include <numeric>
 #include <memory>
 
-#include "models/atomic_file.h"
-#include "models/zip_check.h"
 #include "qwm/distributed.h"
 #include "qwm/gradient_buckets.h"
-
-namespace fs = std::filesystem;
+#include "qwm/run/training_checkpoint.h"
 
 namespace qwm {
 
@@ -145,207 +141,301 @@ std::vector<int64_t> demos_of_rank(const VideoDemoSplit& split, int rank, int wo
   return mine;
 }
 
+namespace {
+
+// The model's options for these frames (proprio and action sizes from the data), after the checks
+// that the data can train one (a shard's rank other than 0 may hold a single demo).
+models::VideoWorldModelOptions checked_model_options(const VideoFrames& frames,
+                                                     const VideoWorldModelTrainingOptions& options, const VideoShard* shard) {
+  if (options.horizons.empty()) throw std::invalid_argument("train-vwm: no horizons to score");
+  if (options.clip_length < 1) throw std::invalid_argument("train-vwm: clip_length must be >= 1");
+  const bool rank_zero = shard == nullptr || shard->group == nullptr || shard->group->rank() == 0;
+  if (shard == nullptr || rank_zero) check_frames(frames, options);
+  auto model_options = options.model;
+  model_options.proprio_dim = frames.proprio.size(1);
+  model_options.action_dim = frames.actions.size(1);
+  return model_options;
+}
+
+// One train_video_world_model call: the model, its two optimisers and the generator, the split and
+// its windows, the checkpoint (qwm/run/training_checkpoint.h) and the two stages.
+class VideoTrainer {
+ public:
+  VideoTrainer(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options, std::string checkpoint_path,
+               VideoTrainingReport& report, const std::function<void(const VideoTrainingProgress&)>& progress,
+               const VideoShard* shard);
+  models::VideoWorldModel run(bool resume);
+
+ private:
+  models::VideoWorldModel make_model();
+  void restart_generator(int64_t steps_done);
+  void choose_windows();
+  const std::vector<int64_t>& validation_demos() const { return split_.validation.empty() ? split_.train : split_.validation; }
+  void save();
+  void resume();
+  std::unique_ptr<GradientBuckets> averaged_over_ranks(std::vector<torch::Tensor> parameters);
+  void report_progress(const char* stage, int64_t at, int64_t total, double loss, const OpenLoopQuality* quality = nullptr);
+  void train_autoencoders();
+  void set_statistics();
+  void encode_frozen();
+  void train_dynamics();
+  void dynamics_step(GradientBuckets* buckets);
+  OpenLoopQuality evaluate();
+  void finish_report();
+
+  const VideoFrames& frames_;
+  const VideoWorldModelTrainingOptions& options_;
+  const std::string checkpoint_path_;
+  VideoTrainingReport& report_;
+  const std::function<void(const VideoTrainingProgress&)>& progress_;
+  const VideoShard* const shard_;
+  ProcessGroup* const group_;
+  const int rank_;
+  const std::chrono::steady_clock::time_point started_;
+  const models::VideoWorldModelOptions model_options_;
+  models::VideoWorldModel model_;
+  at::Generator generator_;
+  VideoDemoSplit split_;
+  torch::Tensor train_frames_, train_starts_;  // frame indices of the training demos; clip starts
+  std::vector<int64_t> validation_starts_;
+  torch::optim::Adam autoencoder_optimizer_, optimizer_;
+  int64_t autoencoder_step_ = 0, step_ = 0;
+  torch::Tensor latents_, stream_weights_;  // stage 2: the latent cache, the streams' loss weights
+};
+
+VideoTrainer::VideoTrainer(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options,
+                           std::string checkpoint_path, VideoTrainingReport& report,
+                           const std::function<void(const VideoTrainingProgress&)>& progress, const VideoShard* shard)
+    : frames_(frames),
+      options_(options),
+      checkpoint_path_(std::move(checkpoint_path)),
+      report_(report),
+      progress_(progress),
+      shard_(shard),
+      group_(shard != nullptr ? shard->group : nullptr),
+      rank_(group_ != nullptr ? group_->rank() : 0),
+      started_(std::chrono::steady_clock::now()),
+      model_options_(checked_model_options(frames, options, shard)),
+      model_(make_model()),
+      generator_(at::detail::createCPUGenerator(options.seed + 1)),
+      autoencoder_optimizer_(model_->autoencoder_parameters(), torch::optim::AdamOptions(options.autoencoder_lr)),
+      optimizer_(model_->dynamics_parameters(), torch::optim::AdamOptions(options.lr)) {
+  choose_windows();
+}
+
+models::VideoWorldModel VideoTrainer::make_model() {
+  torch::manual_seed(options_.seed);  // the weights' initialisation
+  models::VideoWorldModel model(model_options_);
+  if (group_ != nullptr) group_->broadcast(model->parameters());  // rank 0's initial weights everywhere
+  return model;
+}
+
+// Several processes: each rank draws its own batches, from a seed of the run, the rank and the
+// steps done, restarted at every checkpoint (so a resume needs no other rank's generator).
+void VideoTrainer::restart_generator(int64_t steps_done) {
+  if (group_ != nullptr)
+    generator_.set_current_seed(options_.seed * 1000003 + static_cast<uint64_t>(rank_) * 1000000007ull +
+                                static_cast<uint64_t>(steps_done));
+}
+
+// Whole demos held out (validation_fraction 0: the training demos are scored), the training
+// frames and clip starts, and at most eval_windows held-out windows.
+void VideoTrainer::choose_windows() {
+  split_ = shard_ != nullptr ? shard_->local
+                             : split_demos(static_cast<int64_t>(frames_.demo_starts.size()), options_.validation_fraction,
+                                           generator_);
+  restart_generator(0);
+  train_frames_ = torch::tensor(demo_frames(frames_, split_.train), kLong);
+  train_starts_ = torch::tensor(window_starts(frames_, split_.train, options_.clip_length), kLong);
+  const int64_t longest = *std::max_element(options_.horizons.begin(), options_.horizons.end());
+  validation_starts_ = window_starts(frames_, validation_demos(), longest);
+  if (static_cast<int64_t>(validation_starts_.size()) <= options_.eval_windows) return;
+  const auto pick = torch::randperm(static_cast<int64_t>(validation_starts_.size()), generator_, kLong)
+                        .narrow(0, 0, options_.eval_windows);
+  std::vector<int64_t> chosen;
+  for (int64_t i = 0; i < pick.numel(); ++i) chosen.push_back(validation_starts_[pick[i].item<int64_t>()]);
+  std::sort(chosen.begin(), chosen.end());
+  validation_starts_ = chosen;
+}
+
+void VideoTrainer::save() {
+  restart_generator(autoencoder_step_ + step_);
+  if (rank_ != 0) return;
+  save_training_checkpoint(checkpoint_path_, [&](torch::serialize::OutputArchive& archive) {
+    torch::serialize::OutputArchive model_archive, ae_archive, dynamics_archive;
+    archive.write("magic", torch::tensor(kVideoCheckpointMagic));
+    archive.write("counters", torch::tensor({autoencoder_step_, step_}, kLong));
+    archive.write("generator", generator_.get_state());
+    model_->save(model_archive);
+    autoencoder_optimizer_.save(ae_archive);
+    optimizer_.save(dynamics_archive);
+    archive.write("model", model_archive);
+    archive.write("autoencoder_optimizer", ae_archive);
+    archive.write("optimizer", dynamics_archive);
+  });
+}
+
+void VideoTrainer::resume() {
+  torch::serialize::InputArchive model_archive, ae_archive, dynamics_archive;
+  torch::Tensor magic, counters, state;
+  read_training_checkpoint(checkpoint_path_, "train-vwm", [&](torch::serialize::InputArchive& archive) {
+    archive.read("magic", magic);
+    archive.read("counters", counters);
+    archive.read("generator", state);
+    archive.read("model", model_archive);
+    archive.read("autoencoder_optimizer", ae_archive);
+    archive.read("optimizer", dynamics_archive);
+  });
+  if (!has_magic(magic, kVideoCheckpointMagic))
+    throw std::runtime_error(fmt::format("'{}' is not a train-vwm checkpoint", checkpoint_path_));
+  load_training_state(checkpoint_path_, "train-vwm", [&] {
+    model_->load(model_archive);
+    autoencoder_optimizer_.load(ae_archive);
+    optimizer_.load(dynamics_archive);
+  });
+  autoencoder_step_ = counters[0].item<int64_t>();
+  step_ = counters[1].item<int64_t>();
+  generator_.set_state(state);
+  restart_generator(autoencoder_step_ + step_);
+}
+
+// Gradients averaged over the ranks (none with one process).
+std::unique_ptr<GradientBuckets> VideoTrainer::averaged_over_ranks(std::vector<torch::Tensor> parameters) {
+  if (group_ == nullptr) return nullptr;
+  return std::make_unique<GradientBuckets>(*group_, std::move(parameters), options_.bucket_kb * 1024);
+}
+
+void VideoTrainer::report_progress(const char* stage, int64_t at, int64_t total, double loss,
+                                   const OpenLoopQuality* quality) {
+  if (progress_) progress_({stage, at, total, loss, quality});
+}
+
+// Stage 1: the autoencoders, by reconstruction of random training frames.
+void VideoTrainer::train_autoencoders() {
+  model_->train();
+  auto buckets = averaged_over_ranks(model_->autoencoder_parameters());
+  while (autoencoder_step_ < options_.autoencoder_steps) {
+    const auto index =
+        train_frames_.index_select(0, torch::randint(train_frames_.size(0), {options_.batch}, generator_, kLong));
+    torch::Tensor loss = torch::zeros({});
+    for (int64_t k = 0; k < model_options_.streams(); ++k)
+      loss = loss + model_->autoencoder(k)->reconstruction_loss(frames_.images[k].index_select(0, index));
+    autoencoder_optimizer_.zero_grad();
+    loss.backward();
+    if (buckets) buckets->finish();
+    autoencoder_optimizer_.step();
+    ++autoencoder_step_;
+    report_.autoencoder_loss = loss.item<double>();
+    if (autoencoder_step_ % 50 == 0 || autoencoder_step_ == options_.autoencoder_steps)
+      report_progress("autoencoder", autoencoder_step_, options_.autoencoder_steps, report_.autoencoder_loss);
+    if (options_.checkpoint_every > 0 && autoencoder_step_ % options_.checkpoint_every == 0) save();
+  }
+  if (step_ == 0) set_statistics();
+}
+
+// The statistics of the finished autoencoders and of the proprioception.
+void VideoTrainer::set_statistics() {
+  const int64_t n = std::min<int64_t>(2048, train_frames_.size(0));
+  const auto sample = train_frames_.index_select(0, torch::randperm(train_frames_.size(0), generator_, kLong).narrow(0, 0, n));
+  for (int64_t k = 0; k < model_options_.streams(); ++k)
+    model_->autoencoder(k)->set_latent_statistics(frames_.images[k].index_select(0, sample));
+  const auto starts = torch::tensor(window_starts(frames_, split_.train, 1), kLong);
+  model_->set_proprio_statistics(frames_.proprio.index_select(0, starts), frames_.proprio.index_select(0, starts + 1));
+  if (group_ != nullptr) group_->all_reduce_mean(model_->buffers());  // the mean of the shards' statistics
+}
+
+// The autoencoders frozen from here on, every frame encoded once into the latent cache.
+void VideoTrainer::encode_frozen() {
+  for (auto& p : model_->autoencoder_parameters()) p.requires_grad_(false);
+  latents_ = encode_frames(model_, frames_);
+  if (options_.balance_streams) stream_weights_ = stream_balance_weights(latents_, train_starts_, model_options_.streams());
+  if (group_ != nullptr && stream_weights_.defined()) group_->all_reduce_mean({stream_weights_});  // still mean 1
+}
+
+OpenLoopQuality VideoTrainer::evaluate() {
+  return open_loop_quality(model_, frames_, latents_, validation_starts_, options_.horizons, options_.seed + 2);
+}
+
+// Stage 2: the denoiser and the proprio head on clips of the latent cache.
+void VideoTrainer::train_dynamics() {
+  auto buckets = averaged_over_ranks(model_->dynamics_parameters());
+  while (step_ < options_.steps) {
+    dynamics_step(buckets.get());
+    const bool evaluate_now = rank_ == 0 && options_.eval_every > 0 && step_ % options_.eval_every == 0 && step_ < options_.steps;
+    if (evaluate_now) {
+      const auto quality = evaluate();
+      report_progress("dynamics", step_, options_.steps, report_.loss, &quality);
+    } else if (step_ % 50 == 0 || step_ == options_.steps) {
+      report_progress("dynamics", step_, options_.steps, report_.loss);
+    }
+    if (options_.checkpoint_every > 0 && step_ % options_.checkpoint_every == 0) save();
+  }
+}
+
+void VideoTrainer::dynamics_step(GradientBuckets* buckets) {
+  const auto starts = train_starts_.index_select(0, torch::randint(train_starts_.size(0), {options_.batch}, generator_, kLong));
+  models::VideoState context = video_state_at(frames_, latents_, starts);
+  torch::Tensor loss = torch::zeros({});
+  for (int64_t i = 0; i < options_.clip_length; ++i) {
+    const auto next = video_state_at(frames_, latents_, starts + (i + 1));
+    auto part = model_->loss(context, frames_.actions.index_select(0, starts + i), next, generator_, stream_weights_);
+    loss = loss + part.total / static_cast<double>(options_.clip_length);
+    context = part.prediction;  // the next step of the clip starts from the model's own frame
+  }
+  optimizer_.zero_grad();
+  loss.backward();
+  if (buckets) buckets->finish();
+  torch::nn::utils::clip_grad_norm_(model_->dynamics_parameters(), 1.0);
+  optimizer_.step();
+  ++step_;
+  report_.loss = loss.item<double>();
+}
+
+// The report's counts (every rank), then on rank 0 the held-out quality and reconstruction.
+void VideoTrainer::finish_report() {
+  report_.validation_starts = validation_starts_;
+  const auto& whole = shard_ != nullptr ? shard_->whole : split_;
+  report_.train_demos = static_cast<int64_t>(whole.train.size());
+  report_.validation_demos = static_cast<int64_t>(whole.validation.size());
+  auto frames_trained = torch::tensor({train_frames_.size(0)}, torch::kFloat32);
+  if (group_ != nullptr) group_->start_all_reduce_sum(frames_trained)();
+  report_.train_frames = static_cast<int64_t>(frames_trained.item<double>());
+  report_.autoencoder_steps = autoencoder_step_;
+  report_.steps = step_;
+  if (rank_ != 0) return;  // rank 0 alone evaluates and reports
+  report_.quality = evaluate();
+  c10::InferenceMode guard;
+  const auto held = torch::tensor(demo_frames(frames_, validation_demos()), kLong);
+  const auto index = held.narrow(0, 0, std::min<int64_t>(256, held.size(0)));
+  report_.reconstruction_psnr.clear();
+  for (int64_t k = 0; k < model_options_.streams(); ++k) {
+    auto& autoencoder = model_->autoencoder(k);
+    const auto images = frames_.images[k].index_select(0, index);
+    report_.reconstruction_psnr.push_back(mean_psnr(autoencoder->decode(autoencoder->encode(images)), images));
+  }
+}
+
+models::VideoWorldModel VideoTrainer::run(bool resume) {
+  if (resume) this->resume();
+  train_autoencoders();
+  encode_frozen();
+  train_dynamics();
+  save();
+  finish_report();
+  if (rank_ != 0) return model_;
+  report_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  if (progress_) progress_({"done", step_, options_.steps, report_.loss, &report_.quality});
+  return model_;
+}
+
+}  // namespace
+
 models::VideoWorldModel train_video_world_model(const VideoFrames& frames, const VideoWorldModelTrainingOptions& options,
                                                 const std::string& checkpoint_path, bool resume,
                                                 VideoTrainingReport& report,
                                                 const std::function<void(const VideoTrainingProgress&)>& progress,
                                                 const VideoShard* shard) {
-  if (options.horizons.empty()) throw std::invalid_argument("train-vwm: no horizons to score");
-  if (options.clip_length < 1) throw std::invalid_argument("train-vwm: clip_length must be >= 1");
-  ProcessGroup* group = shard != nullptr ? shard->group : nullptr;
-  const int rank = group != nullptr ? group->rank() : 0;
-  const bool rank_zero = rank == 0;
-  if (shard == nullptr || rank_zero) check_frames(frames, options);  // a shard may hold a single demo
-  const auto started = std::chrono::steady_clock::now();
-  auto model_options = options.model;
-  model_options.proprio_dim = frames.proprio.size(1);
-  model_options.action_dim = frames.actions.size(1);
-  torch::manual_seed(options.seed);  // the weights' initialisation
-  models::VideoWorldModel model(model_options);
-  if (group != nullptr) group->broadcast(model->parameters());  // rank 0's initial weights everywhere
-  auto generator = at::detail::createCPUGenerator(options.seed + 1);
-  // Several processes: each rank draws its own batches, from a seed of the run, the rank and the
-  // steps done, restarted at every checkpoint (so a resume needs no other rank's generator).
-  auto restart_generator = [&](int64_t steps_done) {
-    if (group != nullptr) generator.set_current_seed(options.seed * 1000003 + static_cast<uint64_t>(rank) * 1000000007ull +
-                                                     static_cast<uint64_t>(steps_done));
-  };
-  // Whole demos held out (validation_fraction 0: the training demos are scored).
-  const auto split = shard != nullptr ? shard->local
-                                      : split_demos(static_cast<int64_t>(frames.demo_starts.size()),
-                                                    options.validation_fraction, generator);
-  restart_generator(0);
-  const auto& train_demos = split.train;
-  const auto& validation_demos = split.validation.empty() ? split.train : split.validation;
-  const auto train_frames = torch::tensor(demo_frames(frames, train_demos), kLong);
-  const auto train_starts = torch::tensor(window_starts(frames, train_demos, options.clip_length), kLong);
-  const int64_t longest = *std::max_element(options.horizons.begin(), options.horizons.end());
-  auto validation_starts = window_starts(frames, validation_demos, longest);
-  if (static_cast<int64_t>(validation_starts.size()) > options.eval_windows) {
-    const auto pick = torch::randperm(static_cast<int64_t>(validation_starts.size()), generator, kLong)
-                          .narrow(0, 0, options.eval_windows);
-    std::vector<int64_t> chosen;
-    for (int64_t i = 0; i < pick.numel(); ++i) chosen.push_back(validation_starts[pick[i].item<int64_t>()]);
-    std::sort(chosen.begin(), chosen.end());
-    validation_starts = chosen;
-  }
-
-  torch::optim::Adam autoencoder_optimizer(model->autoencoder_parameters(),
-                                           torch::optim::AdamOptions(options.autoencoder_lr));
-  torch::optim::Adam optimizer(model->dynamics_parameters(), torch::optim::AdamOptions(options.lr));
-  int64_t autoencoder_step = 0, step = 0;
-  auto save = [&] {
-    restart_generator(autoencoder_step + step);
-    if (!rank_zero) return;
-    torch::serialize::OutputArchive archive, model_archive, ae_archive, dynamics_archive;
-    archive.write("magic", torch::tensor(kVideoCheckpointMagic));
-    archive.write("counters", torch::tensor({autoencoder_step, step}, kLong));
-    archive.write("generator", generator.get_state());
-    model->save(model_archive);
-    autoencoder_optimizer.save(ae_archive);
-    optimizer.save(dynamics_archive);
-    archive.write("model", model_archive);
-    archive.write("autoencoder_optimizer", ae_archive);
-    archive.write("optimizer", dynamics_archive);
-    fs::create_directories(fs::path(checkpoint_path).parent_path());
-    save_archive_atomically(archive, checkpoint_path);
-  };
-  if (resume) {
-    torch::serialize::InputArchive archive, model_archive, ae_archive, dynamics_archive;
-    torch::Tensor magic, counters, state;
-    try {
-      models::load_checked_archive(archive, checkpoint_path);
-      archive.read("magic", magic);
-      archive.read("counters", counters);
-      archive.read("generator", state);
-      archive.read("model", model_archive);
-      archive.read("autoencoder_optimizer", ae_archive);
-      archive.read("optimizer", dynamics_archive);
-    } catch (const models::ZipCheckError& e) {  // our zip check: the first bad entry (docs/reliability.md)
-      throw std::runtime_error(fmt::format("train-vwm checkpoint {}", e.what()));
-    } catch (const std::exception&) {  // c10::Error, and torch::jit::ErrorReport from a damaged code/ record
-      throw std::runtime_error(fmt::format("'{}' is missing, corrupt or not a train-vwm checkpoint", checkpoint_path));
-    }
-    if (magic.item<int64_t>() != kVideoCheckpointMagic)
-      throw std::runtime_error(fmt::format("'{}' is not a train-vwm checkpoint", checkpoint_path));
-    try {
-      model->load(model_archive);
-      autoencoder_optimizer.load(ae_archive);
-      optimizer.load(dynamics_archive);
-    } catch (const c10::Error& e) {
-      throw std::runtime_error(fmt::format("train-vwm checkpoint '{}' does not match these options: {}", checkpoint_path,
-                                           e.what_without_backtrace()));
-    }
-    autoencoder_step = counters[0].item<int64_t>();
-    step = counters[1].item<int64_t>();
-    generator.set_state(state);
-    restart_generator(autoencoder_step + step);
-  }
-  auto report_progress = [&](const char* stage, int64_t at, int64_t total, double loss,
-                             const OpenLoopQuality* quality = nullptr) {
-    if (progress) progress({stage, at, total, loss, quality});
-  };
-
-  // Gradients averaged over the ranks (none with one process).
-  auto averaged_over_ranks = [&](std::vector<torch::Tensor> parameters) -> std::unique_ptr<GradientBuckets> {
-    if (group == nullptr) return nullptr;
-    return std::make_unique<GradientBuckets>(*group, std::move(parameters), options.bucket_kb * 1024);
-  };
-
-  // Stage 1: the autoencoders, by reconstruction of random training frames.
-  model->train();
-  auto autoencoder_buckets = averaged_over_ranks(model->autoencoder_parameters());
-  while (autoencoder_step < options.autoencoder_steps) {
-    const auto index = train_frames.index_select(0, torch::randint(train_frames.size(0), {options.batch}, generator, kLong));
-    torch::Tensor loss = torch::zeros({});
-    for (int64_t k = 0; k < model_options.streams(); ++k)
-      loss = loss + model->autoencoder(k)->reconstruction_loss(frames.images[k].index_select(0, index));
-    autoencoder_optimizer.zero_grad();
-    loss.backward();
-    if (autoencoder_buckets) autoencoder_buckets->finish();
-    autoencoder_optimizer.step();
-    ++autoencoder_step;
-    report.autoencoder_loss = loss.item<double>();
-    if (autoencoder_step % 50 == 0 || autoencoder_step == options.autoencoder_steps)
-      report_progress("autoencoder", autoencoder_step, options.autoencoder_steps, report.autoencoder_loss);
-    if (options.checkpoint_every > 0 && autoencoder_step % options.checkpoint_every == 0) save();
-  }
-  if (step == 0) {  // the statistics of the finished autoencoders and of the proprioception
-    const int64_t n = std::min<int64_t>(2048, train_frames.size(0));
-    const auto sample = train_frames.index_select(0, torch::randperm(train_frames.size(0), generator, kLong).narrow(0, 0, n));
-    for (int64_t k = 0; k < model_options.streams(); ++k)
-      model->autoencoder(k)->set_latent_statistics(frames.images[k].index_select(0, sample));
-    const auto starts = torch::tensor(window_starts(frames, train_demos, 1), kLong);
-    model->set_proprio_statistics(frames.proprio.index_select(0, starts), frames.proprio.index_select(0, starts + 1));
-    if (group != nullptr) group->all_reduce_mean(model->buffers());  // the mean of the shards' statistics
-  }
-  autoencoder_buckets.reset();
-  for (auto& p : model->autoencoder_parameters()) p.requires_grad_(false);  // frozen from here on
-  const auto latents = encode_frames(model, frames);
-  auto stream_weights = options.balance_streams
-                            ? stream_balance_weights(latents, train_starts, model_options.streams())
-                            : torch::Tensor();
-  if (group != nullptr && stream_weights.defined()) group->all_reduce_mean({stream_weights});  // still mean 1
-
-  // Stage 2: the denoiser and the proprio head on clips of the latent cache.
-  auto dynamics_buckets = averaged_over_ranks(model->dynamics_parameters());
-  auto evaluate = [&] {
-    return open_loop_quality(model, frames, latents, validation_starts, options.horizons, options.seed + 2);
-  };
-  while (step < options.steps) {
-    const auto starts = train_starts.index_select(0, torch::randint(train_starts.size(0), {options.batch}, generator, kLong));
-    models::VideoState context = video_state_at(frames, latents, starts);
-    torch::Tensor loss = torch::zeros({});
-    for (int64_t i = 0; i < options.clip_length; ++i) {
-      const auto next = video_state_at(frames, latents, starts + (i + 1));
-      auto part = model->loss(context, frames.actions.index_select(0, starts + i), next, generator, stream_weights);
-      loss = loss + part.total / static_cast<double>(options.clip_length);
-      context = part.prediction;  // the next step of the clip starts from the model's own frame
-    }
-    optimizer.zero_grad();
-    loss.backward();
-    if (dynamics_buckets) dynamics_buckets->finish();
-    torch::nn::utils::clip_grad_norm_(model->dynamics_parameters(), 1.0);
-    optimizer.step();
-    ++step;
-    report.loss = loss.item<double>();
-    const bool evaluate_now =
-        rank_zero && options.eval_every > 0 && step % options.eval_every == 0 && step < options.steps;
-    if (evaluate_now) {
-      const auto quality = evaluate();
-      report_progress("dynamics", step, options.steps, report.loss, &quality);
-    } else if (step % 50 == 0 || step == options.steps) {
-      report_progress("dynamics", step, options.steps, report.loss);
-    }
-    if (options.checkpoint_every > 0 && step % options.checkpoint_every == 0) save();
-  }
-  save();
-
-  report.validation_starts = validation_starts;
-  const auto& whole = shard != nullptr ? shard->whole : split;
-  report.train_demos = static_cast<int64_t>(whole.train.size());
-  report.validation_demos = static_cast<int64_t>(whole.validation.size());
-  auto frames_trained = torch::tensor({train_frames.size(0)}, torch::kFloat32);
-  if (group != nullptr) group->start_all_reduce_sum(frames_trained)();
-  report.train_frames = static_cast<int64_t>(frames_trained.item<double>());
-  report.autoencoder_steps = autoencoder_step;
-  report.steps = step;
-  if (!rank_zero) return model;  // rank 0 alone evaluates and reports
-  report.quality = evaluate();
-  {
-    c10::InferenceMode guard;
-    const auto held = torch::tensor(demo_frames(frames, validation_demos), kLong);
-    const auto index = held.narrow(0, 0, std::min<int64_t>(256, held.size(0)));
-    report.reconstruction_psnr.clear();
-    for (int64_t k = 0; k < model_options.streams(); ++k) {
-      auto& autoencoder = model->autoencoder(k);
-      const auto images = frames.images[k].index_select(0, index);
-      report.reconstruction_psnr.push_back(mean_psnr(autoencoder->decode(autoencoder->encode(images)), images));
-    }
-  }
-  report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-  if (progress) progress({"done", step, options.steps, report.loss, &report.quality});
-  return model;
+  return VideoTrainer(frames, options, checkpoint_path, report, progress, shard).run(resume);
 }
 
 }  // namespace qwm
