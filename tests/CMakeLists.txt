@@ -49,6 +49,14 @@ set_tests_properties(tools.lift_goal_table PROPERTIES PASS_REGULAR_EXPRESSION "l
 # qwm collect -> qwm info round trip through the program, and its input errors.
 add_test(NAME tools.collect_info
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/collect_info.sh $<TARGET_FILE:qwm>)
+# Every qwm command in README, docs/ and the configs' and plans' comments still parses (its
+# subcommand, flags and config keys), and the checker catches the four stale ones of its fixture.
+add_test(NAME tools.doc_commands
+         COMMAND ${QWM_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/tools/doc_commands.py $<TARGET_FILE:qwm> ${PROJECT_SOURCE_DIR})
+add_test(NAME tools.doc_commands_catches
+         COMMAND ${QWM_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/tools/doc_commands.py $<TARGET_FILE:qwm>
+                 ${CMAKE_CURRENT_SOURCE_DIR}/tools/doc_commands_fixture --expect-stale 4)
+set_tests_properties(tools.doc_commands PROPERTIES TIMEOUT 600)
 # Bad inputs through the qwm program (configs, arguments, demos, checkpoints, world models):
 # short "qwm: error:" messages naming the input, no trace, nothing half-written.
 add_test(NAME tools.bad_input COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tools/bad_input.sh $<TARGET_FILE:qwm>)
