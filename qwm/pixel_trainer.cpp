@@ -15,6 +15,7 @@
 #include "qwm/pixel_agent.h"
 #include "qwm/pixel_search_policy.h"
 #include "qwm/runtime.h"
+#include "qwm/seed_schedule.h"
 
 namespace fs = std::filesystem;
 
@@ -250,9 +251,10 @@ void PixelTrainer::write_body(torch::serialize::OutputArchive& archive) {
   replay_.save(archive);
 }
 
-// The e-th episode of the run resets with seed * 1000003 + e, as the state trainer's.
+// The e-th episode of the run resets with seed_of(seed, episodes, e), as the state trainer's.
 void PixelTrainer::start_episode() {
-  const uint64_t seed = static_cast<uint64_t>(config_.seed) * 1'000'003ULL + static_cast<uint64_t>(session_.episodes());
+  const uint64_t seed = seed_of(static_cast<uint64_t>(config_.seed), SeedStream::episodes(),
+                                static_cast<uint64_t>(session_.episodes()));
   const auto initial = pixel_observation(env_->reset(seed), config_.pixel);
   replay_.begin_episode(0, initial);
   stacked_ = history_.start(initial);

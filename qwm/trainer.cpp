@@ -20,6 +20,7 @@
 #include "qwm/distributed.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/runtime.h"
+#include "qwm/seed_schedule.h"
 
 namespace fs = std::filesystem;
 
@@ -91,7 +92,7 @@ class StateTrainer {
   const TrainOptions& options_;
   ProcessGroup* const group_;
   const EnvFactory make_env_;
-  // Collector's seeds: the e-th episode of the run resets with seed * 1000003 + e. With actors,
+  // Collector's seeds: the e-th episode of the run resets with seed_of(seed, episodes, e). With actors,
   // the envs are theirs (qwm/actor_learner.h) and this process steps none.
   Collector collector_;
   const int64_t state_dim_, action_dim_;
@@ -120,7 +121,7 @@ StateTrainer::StateTrainer(const RunConfig& config, const TrainOptions& options,
       group_(group),
       make_env_(options.make_env ? options.make_env : task_env_factory(config_)),
       collector_(make_env_, group != nullptr ? 1 : static_cast<int>(tc_.num_envs), config_.replay.obs_keys,
-                 static_cast<uint64_t>(config_.seed) * 1'000'003ULL, 0),
+                 seed_of(static_cast<uint64_t>(config_.seed), SeedStream::episodes()), 0),
       state_dim_(collector_.state_dim()),
       action_dim_(collector_.action_dim()),
       session_(config_, RunKind::State) {
@@ -131,7 +132,7 @@ StateTrainer::StateTrainer(const RunConfig& config, const TrainOptions& options,
   agent_ = naming_out_of_memory(kNetworkSizes, [&] { return make_agent(config_, state_dim_, action_dim_); });
   if (tc_.overlap) {
     acting_agent_ = naming_out_of_memory(kNetworkSizes, [&] { return make_agent(config_, state_dim_, action_dim_); });
-    acting_agent_->generator().set_current_seed(static_cast<uint64_t>(config_.seed) * 7919 + 1'000'003);
+    acting_agent_->generator().set_current_seed(seed_of(static_cast<uint64_t>(config_.seed), SeedStream::acting_agent()));
     learner_ = std::make_unique<BackgroundWorker>(1);
     acting_threads_.emplace(1);
   }

@@ -14,6 +14,7 @@
 #include "qwm/distributed.h"
 #include "qwm/gradient_buckets.h"
 #include "qwm/run/training_checkpoint.h"
+#include "qwm/seed_schedule.h"
 
 namespace qwm {
 
@@ -234,8 +235,8 @@ models::VideoWorldModel VideoTrainer::make_model() {
 // steps done, restarted at every checkpoint (so a resume needs no other rank's generator).
 void VideoTrainer::restart_generator(int64_t steps_done) {
   if (group_ != nullptr)
-    generator_.set_current_seed(options_.seed * 1000003 + static_cast<uint64_t>(rank_) * 1000000007ull +
-                                static_cast<uint64_t>(steps_done));
+    generator_.set_current_seed(
+        seed_of(options_.seed, SeedStream::video_batches(rank_), static_cast<uint64_t>(steps_done)));
 }
 
 // Whole demos held out (validation_fraction 0: the training demos are scored), the training
