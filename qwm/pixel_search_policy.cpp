@@ -33,6 +33,7 @@ models::VideoWorldModel load_frozen_video_world_model(const std::string& path, c
   if (!mismatch.empty())
     throw std::runtime_error(fmt::format("video world model '{}' does not fit this run: {} (train it with this run's "
                                          "pixel section)", path, mismatch));
+  model->set_compute(config.compute.conv());  // compute.*: not saved with the model (docs/performance.md)
   model->to(device);
   model->eval();
   models::set_requires_grad(*model, false);

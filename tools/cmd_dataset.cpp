@@ -19,12 +19,6 @@ struct MaskOptions {
   bool replace = false;
 };
 
-// "7" is robomimic's demo_7.
-std::string demo_name(const std::string& demo) {
-  const bool index = !demo.empty() && demo.find_first_not_of("0123456789") == std::string::npos;
-  return index ? "demo_" + demo : demo;
-}
-
 void run_mask(const MaskOptions& o) {
   std::vector<std::string> demos;
   if (o.first > 0) {
@@ -34,7 +28,7 @@ void run_mask(const MaskOptions& o) {
       throw std::invalid_argument(fmt::format("--first {}: '{}' has only {} demos", o.first, o.data, all.size()));
     demos.assign(all.begin(), all.begin() + o.first);
   }
-  for (const auto& demo : o.demos) demos.push_back(demo_name(demo));
+  for (const auto& demo : o.demos) demos.push_back(ds::demo_name_of(demo));
   ds::add_filter_key(o.data, o.name, demos, o.replace);
   std::cout << fmt::format("wrote filter key {} ({} demos) into {}\n", o.name, demos.size(), o.data);
 }

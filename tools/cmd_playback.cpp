@@ -30,10 +30,9 @@ struct PlaybackOptions {
   double fps = 20;
 };
 
-// "7" is robomimic's demo_7; a name must be one of the file's demos.
+// The demo --demo names ("7" is demo_7), which must be one of the file's.
 std::string demo_name(const ds::DatasetReader& reader, const std::string& demo) {
-  const bool index = !demo.empty() && demo.find_first_not_of("0123456789") == std::string::npos;
-  const std::string name = index ? "demo_" + demo : demo;
+  const std::string name = ds::demo_name_of(demo);
   for (const auto& known : reader.demo_names())
     if (known == name) return name;
   throw std::invalid_argument(fmt::format("{}: no demo '{}' (it has {} demos, {} to {})", reader.path(), name,

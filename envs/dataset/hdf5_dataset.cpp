@@ -415,6 +415,11 @@ std::map<std::string, std::vector<std::string>> standard_filter_keys(
   return keys;
 }
 
+std::string demo_name_of(const std::string& name_or_index) {
+  const bool index = !name_or_index.empty() && name_or_index.find_first_not_of("0123456789") == std::string::npos;
+  return index ? "demo_" + name_or_index : name_or_index;
+}
+
 void add_filter_key(const std::string& path, const std::string& key, const std::vector<std::string>& demos, bool replace) {
   check_filter_key_name(key);
   {

@@ -152,6 +152,9 @@ class DatasetReader {
 std::map<std::string, std::vector<std::string>> standard_filter_keys(
     const std::vector<std::string>& demo_names, double valid_fraction = 0.1, uint64_t seed = 0);
 
+// A demo named by the user: "7" is Robomimic's demo_7, any other text a name as it is.
+std::string demo_name_of(const std::string& name_or_index);
+
 // Adds filter key `key` (mask/<key>, the demo names as Robomimic's split scripts write them) to an
 // existing file, in place. Every demo must be in the file; an existing key is an error unless
 // `replace`. std::invalid_argument / std::runtime_error naming the file.
