@@ -132,6 +132,23 @@ struct StateMeasure {
   double critic_return_regret = 0, mean_return = 0, return_split_spearman = 0, noise_return_spearman = 0;
 };
 
+// The fields averaged over the states whose candidates' returns differ, each listed once: add,
+// average and to_json walk this table.
+struct ReturnField {
+  const char* name;
+  double RankingReport::*report;
+  double StateMeasure::*state;
+};
+const ReturnField kReturnFields[] = {
+    {"critic_return_spearman", &RankingReport::critic_return_spearman, &StateMeasure::critic_return_spearman},
+    {"oracle_return_spearman", &RankingReport::oracle_return_spearman, &StateMeasure::oracle_return_spearman},
+    {"model_return_spearman", &RankingReport::model_return_spearman, &StateMeasure::model_return_spearman},
+    {"critic_return_regret", &RankingReport::critic_return_regret, &StateMeasure::critic_return_regret},
+    {"mean_return", &RankingReport::mean_return, &StateMeasure::mean_return},
+    {"return_split_spearman", &RankingReport::return_split_spearman, &StateMeasure::return_split_spearman},
+    {"noise_return_spearman", &RankingReport::noise_return_spearman, &StateMeasure::noise_return_spearman},
+};
+
 void judge_by_returns(StateMeasure& m, const ReturnEstimator::Returns& returns, const std::vector<double>& q0,
                       const std::vector<double>& v_true, const std::vector<double>& v_model) {
   const auto& g = returns.all;
@@ -189,13 +206,7 @@ void add(RankingReport& r, const StateMeasure& m) {
   ++r.states;
   if (m.returns_differ) {
     ++r.return_states;
-    r.critic_return_spearman += m.critic_return_spearman;
-    r.oracle_return_spearman += m.oracle_return_spearman;
-    r.model_return_spearman += m.model_return_spearman;
-    r.critic_return_regret += m.critic_return_regret;
-    r.mean_return += m.mean_return;
-    r.return_split_spearman += m.return_split_spearman;
-    r.noise_return_spearman += m.noise_return_spearman;
+    for (const auto& field : kReturnFields) r.*field.report += m.*field.state;
   }
   if (m.tied) {
     ++r.tied_states;
@@ -212,9 +223,7 @@ void average(RankingReport& r) {
   for (double* sum : {&r.model_mse, &r.copy_mse, &r.difference_error, &r.true_spread}) *sum /= all;
   for (double* sum : {&r.spearman, &r.depth0_spearman, &r.top1, &r.regret}) *sum /= ranked;
   const double judged = std::max(r.return_states, 1);
-  for (double* sum : {&r.critic_return_spearman, &r.oracle_return_spearman, &r.model_return_spearman,
-                      &r.critic_return_regret, &r.mean_return, &r.return_split_spearman, &r.noise_return_spearman})
-    *sum /= judged;
+  for (const auto& field : kReturnFields) r.*field.report /= judged;
 }
 
 }  // namespace
@@ -239,13 +248,12 @@ torch::Tensor noise_ladder(const torch::Tensor& candidates, double max_std, at::
 }
 
 nlohmann::json RankingReport::to_json() const {
-  return {{"states", states}, {"tied_states", tied_states}, {"spearman", spearman}, {"depth0_spearman", depth0_spearman},
-          {"top1", top1}, {"regret", regret}, {"difference_error", difference_error}, {"true_spread", true_spread},
-          {"model_mse", model_mse}, {"copy_mse", copy_mse}, {"return_states", return_states},
-          {"critic_return_spearman", critic_return_spearman}, {"oracle_return_spearman", oracle_return_spearman},
-          {"model_return_spearman", model_return_spearman}, {"critic_return_regret", critic_return_regret},
-          {"mean_return", mean_return}, {"return_split_spearman", return_split_spearman},
-          {"noise_return_spearman", noise_return_spearman}};
+  nlohmann::json json = {{"states", states}, {"tied_states", tied_states}, {"spearman", spearman},
+                         {"depth0_spearman", depth0_spearman}, {"top1", top1}, {"regret", regret},
+                         {"difference_error", difference_error}, {"true_spread", true_spread},
+                         {"model_mse", model_mse}, {"copy_mse", copy_mse}, {"return_states", return_states}};
+  for (const auto& field : kReturnFields) json[field.name] = this->*field.report;
+  return json;
 }
 
 RankingReport measure_ranking(Agent& agent, search::WorldModel& model, SimulatorWorldModel& oracle,
