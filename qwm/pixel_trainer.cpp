@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <optional>
 
 #include "envs/dataset/libero_dataset.h"
@@ -142,10 +143,24 @@ std::unique_ptr<envs::Env> make_pixel_env(const RunConfig& config) {
   return envs::make_env(config.task, options);
 }
 
+namespace {
+
+// The file opened once; a file of another layout is refused naming the task that needs LIBERO's.
+std::unique_ptr<envs::dataset::LiberoReader> open_libero_file(const std::string& path, const std::string& task) {
+  try {
+    return std::make_unique<envs::dataset::LiberoReader>(path);
+  } catch (const std::invalid_argument&) {
+    envs::dataset::require_layout(path, envs::dataset::Layout::Libero, task);  // throws when the layout is why
+    throw;
+  }
+}
+
+}  // namespace
+
 std::vector<PixelDemo> load_libero_pixel_demos(const std::string& path, const std::string& task,
                                                const PixelConfig& pixel, const std::vector<int64_t>& only) {
-  envs::dataset::require_layout(path, envs::dataset::Layout::Libero, task);
-  envs::dataset::LiberoReader reader(path);
+  const auto file = open_libero_file(path, task);
+  const auto& reader = *file;
   const auto& info = envs::pixel_task_info(task);
   if (reader.instruction() != info.instruction) {
     throw std::invalid_argument(fmt::format("'{}' holds demos of \"{}\" but task {} is \"{}\"", path,
