@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <atomic>
 #include <map>
 #include <mutex>
@@ -51,6 +52,13 @@ uint64_t mujoco_warning_count() { return warning_count.load(); }
 std::string last_mujoco_warning() {
   std::lock_guard<std::mutex> lock(last_warning_mutex);
   return last_warning;
+}
+
+void set_states_row(const mjModel* m, mjData* d, const double* row) {
+  d->time = row[0];
+  std::copy(row + 1, row + 1 + m->nq, d->qpos);
+  std::copy(row + 1 + m->nq, row + 1 + m->nq + m->nv, d->qvel);
+  mj_forward(m, d);
 }
 
 std::shared_ptr<const mjModel> compile_model(const std::string& xml) {

@@ -36,6 +36,10 @@ using DataPtr = std::unique_ptr<mjData, DataDeleter>;
 // Identical XML returns the same shared model (it is never modified after compilation).
 std::shared_ptr<const mjModel> compile_model(const std::string& xml);
 
+// Sets one row of Robomimic's `states` (time, nq qpos, nv qvel; 1 + nq + nv values, checked by the
+// caller) into `d` and runs mj_forward.
+void set_states_row(const mjModel* m, mjData* d, const double* row);
+
 // Object id by name; throws std::invalid_argument naming the object if it does not exist.
 int require_id(const mjModel* model, mjtObj type, const std::string& name);
 // True if a contact in `data` joins a geom of body_a with a geom of body_b.

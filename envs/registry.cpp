@@ -90,11 +90,7 @@ std::vector<double> dense_rewards_of_states(const std::string& task, const std::
   mjData* d = data.get();
   std::vector<double> rewards;
   for (std::size_t i = 0; i < count; ++i) {
-    const double* row = states + i * width;
-    d->time = row[0];
-    std::copy(row + 1, row + 1 + m->nq, d->qpos);
-    std::copy(row + 1 + m->nq, row + width, d->qvel);
-    mj_forward(m, d);
+    set_states_row(m, d, states + i * width);
     rewards.push_back(reward(m, d));
   }
   return rewards;

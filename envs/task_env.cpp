@@ -102,10 +102,7 @@ void TaskEnv::restore_state(const std::vector<double>& state) {
   const mjModel* m = model_.get();
   mjData* d = data_.get();
   mj_resetData(m, d);  // also clears warnings and MuJoCo's scratch stack
-  d->time = state[0];
-  std::copy(state.begin() + 1, state.begin() + 1 + m->nq, d->qpos);
-  std::copy(state.begin() + 1 + m->nq, state.end(), d->qvel);
-  mj_forward(m, d);
+  set_states_row(m, d, state.data());
 }
 
 StepResult TaskEnv::step(const std::vector<double>& action) {

@@ -94,10 +94,7 @@ int play_states(const ds::DatasetReader& reader, const std::string& name, const 
     const auto row = demo.states.row(t);
     for (double value : row)
       if (!std::isfinite(value)) throw std::invalid_argument(fmt::format("{} {}: states row {} is not finite", reader.path(), name, t));
-    d->time = row[0];
-    std::copy(row.begin() + 1, row.begin() + 1 + m->nq, d->qpos);
-    std::copy(row.begin() + 1 + m->nq, row.end(), d->qvel);
-    mj_forward(m, d);
+    qwm::envs::set_states_row(m, d, row.data());
     write(qwm::envs::side_by_side(renderer.render(d, o.cameras)));
   }
   return static_cast<int>(demo.states.rows());
