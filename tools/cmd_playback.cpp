@@ -58,15 +58,19 @@ std::string task_of_file(const ds::DatasetReader& reader, const std::string& giv
 std::shared_ptr<const mjModel> scene_of(const ds::Demo& demo, const ds::DatasetReader& reader, const std::string& task,
                                         std::unique_ptr<qwm::envs::Env>& env) {
   qwm::envs::install_mujoco_handlers();
+  std::string failure;
   if (!demo.model_file.empty()) {
     try {
       return qwm::envs::compile_model(demo.model_file);
     } catch (const std::exception& e) {
-      std::cerr << fmt::format("{} {}: its model_file does not compile here ({}); rendering in task {}'s scene\n",
-                               reader.path(), demo.name, e.what(), task);
+      failure = e.what();
     }
   }
-  env = qwm::envs::make_env(task_of_file(reader, task));
+  const auto resolved = task_of_file(reader, task);
+  if (!failure.empty())
+    std::cerr << fmt::format("{} {}: its model_file does not compile here ({}); rendering in task {}'s scene\n",
+                             reader.path(), demo.name, failure, resolved);
+  env = qwm::envs::make_env(resolved);
   env->reset(0);
   return {env->model(), [](const mjModel*) {}};  // owned by `env`
 }
