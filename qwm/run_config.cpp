@@ -63,6 +63,24 @@ std::string to_string(WorldModelKind kind) {
   return "learned";
 }
 
+KeepCheckpoints parse_keep_checkpoints(const std::string& text) {
+  if (text == "none") return KeepCheckpoints::None;
+  if (text == "best") return KeepCheckpoints::Best;
+  if (text == "every_eval") return KeepCheckpoints::EveryEval;
+  if (text == "both") return KeepCheckpoints::Both;
+  throw std::invalid_argument("must be one of none, best, every_eval, both");
+}
+
+std::string to_string(KeepCheckpoints keep) {
+  switch (keep) {
+    case KeepCheckpoints::None: return "none";
+    case KeepCheckpoints::Best: return "best";
+    case KeepCheckpoints::EveryEval: return "every_eval";
+    case KeepCheckpoints::Both: return "both";
+  }
+  return "none";
+}
+
 void ReplayConfig::describe(config::FieldVisitor& v) {
   v.field("offline_data", offline_data, "Robomimic HDF5 file of demonstrations (empty: online only)");
   v.field("filter_key", filter_key, "demos listed under mask/<filter_key> (empty: every demo)");
@@ -98,6 +116,12 @@ void TrainConfig::describe(config::FieldVisitor& v) {
   v.field("checkpoint_every", checkpoint_every,
           "env steps between checkpoints (written at the next episode end; 0: only at the end)",
           at_least(0));
+  v.text("keep_checkpoints",
+         {[this] { return to_string(keep_checkpoints); },
+          [this](const std::string& text) { keep_checkpoints = parse_keep_checkpoints(text); }},
+         "agents kept at evaluations beside latest.pt: none | best (checkpoints/best.pt, the highest eval success, "
+         "the earliest of ties) | every_eval (checkpoints/eval-<env_steps>.pt) | both; read with --checkpoint "
+         "(docs/training.md \"Kept checkpoints\")");
   v.field("log_every", log_every, "env steps between rows of training metrics", at_least(1));
   v.field("backup_entropy", backup_entropy, "RLPD: subtract alpha log pi in the TD target");
   v.field("init_temperature", init_temperature, "initial SAC temperature alpha", at_least(1e-8));

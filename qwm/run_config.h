@@ -42,6 +42,17 @@ enum class WorldModelKind { Learned, Identity, Simulator };
 WorldModelKind parse_world_model_kind(const std::string& text);  // throws std::invalid_argument
 std::string to_string(WorldModelKind kind);
 
+// Which agents a run keeps beside checkpoints/latest.pt (train.keep_checkpoints; docs/training.md
+// "Kept checkpoints", qwm/run/kept_checkpoints.h): none, the best evaluation's (best.pt), every
+// evaluation's (eval-<env_steps>.pt), or both.
+enum class KeepCheckpoints { None, Best, EveryEval, Both };
+KeepCheckpoints parse_keep_checkpoints(const std::string& text);  // throws std::invalid_argument
+std::string to_string(KeepCheckpoints keep);
+inline bool keeps_best(KeepCheckpoints keep) { return keep == KeepCheckpoints::Best || keep == KeepCheckpoints::Both; }
+inline bool keeps_every_eval(KeepCheckpoints keep) {
+  return keep == KeepCheckpoints::EveryEval || keep == KeepCheckpoints::Both;
+}
+
 struct ReplayConfig {
   std::string offline_data;         // Robomimic HDF5 of demonstrations ("" = none: online only)
   std::string filter_key;           // mask/<filter_key> of the HDF5 file ("" = every demo)
@@ -68,6 +79,7 @@ struct TrainConfig {
   bool overlap = false;             // act with a copy of the agent while the learner updates
   int64_t actor_sync_every = 1;     // several processes: rounds between the learner's weight broadcasts
   int64_t checkpoint_every = 50'000;
+  KeepCheckpoints keep_checkpoints = KeepCheckpoints::None;  // agents kept at evaluations (best.pt, eval-N.pt)
   int64_t log_every = 1000;
   bool backup_entropy = true;       // RLPD: -alpha log pi in the TD target (EXPO's scripts: off)
   double init_temperature = 1.0;
