@@ -47,6 +47,16 @@ void check_per_task(const std::string& key, size_t size, size_t tasks) {
     throw config::ConfigError(fmt::format("{}: give one value, or one per task ({} tasks), not {}", key, tasks, size));
 }
 
+constexpr double kMaxCells = 100000;  // far beyond any sweep; bounds what a damaged plan expands to
+
+// Two equal entries would share run folders and result records.
+template <class T>
+void check_distinct(const std::string& key, const std::vector<T>& values) {
+  for (size_t i = 0; i < values.size(); ++i)
+    if (std::find(values.begin() + static_cast<std::ptrdiff_t>(i) + 1, values.end(), values[i]) != values.end())
+      throw config::ConfigError(fmt::format("{}: '{}' is listed twice", key, values[i]));
+}
+
 void check_plan(const SweepPlan& plan) {
   if (plan.study.empty() || plan.study.find('/') != std::string::npos)
     throw config::ConfigError("study: give a name without '/' (it names results/<study>/)");
@@ -61,6 +71,14 @@ void check_plan(const SweepPlan& plan) {
                                             per_task(plan.env_steps, t), plan.tasks[t], plan.eval_points));
   std::vector<std::string> labels;
   for (const auto& system : plan.systems) labels.push_back(parse_system(system).label);
+  check_distinct("tasks", plan.tasks);
+  check_distinct("systems' labels", labels);
+  check_distinct("seeds", plan.seeds);
+  const double cells = static_cast<double>(plan.tasks.size()) * static_cast<double>(labels.size()) *
+                       static_cast<double>(plan.seeds.size());
+  if (cells > kMaxCells)
+    throw config::ConfigError(fmt::format("the plan has {:.0f} cells (tasks x systems x seeds), more than {:.0f}: "
+                                          "split it into several plans", cells, kMaxCells));
   for (const auto& pair : plan.pairs) {
     const auto two = words_of(pair);
     if (two.size() != 2) throw config::ConfigError(fmt::format("pairs: '{}' must be two system labels, \"A B\"", pair));
@@ -87,7 +105,7 @@ SweepPlan load_plan(const std::string& path) {
 std::string SystemSpec::config_file(const std::string& task) const {
   if (config.find(".yaml") == std::string::npos) return fmt::format("configs/{}/{}.yaml", config, task);
   std::string path = config;
-  for (size_t at; (at = path.find("{task}")) != std::string::npos;) path.replace(at, 6, task);
+  for (size_t at = 0; (at = path.find("{task}", at)) != std::string::npos; at += task.size()) path.replace(at, 6, task);
   return path;
 }
 

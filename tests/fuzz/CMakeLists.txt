@@ -4,8 +4,9 @@
 #
 #   fuzz_run_config   qwm::load_run_config: the input as a YAML config file, and as key=value lines
 #   fuzz_robomimic    qwm::load_robomimic_demos and envs::dataset::DatasetReader on the input as HDF5
-#   fuzz_checkpoint   the models/checkpoint.h loaders and qwm::load_run_checkpoint (byte 0 selects;
-#                     the ctest run leaves out the run checkpoints, see below)
+#   fuzz_libero       envs::dataset::LiberoReader and qwm::load_libero_pixel_demos on it as HDF5
+#   fuzz_checkpoint   the models/checkpoint.h loaders and qwm::load_run_checkpoint (byte 0 selects)
+#   fuzz_results      the results store's records and the sweep plans (qwm/results/)
 #
 # Seeds: corpus/<target>/ (fuzz_run_config also starts from configs/ and has a dictionary).
 # New inputs go to <build>/tests/fuzz/work/<target>/corpus, crashes to .../work/<target>/artifacts.
@@ -36,11 +37,14 @@ endfunction()
 qwm_add_fuzz_target(fuzz_run_config LIBS qwm_core SEEDS ${PROJECT_SOURCE_DIR}/configs
   OPTIONS -dict=${CMAKE_CURRENT_SOURCE_DIR}/fuzz_run_config.dict)
 # Leaks are checked once at exit, not after each input: HDF5's caches set off libFuzzer's per-input
-# check so often that it runs 6x slower. Seeds with variable-length strings: corpus_extra/ (by hand;
-# libhdf5 crashes on some of their corruptions, tests/fuzz/crashes/).
-qwm_add_fuzz_target(fuzz_robomimic LIBS qwm_core OPTIONS -detect_leaks=0)
-# Not the run checkpoints: libtorch's TorchScript importer crashes on damaged ones (a libtorch bug
-# that load_run_checkpoint can avoid by checking the zip's CRC-32s first; tests/fuzz/crashes/).
-# Started by hand the target reads every kind; QWM_FUZZ_REPAIR=1 goes deeper (fuzz_checkpoint.cpp).
-qwm_add_fuzz_target(fuzz_checkpoint LIBS qwm_core
-  ENVIRONMENT "QWM_FUZZ_READERS=header,mlp,stacked_mlp,critic_ensemble,gaussian_actor,flow_policy,edit_policy,value_net,dynamics,video_world_model")
+# check so often that it runs 6x slower. Seeds with variable-length strings: corpus_extra/ (libhdf5
+# crashes on some of their corruptions, which the child-process string reads contain).
+qwm_add_fuzz_target(fuzz_robomimic LIBS qwm_core OPTIONS -detect_leaks=0
+  SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/corpus_extra/fuzz_robomimic)
+qwm_add_fuzz_target(fuzz_libero LIBS qwm_core OPTIONS -detect_leaks=0)
+# Every reader, the run checkpoints too: the zip check (models/zip_check.h) refuses a damaged
+# archive before LibTorch's TorchScript importer, which crashes on some, reads it.
+# QWM_FUZZ_REPAIR=1 by hand goes deeper (fuzz_checkpoint.cpp).
+qwm_add_fuzz_target(fuzz_checkpoint LIBS qwm_core)
+qwm_add_fuzz_target(fuzz_results LIBS qwm_core
+  SEEDS ${PROJECT_SOURCE_DIR}/results ${PROJECT_SOURCE_DIR}/plans)

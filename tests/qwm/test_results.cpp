@@ -151,6 +151,8 @@ TEST(SweepPlan, ExpandsSeedMajorIntoTheCellsSweepRuns) {
   EXPECT_EQ(cells[2].seed, 1);  // every system of seed 0 first
   EXPECT_EQ(cells[0].config_files, (std::vector<std::string>{"configs/expo/lift.yaml", "configs/profiles/cpu.yaml"}));
   EXPECT_EQ(cells[1].config_files.front(), "configs/reach1d/lift.yaml");
+  SystemSpec odd{"odd", "x/{task}.yaml", {}};
+  EXPECT_EQ(odd.config_file("{task}"), "x/{task}.yaml");  // a task named like the pattern is put in once
   EXPECT_EQ(fs::path(cells[3].run_dir), fs::path("runs/toy/deep-lift-s1"));
   const auto& o = cells[1].overrides;
   EXPECT_NE(std::find(o.begin(), o.end(), "train.eval_every=100"), o.end());  // 600 / 6 points
@@ -177,6 +179,12 @@ TEST(SweepPlan, RefusesPlansThatCannotRun) {
   expect_refused(base + "systems: [\"expo search.depth=2\"]\nenv_steps: [600]\n", "as=<label>");
   expect_refused(base + "systems: [expo]\nenv_step: [600]\n", "env_steps");  // the nearest key
   expect_refused("study: a/b\ntasks: [lift]\nsystems: [expo]\nenv_steps: [6]\nminutes: [1]\n", "without '/'");
+  expect_refused(base + "systems: [expo, \"rlpd as=expo\"]\nenv_steps: [600]\n", "'expo' is listed twice");
+  expect_refused("study: s\ntasks: [lift, lift]\nsystems: [expo]\nenv_steps: [6]\nminutes: [1]\n", "listed twice");
+  std::string many_seeds = "seeds: [0";
+  for (int seed = 1; seed < 4000; ++seed) many_seeds += "," + std::to_string(seed);  // x 26 systems
+  expect_refused("study: s\ntasks: [lift]\nsystems: [a, b, c, d, e, f, g, h, i, j, k, l, m, n, o, p, q, r, s, t, u, v, w, x, "
+                 "y, z]\nenv_steps: [6]\nminutes: [1]\n" + many_seeds + "]\n", "more than 100000");
   EXPECT_THROW(load_plan((dir / "missing.yaml").string()), config::ConfigError);
 }
 
