@@ -124,16 +124,17 @@ class Env {
   std::array<double, 9> site_xmat(const std::string& site) const;
 };
 
+// The functions below read the task registry (envs/task_registry.h: one row per task).
 // Unknown name -> std::invalid_argument listing the valid names.
 std::unique_ptr<Env> make_env(const std::string& name, const EnvOptions& options = {});
-// {"lift", "can", "square", "tool_hang", "libero_2", "libero_28", "libero_29", "libero_60", "libero_79"}
+// Every registered task, in the registry's order.
 std::vector<std::string> env_names();
 // Robosuite's environment name of a state task ("PickPlaceCan" for can), what Robomimic's files
 // record as env_args.env_name; a pixel task's is LIBERO's env name; other names come back as they are.
 std::string robosuite_name(const std::string& task);
 // The task a file's env_args.env_name names (robosuite_name's inverse); "" when none does.
 std::string task_of_env_name(const std::string& env_name);
-// The tasks that define a dense reward (EnvOptions::dense_reward): {"lift"}.
+// The tasks that define a dense reward (EnvOptions::dense_reward).
 std::vector<std::string> dense_reward_tasks();
 // The dense reward of `task` on reaching each MuJoCo state of its scene `model_xml` (`count` rows
 // of `width` values: time, qpos, qvel, as Robomimic's `states`), what step() returns on arriving

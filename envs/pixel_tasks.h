@@ -1,6 +1,6 @@
 #pragma once
-// The five pixel tasks (LIBERO-90) by name, with the facts a LIBERO file records about them
-// (docs/envs.md "Pixel tasks", docs/datasets.md "LIBERO layout").
+// The pixel tasks (LIBERO-90) by name, with the facts a LIBERO file records about them, as the task
+// registry holds them (envs/task_registry.h; docs/envs.md "Pixel tasks", docs/datasets.md "LIBERO layout").
 #include <string>
 #include <vector>
 

@@ -6,7 +6,8 @@
 #include <stdexcept>
 #include <tuple>
 
-#include "envs/experts/task_experts.h"
+#include "envs/experts/skill.h"
+#include "envs/task_registry.h"
 
 namespace qwm::envs {
 namespace {
@@ -25,9 +26,6 @@ std::mt19937_64 expert_rng(uint64_t seed) {
 
 }  // namespace
 
-std::vector<std::string> expert_tasks() {
-  return {"lift", "can", "square", "tool_hang", "libero_2", "libero_28", "libero_29", "libero_60", "libero_79"};
-}
 std::vector<std::string> expert_qualities() { return {"ph", "mh"}; }
 
 std::string mh_skill_tag(uint64_t seed) {
@@ -39,17 +37,14 @@ std::unique_ptr<Expert> make_expert(const std::string& task, const std::string& 
   const auto tasks = expert_tasks();
   if (std::find(tasks.begin(), tasks.end(), task) == tasks.end())
     throw std::invalid_argument("unknown expert task '" + task + "' (valid: " + joined(tasks) + ")");
+  const auto make = task_entry(task).make_expert;
   if (quality != "ph" && quality != "mh")
     throw std::invalid_argument("unknown expert quality '" + quality + "' (valid: " +
                                 joined(expert_qualities()) + ")");
   auto rng = expert_rng(seed);
   const experts::Skill skill = quality == "ph" ? experts::proficient_skill() : experts::sample_mixed_skill(rng);
   const uint64_t stream = rng();  // the expert's own noise stream, after the skill draw
-  if (task == "lift") return experts::make_lift_expert(skill, stream);
-  if (task == "can") return experts::make_can_expert(skill, stream);
-  if (task == "square") return experts::make_square_expert(skill, stream);
-  if (task.rfind("libero_", 0) == 0) return experts::make_libero_expert(task, skill, stream);
-  return experts::make_tool_hang_expert(skill, stream);
+  return make(skill, stream);
 }
 
 ExpertEpisode run_expert_episode(Env& env, Expert& expert, uint64_t env_seed, const ExpertStepCallback& on_step) {

@@ -35,9 +35,10 @@ class Expert {
   virtual int retries() const = 0;
 };
 
-// Unknown task or quality -> std::invalid_argument listing the valid ones.
+// The expert the task registry names for `task`. Unknown task or quality -> std::invalid_argument
+// listing the valid ones.
 std::unique_ptr<Expert> make_expert(const std::string& task, const std::string& quality, uint64_t seed);
-std::vector<std::string> expert_tasks();      // the state tasks and the five libero_<i> pixel tasks
+std::vector<std::string> expert_tasks();      // the registry's tasks with a scripted expert (envs/task_registry.h)
 std::vector<std::string> expert_qualities();  // {"ph", "mh"}
 // The mh skill level a seed draws, without building an expert ("worse" | "okay" | "better").
 std::string mh_skill_tag(uint64_t seed);

@@ -269,11 +269,17 @@ class CloseDrawerExpert final : public WaypointExpert {
 
 }  // namespace
 
-std::unique_ptr<Expert> make_libero_expert(const std::string& task, const Skill& skill, uint64_t seed) {
-  if (task == "libero_28") return std::make_unique<CloseDrawerExpert>(skill, seed);
-  if (task == "libero_60") return std::make_unique<BowlInTrayExpert>(skill, seed);
-  if (task == "libero_79") return std::make_unique<BookInCaddyExpert>(skill, seed);
-  return std::make_unique<BowlInDrawerExpert>(skill, seed);  // libero_2, libero_29
+std::unique_ptr<Expert> make_bowl_in_drawer_expert(const Skill& skill, uint64_t seed) {
+  return std::make_unique<BowlInDrawerExpert>(skill, seed);
+}
+std::unique_ptr<Expert> make_close_drawer_expert(const Skill& skill, uint64_t seed) {
+  return std::make_unique<CloseDrawerExpert>(skill, seed);
+}
+std::unique_ptr<Expert> make_bowl_in_tray_expert(const Skill& skill, uint64_t seed) {
+  return std::make_unique<BowlInTrayExpert>(skill, seed);
+}
+std::unique_ptr<Expert> make_book_in_caddy_expert(const Skill& skill, uint64_t seed) {
+  return std::make_unique<BookInCaddyExpert>(skill, seed);
 }
 
 }  // namespace qwm::envs::experts

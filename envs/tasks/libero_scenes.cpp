@@ -218,26 +218,6 @@ std::unique_ptr<Env> make_libero_79(const EnvOptions& options) {
 
 namespace qwm::envs {
 
-const std::vector<PixelTaskInfo>& pixel_tasks() {
-  static const std::vector<PixelTaskInfo> table = {
-      {"libero_2", 2, "KITCHEN_SCENE10", "libero_kitchen_tabletop_manipulation",
-       "put the black bowl in the top drawer of the cabinet",
-       "(In akita_black_bowl_1 wooden_cabinet_1_top_region)"},
-      {"libero_28", 28, "KITCHEN_SCENE5", "libero_kitchen_tabletop_manipulation",
-       "close the top drawer of the cabinet", "(Close white_cabinet_1_top_region)"},
-      {"libero_29", 29, "KITCHEN_SCENE5", "libero_kitchen_tabletop_manipulation",
-       "put the black bowl in the top drawer of the cabinet",
-       "(In akita_black_bowl_1 white_cabinet_1_top_region)"},
-      {"libero_60", 60, "LIVING_ROOM_SCENE4", "libero_living_room_tabletop_manipulation",
-       "pick up the black bowl on the left and put it in the tray",
-       "(In akita_black_bowl_1 wooden_tray_1_contain_region)"},
-      {"libero_79", 79, "STUDY_SCENE2", "libero_study_tabletop_manipulation",
-       "pick up the book and place it in the left compartment of the caddy",
-       "(In black_book_1 desk_caddy_1_left_contain_region)"},
-  };
-  return table;
-}
-
 std::string PixelTaskInfo::env_name() const {
   std::string name = scene + "_" + instruction;
   for (char& c : name) if (c == ' ') c = '_';
@@ -247,25 +227,6 @@ std::string PixelTaskInfo::env_name() const {
 std::string PixelTaskInfo::bddl_content() const {
   return fmt::format("(define (problem {})\n  (:domain robosuite)\n  (:language {})\n  (:goal\n    (And {})\n  )\n)\n",
                      problem_name, instruction, goal);
-}
-
-const std::vector<std::string>& pixel_task_cameras() {
-  static const std::vector<std::string> cameras = {"agentview", "robot0_eye_in_hand"};
-  return cameras;
-}
-
-bool is_pixel_task(const std::string& task) {
-  for (const auto& info : pixel_tasks()) if (info.task == task) return true;
-  return false;
-}
-
-const PixelTaskInfo& pixel_task_info(const std::string& task) {
-  std::string names;
-  for (const auto& info : pixel_tasks()) {
-    if (info.task == task) return info;
-    names += (names.empty() ? "" : ", ") + info.task;
-  }
-  throw std::invalid_argument(fmt::format("'{}' is not a pixel task; pixel tasks: {}", task, names));
 }
 
 }  // namespace qwm::envs

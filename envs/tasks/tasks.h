@@ -1,5 +1,5 @@
 #pragma once
-// Factories of the concrete tasks (use make_env from envs/env.h instead).
+// Factories of the concrete tasks, named by the task registry (envs/registry.cpp); use make_env.
 #include "envs/task_env.h"
 
 #include <memory>

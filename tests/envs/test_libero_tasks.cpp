@@ -2,6 +2,7 @@
 // hand-built success and failure states; seeded resets that start at rest; the scripted experts.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "envs/env.h"
@@ -160,7 +161,8 @@ TEST_F(PixelGoalTest, BookInTheLeftCompartmentCountsButNotInTheRightOne) {
 }
 
 TEST(PixelTaskInfo, InstructionsTokenizeAndUnknownNamesAreClearErrors) {
-  EXPECT_EQ(env_names().size(), 10u);  // the nine MuJoCo tasks and reach1d
+  const auto names = env_names();
+  for (const char* task : kPixelTasks) EXPECT_NE(std::find(names.begin(), names.end(), task), names.end()) << task;
   for (const auto& info : pixel_tasks()) {
     const auto ids = tasks::tokenize_instruction(info.instruction);
     ASSERT_EQ(ids.size(), static_cast<size_t>(tasks::kInstructionTokens));

@@ -351,8 +351,8 @@ TEST_F(TaskSuccessTest, CameraObservationsAreRendered) {
 }
 
 TEST(TaskRegistry, UnknownNameListsValidNames) {
-  EXPECT_EQ(env_names(), (std::vector<std::string>{"lift", "can", "square", "tool_hang", "libero_2", "libero_28",
-                                                   "libero_29", "libero_60", "libero_79", "reach1d"}));
+  const auto names = env_names();  // the registry's (tests/envs/test_task_registry.cpp)
+  for (const auto& task : kTasks) EXPECT_NE(std::find(names.begin(), names.end(), task.name), names.end()) << task.name;
   try {
     make_env("lfit");
     FAIL() << "expected an error";
