@@ -14,6 +14,8 @@
 #include <cstring>
 #include <vector>
 
+#include "models/pickle_check.h"
+
 // The zip layout below is PKWARE's APPNOTE (6.3), sections 4.3.7 to 4.3.16; docs/reliability.md,
 // "Checked archives", says what is checked and why.
 
@@ -383,6 +385,7 @@ void check_no_overlap(const std::vector<Entry>& entries) {
 
 struct Buffers {
   std::vector<uint8_t> in = std::vector<uint8_t>(kChunkBytes), out = std::vector<uint8_t>(kChunkBytes);
+  std::vector<uint8_t>* keep = nullptr;  // when set, the entry's bytes are appended here too
 };
 
 uint32_t stored_crc(const ByteSource& source, const Entry& e, Buffers& buffers) {
@@ -391,6 +394,7 @@ uint32_t stored_crc(const ByteSource& source, const Entry& e, Buffers& buffers) 
     const size_t n = static_cast<size_t>(std::min<uint64_t>(kChunkBytes, e.compressed - done));
     source.read(e.data_offset + done, buffers.in.data(), n);
     crc = crc32(crc, buffers.in.data(), static_cast<uInt>(n));
+    if (buffers.keep) buffers.keep->insert(buffers.keep->end(), buffers.in.begin(), buffers.in.begin() + n);
     done += n;
   }
   return static_cast<uint32_t>(crc);
@@ -435,6 +439,7 @@ uint32_t inflated_crc(const ByteSource& source, const Entry& e, Buffers& buffers
     if (produced > e.uncompressed)
       damaged(fmt::format("{}: it inflates to more than the {} bytes listed", label_of(e), e.uncompressed));
     crc = crc32(crc, buffers.out.data(), static_cast<uInt>(got));
+    if (buffers.keep) buffers.keep->insert(buffers.keep->end(), buffers.out.begin(), buffers.out.begin() + got);
   }
   if (produced != e.uncompressed)
     damaged(fmt::format("{}: it inflates to {} bytes, {} are listed", label_of(e), produced, e.uncompressed));
@@ -450,6 +455,31 @@ void check_crc(const ByteSource& source, const Entry& e, Buffers& buffers) {
                         crc));
 }
 
+// ---- the pickles ------------------------------------------------------------------------------
+
+bool is_pickle(const std::string& name) {
+  auto ends_with = [&](const std::string& tail) {
+    return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
+  };
+  return ends_with(".pkl") || ends_with("debug_pkl");
+}
+
+// The tensors of "<folder>/data.pkl" are the records "<folder>/data/<key>" (constants.pkl's under
+// constants/), as LibTorch's reader looks them up.
+void check_entry_pickle(const std::vector<uint8_t>& bytes, const Entry& e, const std::vector<Entry>& entries) {
+  const std::string stem = e.name.substr(0, e.name.size() - 4) + "/";
+  const StorageRecordBytes record_bytes = [&](const std::string& key) -> std::optional<uint64_t> {
+    for (const auto& other : entries)
+      if (other.name == stem + key) return other.uncompressed;
+    return std::nullopt;
+  };
+  try {
+    check_pickle(bytes.data(), bytes.size(), record_bytes);
+  } catch (const PickleError& problem) {
+    damaged(label_of(e) + ": " + problem.what());
+  }
+}
+
 ZipSummary check_source(const ByteSource& source) {
   check_starts_as_zip(source);
   const Directory directory = read_directory_location(source);
@@ -460,9 +490,16 @@ ZipSummary check_source(const ByteSource& source) {
   Buffers buffers;
   ZipSummary summary;
   for (const auto& e : entries) {
+    std::vector<uint8_t> pickle;
+    const bool read_pickle = is_pickle(e.name);
+    if (read_pickle && e.uncompressed > kMaxPickleBytes)
+      damaged(fmt::format("{}: a pickle of {} bytes (at most {} are read)", label_of(e), e.uncompressed, kMaxPickleBytes));
+    buffers.keep = read_pickle ? &pickle : nullptr;
     check_crc(source, e, buffers);
+    if (read_pickle) check_entry_pickle(pickle, e, entries);
     summary.data_bytes += e.compressed;
     summary.deflated_entries += e.method == kDeflated ? 1 : 0;
+    summary.pickles += read_pickle ? 1 : 0;
   }
   summary.entries = entries.size();
   return summary;

@@ -10,7 +10,10 @@
 //     deflated), sizes and offsets inside the file, a deflated size within a sane bound;
 //   - every entry's local header (its name, method and data inside the file, no two entries
 //     overlapping) and its data descriptor's CRC-32;
-//   - every entry's CRC-32 over its bytes (a deflated entry is inflated in chunks to count it).
+//   - every entry's CRC-32 over its bytes (a deflated entry is inflated in chunks to count it);
+//   - every pickle (data.pkl, constants.pkl, code/*.debug_pkl) walked as LibTorch's unpickler
+//     would read it, against the storage records it names (models/pickle_check.h), since a
+//     crafted file with matching CRC-32s still reaches LibTorch.
 // A failure is one ZipCheckError naming the file and the first bad entry. Nothing is allocated
 // in proportion to a size the file claims: reads are in fixed chunks and bounded by the file.
 #include <cstddef>
@@ -50,6 +53,7 @@ struct ZipSummary {
   uint64_t entries = 0;
   uint64_t deflated_entries = 0;  // of them, deflated (LibTorch's code/ records)
   uint64_t data_bytes = 0;        // the entries' bytes as stored in the file, all CRC-checked
+  uint64_t pickles = 0;           // of them, pickles walked by check_pickle (models/pickle_check.h)
 };
 
 // The file at `path` (label: the path). Throws ZipCheckError for a damaged archive, and a plain

@@ -6,6 +6,8 @@
 #include <torch/script.h>
 #include <torch/torch.h>
 
+#include <zlib.h>
+
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -116,6 +118,7 @@ void expect_damaged(const std::string& file, const std::vector<std::string>& nee
 TEST_F(ZipCheckTest, AValidArchiveWrittenByLibTorchPasses) {
   const ZipSummary summary = check_zip_file(valid_);
   EXPECT_GE(summary.entries, 4u);  // two tensors, data.pkl, version, code
+  EXPECT_GE(summary.pickles, 1u);  // data.pkl, walked (models/pickle_check.h)
   EXPECT_GT(summary.data_bytes, 4096u * 4u);
   torch::serialize::InputArchive archive;
   load_checked_archive(archive, valid_);        // and LibTorch reads it afterwards
@@ -268,6 +271,36 @@ TEST_F(ZipCheckTest, TheFourGigabyteEntryReproducerIsOneLineNamingAnEntry) {
     EXPECT_NE(message.find("model checkpoint '" + file + "' is corrupt: tensor data (a zip archive): zip entry "
                            "'archive/data.pkl' (7 of 8): CRC-32 mismatch"),
               std::string::npos) << message;
+  }
+}
+
+// The payload's data.pkl given back its CRC-32s (local data descriptor and central directory): a
+// crafted file, not a damaged one, which the zip check alone lets through.
+std::string with_recomputed_pickle_crc(const std::string& file) {
+  const size_t first = file.find('\n'), second = file.find('\n', first + 1);
+  const size_t payload_at = second + 1 + std::stoul(file.substr(first + 1, second - first - 1)) + 1;
+  std::string payload = file.substr(payload_at);
+  const LocalEntry pickle = local_entry(payload, "data.pkl");
+  const size_t record = central_record(payload, pickle.name);
+  const uint32_t size = le(payload, record + 20, 4);
+  const auto crc = static_cast<uint32_t>(crc32(0L, reinterpret_cast<const Bytef*>(payload.data() + pickle.data), size));
+  put_le(payload, record + 16, crc, 4);
+  EXPECT_EQ(payload.compare(pickle.data + size, 4, "PK\7\10"), 0) << "LibTorch writes a data descriptor";
+  put_le(payload, pickle.data + size + 4, crc, 4);
+  return file.substr(0, payload_at) + payload;
+}
+
+TEST_F(ZipCheckTest, TheFourGigabyteReproducerWithItsCrcRecomputedIsRefusedByThePickleWalk) {
+  const std::string file = path("critic.qwm");
+  write_bytes(file, with_repaired_header(with_recomputed_pickle_crc(reproducer("crash_libtorch_zip_size_4gb_allocation"))));
+  try {
+    load_critic_ensemble(file);
+    ADD_FAILURE() << "the crafted reproducer loaded";
+  } catch (const std::runtime_error& e) {
+    const std::string message = e.what();
+    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
+    EXPECT_NE(message.find("zip entry 'archive/data.pkl' (7 of 8): pickle byte "), std::string::npos) << message;
+    EXPECT_NE(message.find("more bytes, the pickle has"), std::string::npos) << message;
   }
 }
 
