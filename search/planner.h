@@ -43,11 +43,14 @@ struct SearchModels {
   void check() const;  // throws std::invalid_argument when a required model is missing
 };
 
+struct TreeTrace;  // search/tree_trace.h
+
 // What a decision may know beside the root states.
 struct PlanContext {
   torch::Tensor anchor;           // [B, A]: the policy's own action (search.anchor), else undefined
   std::vector<int64_t> episodes;  // the episode of each root row; empty: nothing is kept across calls
   bool explore = false;           // collecting data: a planner with its own exploration noise adds it
+  TreeTrace* tree_trace = nullptr;  // the tree planner records its tree here (`qwm diagnose --tree`); others ignore it
 };
 
 class Planner {

@@ -113,15 +113,16 @@ TreePlanner::TreePlanner(const SearchParams& params, const SearchModels& models,
   if (budget_ms > 0) budget_.emplace(params, budget_ms);
 }
 
-SearchResult TreePlanner::search(const State& root, at::Generator& generator, const torch::Tensor& anchor) {
-  if (!budget_) return configured_.search(root, generator, anchor);
+SearchResult TreePlanner::search(const State& root, at::Generator& generator, const torch::Tensor& anchor,
+                                TreeTrace* trace) {
+  if (!budget_) return configured_.search(root, generator, anchor, trace);
   const int64_t batch = root.batch_size();
   const auto& params = budget_->next(batch);
   auto& rung = rungs_[{params.n, params.depth, params.k, params.n_leaf}];
   if (!rung) rung = std::make_unique<TreeSearch>(params, models_);
   last_params_ = &rung->params();
   const auto started = std::chrono::steady_clock::now();
-  auto result = rung->search(root, generator, anchor);
+  auto result = rung->search(root, generator, anchor, trace);
   budget_->record(batch, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - started).count());
   return result;
 }

@@ -75,11 +75,13 @@ class LatencyBudget {
 class TreePlanner : public Planner {
  public:
   TreePlanner(const SearchParams& params, const SearchModels& models, double budget_ms = 0);
-  SearchResult search(const State& root, at::Generator& generator, const torch::Tensor& anchor = {});
-  // search(root, generator, context.anchor): the tree keeps nothing across calls and has no
-  // exploration noise of its own.
+  // `trace` (optional) receives the tree of the decision (search/tree_trace.h).
+  SearchResult search(const State& root, at::Generator& generator, const torch::Tensor& anchor = {},
+                      TreeTrace* trace = nullptr);
+  // search(root, generator, context.anchor, context.tree_trace): the tree keeps nothing across calls
+  // and has no exploration noise of its own.
   SearchResult plan(const State& root, at::Generator& generator, const PlanContext& context) override {
-    return search(root, generator, context.anchor);
+    return search(root, generator, context.anchor, context.tree_trace);
   }
   const SearchParams& params() const { return configured_.params(); }  // the configured settings
   // The settings the last decision used (the configured ones before any).

@@ -107,7 +107,7 @@ torch::Tensor TreeSearch::root_candidates(const State& root, const torch::Tensor
 }
 
 SearchResult TreeSearch::search(const State& root, at::Generator& generator,
-                                const torch::Tensor& anchor) const {
+                                const torch::Tensor& anchor, TreeTrace* trace) const {
   c10::InferenceMode inference;
   root.check(1);
   const int64_t batch = root.batch_size();
@@ -125,9 +125,10 @@ SearchResult TreeSearch::search(const State& root, at::Generator& generator,
     result.scores = result.q.clone();  // D = 0: best-of-N by Q
   } else {
     const auto r0 = rewards(root, result.candidates);
+    if (trace != nullptr && models_.reward != nullptr) trace->root_reward = r0;
     result.scores = params_.beam == 0
-                        ? full_tree_scores(root, result.candidates, result.q, r0, generator)
-                        : beam_scores(root, result.candidates, result.q, r0, generator);
+                        ? full_tree_scores(root, result.candidates, result.q, r0, generator, trace)
+                        : beam_scores(root, result.candidates, result.q, r0, generator, trace);
   }
   result.index = select_root(result.scores, params_.select, generator, &result.all_nan);
   if (params_.anchor) result.index = gate_override(result.index, result.scores, result.spread, params_.margin);
@@ -135,6 +136,11 @@ SearchResult TreeSearch::search(const State& root, at::Generator& generator,
       result.candidates.gather(1, result.index.view({batch, 1, 1}).expand(
                                       {batch, 1, result.candidates.size(2)}))
           .squeeze(1);
+  if (trace != nullptr) {
+    trace->params = params_;
+    trace->root_state = root[0];
+    trace->result = result;
+  }
   return result;
 }
 
@@ -142,7 +148,7 @@ SearchResult TreeSearch::search(const State& root, at::Generator& generator,
 // recursion V(d) = combine(agg_node Q, agg_node agg_branch [r + lambda V(d+1)]) backwards.
 torch::Tensor TreeSearch::full_tree_scores(const State& root, const torch::Tensor& actions,
                                            const torch::Tensor& q0, const torch::Tensor& r0,
-                                           at::Generator& generator) const {
+                                           at::Generator& generator, TreeTrace* trace) const {
   const int64_t batch = root.batch_size(), n = params_.n, k = params_.k, depth = params_.depth;
   // Layer d (1 <= d < D) holds M_d = B * (N K)^d states; layer_q/r[d] are [M_d, N].
   std::vector<torch::Tensor> layer_q(depth), layer_r(depth);
@@ -153,19 +159,25 @@ torch::Tensor TreeSearch::full_tree_scores(const State& root, const torch::Tenso
     const auto a = sample(states, n, generator);
     layer_q[d] = q_values(states, a);
     layer_r[d] = rewards(states, a);
+    if (trace != nullptr)  // every candidate goes on; V(d) is filled in by the fold below
+      trace->layers.push_back({states[0], a, layer_q[d], models_.reward != nullptr ? layer_r[d] : torch::Tensor(), {},
+                               torch::arange(a.size(0) * n, a.options().dtype(torch::kLong)), {}});
     states = states.repeat_interleave(n);
     layer_actions = a.flatten(0, 1);
   }
   states = next_states(states, layer_actions, generator);
   // value: V(d) of every state of layer d, starting with the leaves V(D) = agg_leaf Q.
-  auto value = aggregate(q_values(states, sample(states, params_.n_leaf, generator)), 1,
-                         params_.agg_leaf);
+  const auto leaf_actions = sample(states, params_.n_leaf, generator);
+  const auto leaf_q = q_values(states, leaf_actions);
+  auto value = aggregate(leaf_q, 1, params_.agg_leaf);
+  if (trace != nullptr) trace->layers.push_back({states[0], leaf_actions, leaf_q, {}, {}, {}, value});
   for (int64_t d = depth - 1; d >= 1; --d) {
     const int64_t m = layer_q[d].size(0);
     const auto inner = layer_r[d].unsqueeze(2) + params_.lambda * value.view({m, n, k});
     const auto v_r = aggregate(aggregate(inner, 2, params_.agg_branch), 1, params_.agg_node);
     const auto v_q = aggregate(layer_q[d], 1, params_.agg_node);
     value = combine_values(v_q, v_r, params_.combine, params_.alpha);
+    if (trace != nullptr) trace->layers[d - 1].value = value;
   }
   const auto look_ahead =
       r0 + aggregate(params_.lambda * value.view({batch, n, k}), 2, params_.agg_branch);
@@ -175,7 +187,7 @@ torch::Tensor TreeSearch::full_tree_scores(const State& root, const torch::Tenso
 // Beam: every root action keeps its own top-J paths by the discounted path sum.
 torch::Tensor TreeSearch::beam_scores(const State& root, const torch::Tensor& actions,
                                       const torch::Tensor& q0, const torch::Tensor& r0,
-                                      at::Generator& generator) const {
+                                      at::Generator& generator, TreeTrace* trace) const {
   const int64_t batch = root.batch_size(), n = params_.n, k = params_.k, depth = params_.depth;
   const int64_t roots = batch * n;
   const auto long_options = actions.options().dtype(torch::kLong);
@@ -190,7 +202,8 @@ torch::Tensor TreeSearch::beam_scores(const State& root, const torch::Tensor& ac
     const State states = next_states(path_states, path_actions, generator);  // (root, path, k)
     const auto a = sample(states, n, generator);                             // [R P K, N, A]
     const double discount = std::pow(params_.lambda, static_cast<double>(d));
-    const auto gain = q_values(states, a) + rewards(states, a);              // [R P K, N]
+    const auto q = q_values(states, a), r = rewards(states, a);
+    const auto gain = q + r;                                                 // [R P K, N]
     const int64_t per_root = paths * k * n;
     const auto score = (sigma.view({roots, paths, 1}) +
                         discount * gain.view({roots, paths, k * n})).view({roots, per_root});
@@ -202,17 +215,25 @@ torch::Tensor TreeSearch::beam_scores(const State& root, const torch::Tensor& ac
                            .narrow(1, 0, survivors);
     const auto chosen =
         (order + torch::arange(roots, long_options).unsqueeze(1) * per_root).flatten();
+    if (trace != nullptr)
+      trace->layers.push_back({states[0], a, q, models_.reward != nullptr ? r : torch::Tensor(), score.view({-1, n}),
+                               chosen, {}});
     sigma = score.flatten().index_select(0, chosen);
     path_actions = a.flatten(0, 1).index_select(0, chosen);
     path_states = states.index_select(chosen.div(n, "floor"));
     paths = survivors;
   }
   const State leaves = next_states(path_states, path_actions, generator);  // (root, path, k)
-  const auto leaf_q = q_values(leaves, sample(leaves, params_.n_leaf, generator));
-  const auto leaf_value = aggregate(aggregate(leaf_q, 1, params_.agg_leaf).view({roots * paths, k}),
-                                    1, params_.agg_branch);
+  const auto leaf_actions = sample(leaves, params_.n_leaf, generator);
+  const auto leaf_q = q_values(leaves, leaf_actions);
+  const auto leaf_state_value = aggregate(leaf_q, 1, params_.agg_leaf);  // [R P K]
+  const auto leaf_value = aggregate(leaf_state_value.view({roots * paths, k}), 1, params_.agg_branch);
   const double discount = std::pow(params_.lambda, static_cast<double>(depth));
   const auto path_value = (sigma + discount * leaf_value).view({roots, paths});
+  if (trace != nullptr) {
+    trace->layers.push_back({leaves[0], leaf_actions, leaf_q, {}, {}, {}, leaf_state_value});
+    trace->path_value = path_value;
+  }
   const auto look_ahead = r0 + aggregate(path_value, 1, params_.agg_node).view({batch, n});
   return combine_values(q0, look_ahead, params_.combine, params_.alpha);
 }

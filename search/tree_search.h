@@ -12,6 +12,7 @@
 #include "search/planner.h"  // SearchModels, SearchResult
 #include "search/state.h"
 #include "search/tree_params.h"
+#include "search/tree_trace.h"
 
 namespace qwm::search {
 
@@ -23,9 +24,10 @@ class TreeSearch {
   // One decision for each of the B root states (every member [B, ...]). Runs under
   // c10::InferenceMode; all randomness comes from `generator` (same seed, same result).
   // `anchor` [B, A] is the policy's own action, required exactly when params().anchor: it is root
-  // candidate 0 and the margin gate measures overrides against it.
+  // candidate 0 and the margin gate measures overrides against it. `trace` (optional) receives the
+  // tree the decision built (search/tree_trace.h); the result is the same with or without it.
   SearchResult search(const State& root, at::Generator& generator,
-                      const torch::Tensor& anchor = {}) const;
+                      const torch::Tensor& anchor = {}, TreeTrace* trace = nullptr) const;
 
   const SearchParams& params() const { return params_; }
 
@@ -33,10 +35,10 @@ class TreeSearch {
   // The search scores [B, N] of the root candidates.
   torch::Tensor full_tree_scores(const State& root, const torch::Tensor& actions,
                                  const torch::Tensor& q0, const torch::Tensor& r0,
-                                 at::Generator& generator) const;
+                                 at::Generator& generator, TreeTrace* trace) const;
   torch::Tensor beam_scores(const State& root, const torch::Tensor& actions,
                             const torch::Tensor& q0, const torch::Tensor& r0,
-                            at::Generator& generator) const;
+                            at::Generator& generator, TreeTrace* trace) const;
   // K next states of every row, flattened to [M * K, ...] in (row, k) order.
   State next_states(const State& states, const torch::Tensor& actions,
                     at::Generator& generator) const;
