@@ -251,7 +251,7 @@ nlohmann::json DiagnoseReport::summary(const DiagnoseOptions& options) const {
 
 DiagnoseReport diagnose_run(const std::string& run_dir, const std::string& search,
                             const std::vector<std::string>& overrides, DiagnoseOptions& options) {
-  auto run = load_run_agent(run_dir, overrides);
+  auto run = load_run_agent(run_dir, overrides, options.checkpoint);
   RunConfig& config = run.config;
   if (search.empty()) throw std::invalid_argument("diagnose: say --search on or off");
   apply_search_switch(config, search);

@@ -44,6 +44,7 @@ struct DiagnoseOptions {
   int wm_depth = 0;        // world-model error horizons 1..wm_depth (0: the search depth, >= 1)
   double flag_gap = 0.1;   // flag when overrides are overrated by this much more than the policy
   int min_overrides = 10;  // ... over at least this many override decisions
+  std::string checkpoint = "latest";  // which of the run's checkpoints diagnose_run loads (qwm/run_folder.h)
 };
 
 struct DiagnoseReport {

@@ -203,7 +203,7 @@ EnvFactory task_env_factory(const RunConfig& config) {
 }
 
 EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options) {
-  auto run = load_run_agent(run_dir, options.overrides);
+  auto run = load_run_agent(run_dir, options.overrides, options.checkpoint);
   RunConfig& config = run.config;
   apply_search_switch(config, options.search);
   auto policy = make_policy(config, *run.agent, run.state_dim, run.action_dim);

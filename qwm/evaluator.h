@@ -99,6 +99,7 @@ struct EvalRunOptions {
   EvalOptions eval;
   std::string search;
   std::vector<std::string> overrides;  // applied to the run's config.yaml
+  std::string checkpoint = "latest";   // latest, best or eval-<env_steps> (qwm/run_folder.h)
 };
 EvalResult evaluate_run(const std::string& run_dir, const EvalRunOptions& options);
 

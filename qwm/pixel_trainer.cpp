@@ -305,7 +305,8 @@ void PixelTrainer::evaluate() {
   options.episodes = static_cast<int>(tc_.eval_episodes);
   options.parallel = static_cast<int>(tc_.eval_parallel);
   FirstEpisodeFrames first_episode;
-  session_.record_eval(evaluate_pixel(policy_, config_, options, tc_.eval_video ? &first_episode : nullptr));
+  session_.record_eval(evaluate_pixel(policy_, config_, options, tc_.eval_video ? &first_episode : nullptr),
+                       [this](torch::serialize::OutputArchive& archive) { agent_.save(archive); });
   session_.metrics().write_eval_frames(session_.env_steps(), first_episode.frames());
 }
 
@@ -334,12 +335,13 @@ TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options) {
   return PixelTrainer(config).run(options.resume);
 }
 
-void export_pixel_run(const std::string& run_dir, const std::string& out) {
+void export_pixel_run(const std::string& run_dir, const std::string& out, const std::string& checkpoint) {
   const auto config = load_run_config_for_resume(run_dir, {});
   auto env = make_pixel_env(config);
   const int64_t proprio_dim = proprio_dim_of(*env, config.pixel), action_dim = env->action_dim();
   PixelAgent agent(config, proprio_dim, action_dim);
-  load_run_checkpoint(run_dir, RunKind::Pixel, [&](torch::serialize::InputArchive& archive) { agent.load(archive); });
+  load_run_checkpoint(run_dir, RunKind::Pixel, [&](torch::serialize::InputArchive& archive) { agent.load(archive); },
+                      checkpoint);
   ExportMetadata metadata{agent.inner().kind(), config.task, config.pixel.cameras, proprio_dim, action_dim};
   metadata.obs_keys.insert(metadata.obs_keys.end(), config.pixel.proprio_keys.begin(), config.pixel.proprio_keys.end());
   if (config.pixel.instruction) metadata.obs_keys.push_back("instruction_tokens");

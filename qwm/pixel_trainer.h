@@ -34,9 +34,10 @@ std::unique_ptr<envs::Env> make_pixel_env(const RunConfig& config);
 
 TrainSummary train_pixel(const RunConfig& config, const TrainOptions& options = {});
 
-// `qwm export` of a pixel run: the latest checkpoint's encoder + policy as TorchScript
-// (PixelAgent::export_policy). Metadata: obs_keys = the cameras, then the proprio keys, then
-// "instruction_tokens" when the instruction is fed; state_dim = the proprio size.
-void export_pixel_run(const std::string& run_dir, const std::string& out);
+// `qwm export` of a pixel run: the encoder + policy of its checkpoint `checkpoint` (latest, best or
+// eval-N: qwm/run_folder.h) as TorchScript (PixelAgent::export_policy). Metadata: obs_keys = the
+// cameras, then the proprio keys, then "instruction_tokens" when the instruction is fed; state_dim =
+// the proprio size.
+void export_pixel_run(const std::string& run_dir, const std::string& out, const std::string& checkpoint = "latest");
 
 }  // namespace qwm

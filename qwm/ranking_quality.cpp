@@ -289,7 +289,7 @@ RankingReport measure_ranking(Agent& agent, search::WorldModel& model, Simulator
 
 RankingReport ranking_of_run(const std::string& run_dir, const std::vector<std::string>& overrides,
                              RankingOptions options) {
-  auto run = load_run_agent(run_dir, overrides);
+  auto run = load_run_agent(run_dir, overrides, options.checkpoint);
   const auto& config = run.config;
   const auto make_env = task_env_factory(config);
   if (options.candidates <= 0) options.candidates = static_cast<int>(config.search.params.n);

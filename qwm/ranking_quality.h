@@ -46,6 +46,7 @@ struct RankingOptions {
   // candidate_noise * i / (N - 1) (a ladder from the policy's sample itself to the full std),
   // clamped to [-1, 1]. 0: the sampler's candidates as they are.
   double candidate_noise = 0;
+  std::string checkpoint = "latest";  // which of the run's checkpoints ranking_of_run loads (qwm/run_folder.h)
 };
 
 struct RankingReport {

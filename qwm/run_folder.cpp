@@ -1,9 +1,11 @@
 #include "qwm/run_folder.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 
@@ -127,13 +129,42 @@ ModelTrainingFolder open_model_training_folder(const std::string& out, bool resu
   return folder;
 }
 
-std::string run_checkpoint_path(const std::string& run_dir) {
-  return (fs::path(run_dir) / "checkpoints" / "latest.pt").string();
+std::string run_checkpoint_path(const std::string& run_dir, const std::string& which) {
+  return (fs::path(run_dir) / "checkpoints" / (which + ".pt")).string();
+}
+
+void check_checkpoint_name(const std::string& which) {
+  const bool eval = which.size() > 5 && which.rfind("eval-", 0) == 0 &&
+                    which.find_first_not_of("0123456789", 5) == std::string::npos;
+  if (which != "latest" && which != "best" && !eval)
+    throw std::invalid_argument(fmt::format("--checkpoint {}: use latest, best or eval-<env_steps> (train.keep_checkpoints)", which));
+}
+
+std::vector<std::string> run_checkpoint_names(const std::string& run_dir) {
+  std::vector<std::string> names;
+  std::vector<std::pair<int64_t, std::string>> evals;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(fs::path(run_dir) / "checkpoints", ec)) {
+    const auto name = entry.path().stem().string();
+    if (entry.path().extension() != ".pt") continue;
+    try {
+      check_checkpoint_name(name);
+    } catch (const std::invalid_argument&) {
+      continue;  // best-before.pt and the like are not for reading
+    }
+    if (name.rfind("eval-", 0) == 0) evals.emplace_back(std::stoll(name.substr(5)), name);
+    else names.push_back(name);
+  }
+  std::sort(names.begin(), names.end(), [](const auto& a, const auto& b) { return a == "latest" || (b != "latest" && a < b); });
+  std::sort(evals.begin(), evals.end());
+  for (const auto& eval : evals) names.push_back(eval.second);
+  return names;
 }
 
 void save_run_checkpoint(const std::string& run_dir, RunKind kind, const RunCounters& counters,
                          const RunConfig& config,
-                         const std::function<void(torch::serialize::OutputArchive&)>& write_body) {
+                         const std::function<void(torch::serialize::OutputArchive&)>& write_body,
+                         const std::string& which) {
   torch::serialize::OutputArchive archive;
   archive.write("meta/magic", torch::tensor(static_cast<int64_t>(kind)));
   archive.write("meta/counters", torch::tensor({counters.env_steps, counters.updates, counters.episodes}, torch::kLong));
@@ -141,17 +172,25 @@ void save_run_checkpoint(const std::string& run_dir, RunKind kind, const RunCoun
   RunConfig copy = config;  // dump_run_config visits the fields by non-const reference
   archive.write("meta/config", text_tensor(dump_run_config(copy)));
   write_body(archive);
-  const fs::path path = run_checkpoint_path(run_dir);
+  const fs::path path = run_checkpoint_path(run_dir, which);
   fs::create_directories(path.parent_path());
   save_archive_atomically(archive, path.string());
 }
 
 RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
-                                const std::function<void(torch::serialize::InputArchive&)>& read_body) {
-  const auto path = run_checkpoint_path(run_dir);
-  if (!fs::exists(path))
+                                const std::function<void(torch::serialize::InputArchive&)>& read_body,
+                                const std::string& which) {
+  check_checkpoint_name(which);
+  const auto path = run_checkpoint_path(run_dir, which);
+  if (!fs::exists(path) && which == "latest")
     throw std::runtime_error(
         fmt::format("run '{}' has no checkpoint yet ({}): let qwm train write one (train.checkpoint_every)", run_dir, path));
+  if (!fs::exists(path)) {
+    const auto names = run_checkpoint_names(run_dir);
+    throw std::runtime_error(fmt::format("run '{}' has no checkpoint {} ({}); it has {} (train.keep_checkpoints keeps "
+                                         "best and eval-<env_steps>)",
+                                         run_dir, which, path, names.empty() ? "none" : fmt::format("{}", fmt::join(names, ", "))));
+  }
   torch::serialize::InputArchive archive;
   try {
     models::load_checked_archive(archive, path);

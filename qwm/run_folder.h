@@ -71,17 +71,27 @@ struct RunCounters {
   std::vector<double> recent_success;  // the train_success_recent window
 };
 
-std::string run_checkpoint_path(const std::string& run_dir);  // <run_dir>/checkpoints/latest.pt
+// A run's checkpoints by name: "latest" (checkpoints/latest.pt, what --resume continues), and the
+// agents train.keep_checkpoints keeps (qwm/run/kept_checkpoints.h): "best" (checkpoints/best.pt) and
+// "eval-<env_steps>" (checkpoints/eval-<env_steps>.pt). `--checkpoint` of qwm eval, export and
+// diagnose takes these names.
+std::string run_checkpoint_path(const std::string& run_dir, const std::string& which = "latest");
+// Throws std::invalid_argument unless `which` is latest, best or eval-<env_steps>.
+void check_checkpoint_name(const std::string& which);
+// The checkpoints a run folder holds, by name: latest, best, then eval-N by N.
+std::vector<std::string> run_checkpoint_names(const std::string& run_dir);
 // Writes the header, the config (as text, for inspection) and whatever `write_body` adds, then
-// replaces latest.pt atomically.
+// replaces the checkpoint `which` atomically.
 void save_run_checkpoint(const std::string& run_dir, RunKind kind, const RunCounters& counters,
                          const RunConfig& config,
-                         const std::function<void(torch::serialize::OutputArchive&)>& write_body);
-// Opens latest.pt, checks its magic and hands the archive to `read_body` (agent, replay, ...).
-// Throws a one-line error for a missing, corrupt or other-kind checkpoint, and for a body that does
-// not match the run's config.
+                         const std::function<void(torch::serialize::OutputArchive&)>& write_body,
+                         const std::string& which = "latest");
+// Opens the checkpoint `which`, checks its magic and hands the archive to `read_body` (agent,
+// replay, ...). Throws a one-line error for a bad name, a missing, corrupt or other-kind checkpoint,
+// and for a body that does not match the run's config.
 RunCounters load_run_checkpoint(const std::string& run_dir, RunKind kind,
-                                const std::function<void(torch::serialize::InputArchive&)>& read_body);
+                                const std::function<void(torch::serialize::InputArchive&)>& read_body,
+                                const std::string& which = "latest");
 
 // The rows a run appends to its metrics.csv ("env_steps,metric,value"), and the window of recent
 // episode outcomes the training rows report. Every row also goes to a new event file in tb/ (the

@@ -282,12 +282,13 @@ std::optional<SearchModules> search_modules(LoadedRun& run) {
 
 }  // namespace
 
-std::vector<std::string> export_run(const std::string& run_dir, const std::string& out) {
+std::vector<std::string> export_run(const std::string& run_dir, const std::string& out, const std::string& checkpoint) {
+  check_checkpoint_name(checkpoint);
   if (envs::is_pixel_task(load_run_config_for_resume(run_dir, {}).task)) {
-    export_pixel_run(run_dir, out);
+    export_pixel_run(run_dir, out, checkpoint);
     return {};
   }
-  auto run = load_run_agent(run_dir);
+  auto run = load_run_agent(run_dir, {}, checkpoint);
   ExportMetadata metadata{run.agent->kind(), run.config.task, run.config.replay.obs_keys, run.state_dim, run.action_dim};
   metadata.search = search_modules(run);
   run.agent->export_policy(out, metadata);

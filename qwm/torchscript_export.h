@@ -94,9 +94,11 @@ class TorchScriptWriter {
 void export_flow_policy(const std::string& class_name, models::FlowPolicyImpl& flow, const std::string& path,
                         const ExportMetadata& metadata);
 
-// `qwm export`: the acting policy of a run's latest checkpoint, written to `out`; with
-// world_model.path, also the world model and the search critic (ExportMetadata::search). Returns
-// the names of those methods (attribute search_methods; empty without a world model).
-std::vector<std::string> export_run(const std::string& run_dir, const std::string& out);
+// `qwm export`: the acting policy of a run's checkpoint `checkpoint` (latest, best or eval-N:
+// qwm/run_folder.h), written to `out`; with world_model.path, also the world model and the search
+// critic (ExportMetadata::search). Returns the names of those methods (attribute search_methods;
+// empty without a world model).
+std::vector<std::string> export_run(const std::string& run_dir, const std::string& out,
+                                    const std::string& checkpoint = "latest");
 
 }  // namespace qwm

@@ -278,7 +278,9 @@ void StateTrainer::evaluate() {
   EvalOptions eval_options;
   eval_options.episodes = static_cast<int>(tc_.eval_episodes);
   eval_options.parallel = static_cast<int>(tc_.eval_parallel);
-  session_.record_eval(qwm::evaluate(*policy_, make_env_, config_.replay.obs_keys, eval_options));
+  // The agent evaluated is the acting copy with train.overlap (the policy acts with it).
+  session_.record_eval(qwm::evaluate(*policy_, make_env_, config_.replay.obs_keys, eval_options),
+                       [this](auto& archive) { (acting_agent_ ? *acting_agent_ : *agent_).save(archive); });
 }
 
 TrainSummary StateTrainer::run() {
@@ -318,7 +320,9 @@ TrainSummary train(const RunConfig& config, const TrainOptions& options) {
   return StateTrainer(config, options, group).run();
 }
 
-LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides) {
+LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides,
+                         const std::string& checkpoint) {
+  check_checkpoint_name(checkpoint);
   LoadedRun run;
   run.config = load_run_config_for_resume(run_dir, overrides);
   if (envs::is_pixel_task(run.config.task))
@@ -329,7 +333,8 @@ LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::stri
   run.state_dim = static_cast<int64_t>(observation_vector(env->reset(0), run.config.replay.obs_keys).size());
   run.action_dim = env->action_dim();
   run.agent = make_agent(run.config, run.state_dim, run.action_dim);
-  load_run_checkpoint(run_dir, RunKind::State, [&](torch::serialize::InputArchive& archive) { run.agent->load(archive); });
+  load_run_checkpoint(run_dir, RunKind::State, [&](torch::serialize::InputArchive& archive) { run.agent->load(archive); },
+                      checkpoint);
   return run;
 }
 

@@ -58,13 +58,15 @@ struct TrainOptions {
 // only its own env steps).
 TrainSummary train(const RunConfig& config, const TrainOptions& options = {});
 
-// The agent of a run folder, loaded from its latest checkpoint (config.yaml plus `overrides`).
-// Throws a one-line error for a missing, corrupt or mismatched checkpoint.
+// The agent of a run folder, loaded from its checkpoint `checkpoint` (latest, best or eval-N:
+// qwm/run_folder.h) with config.yaml plus `overrides`. Throws a one-line error for a bad name and a
+// missing, corrupt or mismatched checkpoint.
 struct LoadedRun {
   RunConfig config;
   std::unique_ptr<Agent> agent;
   int64_t state_dim = 0, action_dim = 0;
 };
-LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides = {});
+LoadedRun load_run_agent(const std::string& run_dir, const std::vector<std::string>& overrides = {},
+                         const std::string& checkpoint = "latest");
 
 }  // namespace qwm

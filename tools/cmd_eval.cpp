@@ -70,7 +70,7 @@ void run_compare(const EvalCommand& o) {
 
 qwm::cli::Command eval_command(
     "eval",
-    "evaluate a run: qwm eval --run DIR [--episodes 50] [--search on|off | --compare-search [--variant \"k=v ...\"]...] [--json] [--video DIR]",
+    "evaluate a run: qwm eval --run DIR [--episodes 50] [--search on|off | --compare-search [--variant \"k=v ...\"]...] [--json] [--video DIR] [--checkpoint best]",
     [](CLI::App& cmd) {
       auto o = std::make_shared<EvalCommand>();
       cmd.add_option("--run", o->run, "run folder (runs/<name>)")->required();
@@ -100,6 +100,8 @@ qwm::cli::Command eval_command(
           ->allow_extra_args(false)
           ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
       cmd.add_option("--seed", o->options.eval.seed, "first episode seed");
+      cmd.add_option("--checkpoint", o->options.checkpoint,
+                     "which checkpoint acts: latest (default), best or eval-<env_steps> (train.keep_checkpoints)");
       cmd.add_option("overrides", o->options.overrides, "key=value overrides of the run's config");
       cmd.callback([o] {
         if (o->compare) return run_compare(*o);

@@ -10,14 +10,17 @@
 
 namespace {
 
-qwm::cli::Command export_command("export", "write a run's acting policy as TorchScript: qwm export --run DIR --out policy.pt",
+qwm::cli::Command export_command("export", "write a run's acting policy as TorchScript: qwm export --run DIR --out policy.pt [--checkpoint best]",
     [](CLI::App& cmd) {
       auto run = std::make_shared<std::string>();
       auto out = std::make_shared<std::string>();
+      auto checkpoint = std::make_shared<std::string>("latest");
       cmd.add_option("--run", *run, "run folder (runs/<name>) with a checkpoint")->required();
       cmd.add_option("--out", *out, "TorchScript file to write (policy.pt)")->required();
-      cmd.callback([run, out] {
-        const auto search_methods = qwm::export_run(*run, *out);
+      cmd.add_option("--checkpoint", *checkpoint,
+                     "which checkpoint: latest (default), best or eval-<env_steps> (train.keep_checkpoints)");
+      cmd.callback([run, out, checkpoint] {
+        const auto search_methods = qwm::export_run(*run, *out, *checkpoint);
         fmt::print("wrote {}: policy(obs) -> actions [B, A]; its obs_keys attribute lists the inputs (a state run: obs "
                    "[B, S], the keys concatenated; a pixel run: each camera uint8 [B, S, S, 3], proprio [B, P], tokens [B, L])\n",
                    *out);

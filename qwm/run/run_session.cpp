@@ -13,7 +13,10 @@ bool crossed_multiple(int64_t before, int64_t after, int64_t every) { return eve
 }  // namespace
 
 RunSession::RunSession(const RunConfig& config, RunKind kind)
-    : config_(config), kind_(kind), run_dir_((fs::path(config.runs_dir) / config.run_name()).string()) {}
+    : config_(config),
+      kind_(kind),
+      run_dir_((fs::path(config.runs_dir) / config.run_name()).string()),
+      kept_(run_dir_, kind, config.train.keep_checkpoints) {}
 
 RunSession::~RunSession() = default;
 
@@ -28,6 +31,7 @@ void RunSession::open(bool resume, const ReadBody& read_body) {
     // Rows written after the checkpoint (a run that went on past it) are dropped: the resumed run
     // writes them again.
     truncate_metrics_after(run_dir_, env_steps_);
+    kept_.resume_at(env_steps_);
   } else {
     start_run_folder(run_dir_, config_);
     cleanup_.emplace(run_dir_);
@@ -56,14 +60,16 @@ void RunSession::after_steps(int64_t steps_before, const Metrics& last_update, c
   progress_->update(env_steps_, updates_, last_eval_ ? last_eval_->success_rate : -1, episodes_);
 }
 
-void RunSession::record_eval(const EvalResult& result) {
+void RunSession::record_eval(const EvalResult& result, const WriteBody& write_agent) {
   metrics_->write_eval(env_steps_, result);
   last_eval_ = result;
+  kept_.keep({env_steps_, updates_, episodes_, metrics_->recent_success()}, config_, result.success_rate, write_agent);
 }
 
 void RunSession::save(const WriteBody& write_body) {
   save_run_checkpoint(run_dir_, kind_, {env_steps_, updates_, episodes_, metrics_->recent_success()}, config_,
                       write_body);
+  kept_.checkpointed();
 }
 
 void RunSession::checkpoint(const WriteBody& write_body) {

@@ -5,8 +5,8 @@
 // first checkpoint; --resume: the checkpoint's header and counters, metrics.csv and tb/ cut back
 // to it), counts env steps, updates and episodes, keeps the checkpoint schedule (a checkpoint is
 // due once train.checkpoint_every is crossed; the trainer writes it at the next episode end),
-// writes the training rows every train.log_every, asks for an evaluation every train.eval_every,
-// draws the progress line, and ends the run (the final evaluation when eval_every is 0, the last
+// writes the training rows every train.log_every, asks for an evaluation every train.eval_every
+// (and keeps its agent, train.keep_checkpoints), draws the progress line, and ends the run (the final evaluation when eval_every is 0, the last
 // checkpoint). A trainer keeps its loop and the body of its checkpoint (agent, replay, ...).
 #include <torch/serialize.h>
 
@@ -19,6 +19,7 @@
 #include "qwm/agent.h"      // Metrics
 #include "qwm/evaluator.h"  // EvalResult
 #include "qwm/run_config.h"
+#include "qwm/run/kept_checkpoints.h"
 #include "qwm/run_folder.h"
 
 namespace qwm {
@@ -58,8 +59,9 @@ class RunSession {
   // After env steps from `steps_before` to env_steps(): the training rows at each train.log_every
   // multiple crossed, `evaluate` at each train.eval_every multiple crossed, then the progress line.
   void after_steps(int64_t steps_before, const Metrics& last_update, const Evaluate& evaluate);
-  // An evaluation's rows in metrics.csv; the summary's last_eval.
-  void record_eval(const EvalResult& result);
+  // An evaluation's rows in metrics.csv; the summary's last_eval; the evaluated agent (its entries
+  // as `write_agent` writes them) kept as train.keep_checkpoints says (qwm/run/kept_checkpoints.h).
+  void record_eval(const EvalResult& result, const WriteBody& write_agent);
 
   // The env steps have crossed the next train.checkpoint_every boundary (never when it is 0).
   bool checkpoint_due() const { return next_checkpoint_ > 0 && env_steps_ >= next_checkpoint_; }
@@ -83,6 +85,7 @@ class RunSession {
   std::unique_ptr<RunMetrics> metrics_;  // opened once the run folder exists
   std::unique_ptr<ProgressLine> progress_;
   std::optional<UnstartedRunCleanup> cleanup_;  // a new run that fails to start leaves nothing
+  KeptCheckpoints kept_;
 };
 
 }  // namespace qwm

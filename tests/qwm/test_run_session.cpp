@@ -40,7 +40,7 @@ int step_to(RunSession& session, int64_t to) {
     if (session.env_steps() % 4 == 0) session.episode_ended(session.env_steps() % 8 == 0);
     session.after_steps(session.env_steps() - 1, {{"critic_loss", 0.5}}, [&] {
       ++evaluations;
-      session.record_eval(EvalResult{});
+      session.record_eval(EvalResult{}, kNoBody);
     });
   }
   return evaluations;
