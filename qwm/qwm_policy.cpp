@@ -104,6 +104,7 @@ Decision QwmPolicy::decide(const torch::Tensor& obs, ActMode mode, bool with_pol
   if (anchored) context.anchor = decision.policy_action;
   context.episodes = episodes;
   context.explore = mode == ActMode::Sample;
+  context.tree_trace = tree_trace_;
   const auto root = simulator_states.defined()
                         ? search::State({s, simulator_states.to(agent_.device(), torch::kFloat64)})
                         : search::State(s);

@@ -67,6 +67,9 @@ class QwmPolicy {
     agent_.reset_plans();
   }
   bool search_active(ActMode mode) const;
+  // The tree planner records the tree of every following decision here (null: none; `qwm diagnose
+  // --tree`, search/tree_trace.h). Changes no decision.
+  void set_tree_trace(search::TreeTrace* trace) { tree_trace_ = trace; }
   int64_t search_calls() const { return search_calls_; }
   Agent& agent() { return agent_; }
   // The world model the planner steps (the identity when the run gave none).
@@ -83,6 +86,7 @@ class QwmPolicy {
   std::unique_ptr<search::Critic> critic_view_;
   std::unique_ptr<search::Planner> planner_;
   int64_t search_calls_ = 0;
+  search::TreeTrace* tree_trace_ = nullptr;
 };
 
 // Builds the policy of a run from its config: world_model.kind learned loads world_model.path when

@@ -2,12 +2,15 @@
 // search saw and what really happened (qwm/diagnostics.h, docs/search.md "When the search hurts").
 #include <fmt/format.h>
 
+#include <cmath>
 #include <filesystem>
 #include <memory>
+#include <stdexcept>
 #include <string>
 
 #include "models/atomic_file.h"
 #include "qwm/diagnostics.h"
+#include "qwm/diagnostics_tree.h"
 #include "qwm/ranking_quality.h"
 #include "tools/command_registry.h"
 
@@ -17,14 +20,33 @@ struct DiagnoseCommand {
   std::string run, out, search = "on";
   std::vector<std::string> overrides;
   qwm::DiagnoseOptions options;
-  bool ranking = false;
+  bool ranking = false, tree = false;
   qwm::RankingOptions ranking_options;
+  qwm::TreeDiagnoseOptions tree_options;
+  std::string checkpoint = "latest";
 };
+
+// --tree: the tree of one decision (tree.json, tree.png; docs/search.md "The tree of one decision").
+void run_tree(const DiagnoseCommand& o) {
+  if (o.search == "off") throw std::invalid_argument("--tree draws the search's tree: it cannot take --search off");
+  auto options = o.tree_options;
+  options.seed = o.options.eval.seed;
+  options.checkpoint = o.checkpoint;
+  const auto diagnosis = qwm::diagnose_tree_of_run(o.run, o.overrides, options);
+  qwm::write_tree_diagnosis(diagnosis, o.out);
+  const auto& tree = diagnosis.tree;
+  const auto& chosen = tree.nodes.at(static_cast<size_t>(1 + tree.chosen_root));
+  fmt::print("step {} of the episode of seed {}: {} nodes (N {} K {} D {} J {}); root action {} chosen, score {:.6g}\n",
+             diagnosis.step, diagnosis.seed, tree.nodes.size(), tree.params.n, tree.params.k, tree.params.depth,
+             tree.params.beam, tree.chosen_root, chosen.backed_up.value_or(std::nan("")));
+  fmt::print("wrote {}/tree.json, tree.png\n", o.out);
+}
 
 // --ranking: the world model's ranking of root candidates against the simulator's (ranking.json).
 void run_ranking(const DiagnoseCommand& o) {
   auto options = o.ranking_options;
   options.seed = o.options.eval.seed;
+  options.checkpoint = o.checkpoint;
   const auto report = qwm::ranking_of_run(o.run, o.overrides, options);
   const auto json = report.to_json();
   std::filesystem::create_directories(o.out);
@@ -49,7 +71,8 @@ void run_ranking(const DiagnoseCommand& o) {
 
 qwm::cli::Command diagnose_command(
     "diagnose",
-    "per-decision search diagnostics of a run: qwm diagnose --run DIR --out DIR [--episodes 20] [--search on|off]",
+    "per-decision search diagnostics of a run: qwm diagnose --run DIR --out DIR [--episodes 20] [--search on|off] "
+    "[--tree --seed S --step T] [--checkpoint latest|best|eval-N]",
     [](CLI::App& cmd) {
       auto o = std::make_shared<DiagnoseCommand>();
       o->options.eval.episodes = 20;
@@ -63,6 +86,14 @@ qwm::cli::Command diagnose_command(
           ->check(CLI::IsMember({"on", "off"}));
       cmd.add_option("--wm-depth", o->options.wm_depth, "world-model error horizons 1..D (0: the search depth)")
           ->check(CLI::Range(0, 64));
+      cmd.add_option("--checkpoint", o->checkpoint,
+                     "which checkpoint acts: latest (default), best or eval-<env_steps> (train.keep_checkpoints)");
+      auto* tree = cmd.add_flag("--tree", o->tree,
+                                "instead: the whole tree of one decision, the episode of --seed at --step (tree.json, "
+                                "tree.png; docs/search.md \"The tree of one decision\")");
+      cmd.add_option("--step", o->tree_options.step, "with --tree: the decision at this env step of the episode (0: the first)")
+          ->check(CLI::Range(0, 1000000))
+          ->needs(tree);
       cmd.add_flag("--ranking", o->ranking,
                    "instead: how the world model (world_model.kind) ranks root candidates against the simulator "
                    "(ranking.json; docs/search.md \"Ranking quality\")");
@@ -80,7 +111,10 @@ qwm::cli::Command diagnose_command(
           ->check(CLI::Range(0.0, 10.0));
       cmd.add_option("overrides", o->overrides, "key=value overrides of the run's config");
       cmd.callback([o] {
+        if (o->ranking && o->tree) throw std::invalid_argument("--tree and --ranking are two diagnoses: run them apart");
+        if (o->tree) return run_tree(*o);
         if (o->ranking) return run_ranking(*o);
+        o->options.checkpoint = o->checkpoint;
         const auto report = qwm::diagnose_run(o->run, o->search, o->overrides, o->options);
         qwm::write_diagnosis(report, o->options, o->out);
         const auto summary = report.summary(o->options);

@@ -1,12 +1,15 @@
-// qwm diagnose on a toy whose critic overrates one action by construction, the paired interval
-// of qwm eval --compare-search by hand, and compare_search on a small reach1d run.
+// qwm diagnose on a toy whose critic overrates one action by construction, the tree of one of its
+// decisions by hand (--tree), the paired interval of qwm eval --compare-search by hand, and
+// compare_search on a small reach1d run.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <filesystem>
 
 #include "envs/experts/expert.h"
 #include "qwm/diagnostics.h"
+#include "qwm/diagnostics_tree.h"
 #include "qwm/evaluator.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/reach_demos.h"
@@ -140,6 +143,52 @@ TEST(Diagnose, WorldModelErrorAlongTheExecutedTrajectory) {
   EXPECT_LE(bad.wm_mse[0], 0.05 * 0.05 / 2 + 1e-9);
   const DiagnoseOptions options;
   EXPECT_TRUE(good.summary(options)["flags"].empty());
+}
+
+// --tree on the toy: N 2 (the candidates -0.9 and +1), K 1, D 1, N_leaf 2, lambda 0.5, so each root
+// action scores Q(s, a) + 0.5 mean(Q(s', -0.9), Q(s', +1)) with s' = clip(x + 0.2 a). The traced
+// decision is the one the episode really executes at that step.
+TEST(DiagnoseTree, TheTreeOfOneDecisionOfTheEpisodeByHand) {
+  ToyReachAgent agent(0.0);
+  search::SearchParams params;
+  params.n = 2, params.k = 1, params.depth = 1, params.beam = 1, params.n_leaf = 2, params.lambda = 0.5;
+  QwmPolicy policy(agent, params, SearchAt::Eval, std::make_shared<ReachWorldModel>());
+  const EnvFactory make_env = [] { return make_task_env("reach1d", 30); };
+  EvalOptions eval;  // the episode of seed 5, as qwm eval --seed 5 --episodes 1 plays it
+  eval.episodes = 1, eval.parallel = 1, eval.seed = 5;
+  std::vector<double> played;
+  agent.generator().set_current_seed(eval.seed);
+  run_episodes(make_env, {}, eval, [&](const torch::Tensor& states, const std::vector<int>& episodes) {
+    const auto action = policy.act(states, ActMode::Eval, {episodes.begin(), episodes.end()});
+    played.push_back(action[0][0].item<double>());
+    return action;
+  });
+  TreeDiagnoseOptions options;
+  options.seed = 5, options.step = 2;
+  const auto diagnosis = diagnose_tree(policy, make_env, {}, options);
+  ASSERT_GT(played.size(), 2u);
+  ASSERT_EQ(diagnosis.executed_action.size(), 1u);
+  EXPECT_DOUBLE_EQ(diagnosis.executed_action[0], played[2]);
+  const auto& tree = diagnosis.tree;
+  ASSERT_EQ(tree.nodes.size(), 9u);  // the root; per root action: it, its next state, 2 leaf actions
+  const double x = tree.nodes[0].state[0], g = tree.nodes[0].state[1];
+  const auto q = [&](double at, double a) { return 1 - std::abs(at + 0.2 * a - g); };
+  std::vector<double> expected;
+  for (double a : {-0.9, 1.0}) {
+    const double next = std::clamp(x + 0.2 * a, -1.0, 1.0);
+    expected.push_back(q(x, a) + 0.5 * (q(next, -0.9) + q(next, 1.0)) / 2);
+  }
+  EXPECT_NEAR(*tree.nodes[1].backed_up, expected[0], 1e-5);
+  EXPECT_NEAR(*tree.nodes[2].backed_up, expected[1], 1e-5);
+  EXPECT_EQ(tree.chosen_root, expected[1] > expected[0] ? 1 : 0);
+  const auto json = tree_to_json(diagnosis);
+  EXPECT_DOUBLE_EQ(json["chosen_action"][0].get<double>(), played[2]);
+  EXPECT_EQ(json["nodes"].size(), 9u);
+  EXPECT_EQ(json["chosen_path"].size(), 3u);  // the root, the chosen action, its next state
+  options.step = 1000;
+  EXPECT_THROW(diagnose_tree(policy, make_env, {}, options), std::invalid_argument);
+  QwmPolicy off(agent, params, SearchAt::None, std::make_shared<ReachWorldModel>());
+  EXPECT_THROW(diagnose_tree(off, make_env, {}, TreeDiagnoseOptions{}), std::invalid_argument);
 }
 
 // Newcombe's paired interval by hand: 10 episodes won only with the search. The Wilson bounds are

@@ -110,6 +110,25 @@ else echo "FAIL: eval --variant X k=v -> ${variants:-no JSON} variants, expected
   search.n=2 >/dev/null 2>"$scratch/err" || { echo "FAIL: eval --video --camera: $(tail -1 "$scratch/err")"; failures=$((failures + 1)); }
 [ -s "$scratch/videos/episode_000.mp4" ] || { echo "FAIL: eval --video wrote no episode_000.mp4"; failures=$((failures + 1)); }
 expect_error eval --run "$scratch/toy/reach" --episodes 1 --camera agentview
+# diagnose --tree on the toy run (world_model.kind identity needs no file): tree.json with every node
+# (N 3, K 2, D 2, J 1, N_leaf 8: 1 + 3 (1 + 2 x 4 + 2 x 9) = 82) and tree.png, then its errors.
+"$qwm" diagnose --run "$scratch/toy/reach" --out "$scratch/tree" --tree --step 0 world_model.kind=identity search.depth=2 \
+  search.k=2 search.n=3 >/dev/null 2>"$scratch/err" || { echo "FAIL: diagnose --tree: $(tail -1 "$scratch/err")"; failures=$((failures + 1)); }
+tree=$(/usr/bin/python3 -c 'import json, sys; t = json.load(open(sys.argv[1]))
+print(len(t["nodes"]), t["chosen_path"][0], t["chosen_action"] == t["executed_action"])' "$scratch/tree/tree.json" 2>/dev/null)
+if [ "$tree" = "82 0 True" ] && [ -s "$scratch/tree/tree.png" ]; then echo "ok: diagnose --tree -> $tree"
+else echo "FAIL: diagnose --tree wrote '${tree}', expected '82 0 True' and a tree.png"; failures=$((failures + 1)); fi
+toy=(--run "$scratch/toy/reach" --out "$scratch/tree")
+expect_error_matching "before --step 100000" diagnose "${toy[@]}" --tree --step 100000 world_model.kind=identity
+expect_error_matching "cannot take --search off" diagnose "${toy[@]}" --tree --search off
+expect_error_matching "two diagnoses" diagnose "${toy[@]}" --tree --ranking
+expect_error_matching "planner is mppi" diagnose "${toy[@]}" --tree search.planner=mppi world_model.kind=identity
+expect_error_matching "step" diagnose "${toy[@]}" --step 3
+# --checkpoint: a bad name, and a checkpoint the run did not keep (train.keep_checkpoints none).
+expect_error_matching "use latest, best or eval-<env_steps>" eval --run "$scratch/toy/reach" --episodes 1 --checkpoint worst
+expect_error_matching "has no checkpoint best .*it has latest" eval --run "$scratch/toy/reach" --episodes 1 --checkpoint best
+expect_error_matching "use latest, best or eval-<env_steps>" export --run "$scratch/toy/reach" --out "$scratch/p.pt" --checkpoint eval-
+expect_error_matching "has no checkpoint eval-20" diagnose "${toy[@]}" --episodes 1 --checkpoint eval-20
 rm -rf "$scratch"
 
 echo "$failures failed"
