@@ -39,9 +39,13 @@ qwm_add_fuzz_target(fuzz_run_config LIBS qwm_core SEEDS ${PROJECT_SOURCE_DIR}/co
 # Leaks are checked once at exit, not after each input: HDF5's caches set off libFuzzer's per-input
 # check so often that it runs 6x slower. Seeds with variable-length strings: corpus_extra/ (libhdf5
 # crashes on some of their corruptions, which the child-process string reads contain).
-qwm_add_fuzz_target(fuzz_robomimic LIBS qwm_core OPTIONS -detect_leaks=0
+# allocator_may_return_null: a corrupt HDF5 header can make libhdf5 ask for terabytes; glibc's malloc
+# returns NULL then and libhdf5 turns it into an error (one line from our reader), ASan would
+# abort. A large request that can succeed is still a finding (libFuzzer's -malloc_limit_mb).
+set(hdf5_env "ASAN_OPTIONS=allocator_may_return_null=1")
+qwm_add_fuzz_target(fuzz_robomimic LIBS qwm_core OPTIONS -detect_leaks=0 ENVIRONMENT ${hdf5_env}
   SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/corpus_extra/fuzz_robomimic)
-qwm_add_fuzz_target(fuzz_libero LIBS qwm_core OPTIONS -detect_leaks=0)
+qwm_add_fuzz_target(fuzz_libero LIBS qwm_core OPTIONS -detect_leaks=0 ENVIRONMENT ${hdf5_env})
 # Every reader, the run checkpoints too: the zip check (models/zip_check.h) refuses a damaged
 # archive before LibTorch's TorchScript importer, which crashes on some, reads it.
 # QWM_FUZZ_REPAIR=1 by hand goes deeper (fuzz_checkpoint.cpp).

@@ -6,19 +6,19 @@
 //     replay buffer.
 // Documented answer to bad input: std::runtime_error with a one-line message.
 //
-// Two settings in the environment take the fuzzing past what guards our readers, into libtorch's
-// decoding, where libtorch 1.13 has bugs of its own (tests/fuzz/crashes/fuzz_checkpoint/,
-// docs/reliability.md); the ctest run (label fuzz) sets neither:
-//   QWM_FUZZ_REPAIR=1: when the high bit of byte 0 is set, a model checkpoint's header gets the
-//     payload size and FNV-1a checksum of the payload that follows, so mutations of the payload
-//     reach the tensor decoding (a crafted file; a damaged one fails the checksum).
-//   QWM_FUZZ_READERS=<name>,...: only those readers (the others' inputs are skipped); the ctest run
-//     leaves out the run checkpoints, zips whose CRC-32s libtorch does not check, so that a damaged
-//     file reaches its TorchScript importer, which crashes on some.
+// Two settings in the environment take the fuzzing past what guards our readers; the ctest run
+// (label fuzz) sets neither:
+//   QWM_FUZZ_REPAIR=1: when the high bit of byte 0 is set, every stored zip entry gets the CRC-32
+//     of its bytes again, and a model checkpoint's header the payload size and FNV-1a checksum of
+//     the payload that follows: a crafted file, whose mutated pickles pass the zip check and reach
+//     the pickle walk (models/pickle_check.h) and LibTorch's decoding behind it, where LibTorch 1.13
+//     has bugs of its own (docs/reliability.md, "Checked pickles").
+//   QWM_FUZZ_READERS=<name>,...: only those readers (the others' inputs are skipped).
 //
 // QWM_FUZZ_WRITE_SEEDS=<dir>: writes the seed corpus (tiny real checkpoints, one per reader) to
 // <dir> and exits.
 #include <torch/torch.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <cstdint>
@@ -117,8 +117,40 @@ uint64_t fnv1a64(const std::string& data) {
   return hash;
 }
 
-// QWMMODEL1\n<N>\n<N bytes of JSON>\n<payload>: payload_bytes and payload_fnv1a64 rewritten to
-// match the payload. Anything that does not parse that far is left as it is.
+uint32_t le(const std::string& b, size_t at, int bytes) {
+  uint32_t value = 0;
+  for (int i = bytes - 1; i >= 0; --i) value = value << 8 | static_cast<unsigned char>(b[at + static_cast<size_t>(i)]);
+  return value;
+}
+void put_le32(std::string& b, size_t at, uint32_t value) {
+  for (int i = 0; i < 4; ++i) b[at + static_cast<size_t>(i)] = static_cast<char>(value >> (8 * i) & 0xFF);
+}
+
+// Every stored entry of the zip that starts at `zip` gets the CRC-32 of its bytes, in the central
+// directory and in its local header or data descriptor, so that mutations of a pickle pass the
+// zip check and reach models/pickle_check.h and LibTorch (a crafted file). Records that do not
+// parse are left as they are.
+void repair_zip_crcs(std::string& b, size_t zip) {
+  const std::string central("PK\1\2", 4), local("PK\3\4", 4), descriptor("PK\7\10", 4);
+  for (size_t at = b.find(central, zip); at != std::string::npos && at + 46 <= b.size(); at = b.find(central, at + 4)) {
+    const uint32_t method = le(b, at + 10, 2), size = le(b, at + 20, 4);
+    const size_t header = zip + le(b, at + 42, 4);
+    if (method != 0 || size == 0xFFFFFFFF || header + 30 > b.size() || b.compare(header, 4, local) != 0) continue;
+    const size_t data = header + 30 + le(b, header + 26, 2) + le(b, header + 28, 2);
+    if (data + size > b.size()) continue;
+    const auto crc = static_cast<uint32_t>(crc32(0L, reinterpret_cast<const Bytef*>(b.data() + data), size));
+    put_le32(b, at + 16, crc);
+    if (le(b, header + 6, 2) & 0x8) {
+      if (data + size + 8 <= b.size() && b.compare(data + size, 4, descriptor) == 0) put_le32(b, data + size + 4, crc);
+    } else {
+      put_le32(b, header + 14, crc);
+    }
+  }
+}
+
+// QWMMODEL1\n<N>\n<N bytes of JSON>\n<payload>: the payload zip's CRC-32s repaired, then
+// payload_bytes and payload_fnv1a64 rewritten to match it. Anything that does not parse that far
+// is left as it is.
 std::string repair_model_checkpoint(const std::string& file) {
   const size_t first = file.find('\n');
   if (first == std::string::npos) return file;
@@ -130,7 +162,8 @@ std::string repair_model_checkpoint(const std::string& file) {
     length = length * 10 + static_cast<size_t>(file[i] - '0');
   }
   if (length > file.size() || second + 1 + length + 1 > file.size()) return file;
-  const std::string payload = file.substr(second + 1 + length + 1);
+  std::string payload = file.substr(second + 1 + length + 1);
+  repair_zip_crcs(payload, 0);
   try {
     nlohmann::json header = nlohmann::json::parse(file.substr(second + 1, length));
     if (!header.is_object()) return file;
@@ -264,7 +297,6 @@ void write_seeds(const fs::path& dir) {
     size_t index = 0;
     while (all[index].name != name) ++index;
     for (const bool repair : {false, true}) {
-      if (repair && all[index].run_checkpoint) continue;
       const std::string seed = std::string(1, static_cast<char>(index | (repair ? 0x80 : 0))) + file;
       qwm::fuzz::write_file((dir / (name + (repair ? "_repaired" : ""))).string(), seed.data(), seed.size());
       ++written;
@@ -294,7 +326,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (!selected(reader)) return 0;
   std::string file(reinterpret_cast<const char*>(data) + 1, size - 1);
   static const bool repair = qwm::fuzz::env_flag("QWM_FUZZ_REPAIR");
-  if (repair && (data[0] & 0x80) && !reader.run_checkpoint) file = repair_model_checkpoint(file);
+  if (repair && (data[0] & 0x80)) {
+    if (reader.run_checkpoint) repair_zip_crcs(file, 0);
+    else file = repair_model_checkpoint(file);
+  }
   std::string where = model_path;
   if (reader.run_checkpoint) {
     fs::create_directories(run_dir + "/checkpoints");

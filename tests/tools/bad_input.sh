@@ -250,6 +250,11 @@ for f in truncated no_data mask_not_strings; do
   expect_bad "info: $f.hdf5"                         "$f\\.hdf5"        info "$S/fx/$f.hdf5"
 done
 expect_bad "info: a directory"                       "$S/fx"            info "$S/fx"
+# The fuzz finding whose header makes libhdf5 ask for 45 TB (malloc returns NULL; one line).
+h5c="$root/tests/fuzz/corpus/fuzz_libero/crash_libhdf5_H5C_protect_45tb_allocation.hdf5"
+expect_bad "info: a header asking libhdf5 for 45 TB"  'crash_libhdf5_H5C_protect' info "$h5c"
+expect_bad "train-vwm: a header asking libhdf5 for 45 TB" 'crash_libhdf5_H5C_protect' \
+  train-vwm --data "$h5c" --out "$S/vwm-45tb" pixel.image_size=32 video_world_model.steps=2
 
 # ---------------------------------------------------------------------------------------------
 # Run checkpoints: train --resume (the run folder must stay as it was), eval, export, diagnose.
