@@ -1,40 +1,18 @@
 #include "qwm/agent.h"
 
 #include <ATen/CPUGeneratorImpl.h>
-#include <algorithm>
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
 #include "qwm/agent_base.h"
+#include "qwm/agent_registry.h"
 #include "qwm/device.h"
 #include "qwm/seed_schedule.h"
 
 namespace qwm {
 
-std::unique_ptr<Agent> make_rlpd(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_expo(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_idql(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_fql(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_awr(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_dsrl(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_qsm(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_qam(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_tdmpc2(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-std::unique_ptr<Agent> make_ezv2(const RunConfig& config, int64_t state_dim, int64_t action_dim);
-
 std::unique_ptr<Agent> make_agent(const RunConfig& config, int64_t state_dim, int64_t action_dim) {
-  if (config.agent == "rlpd") return make_rlpd(config, state_dim, action_dim);
-  if (config.agent == "expo") return make_expo(config, state_dim, action_dim);
-  if (config.agent == "idql") return make_idql(config, state_dim, action_dim);
-  if (config.agent == "fql") return make_fql(config, state_dim, action_dim);
-  if (config.agent == "awr") return make_awr(config, state_dim, action_dim);
-  if (config.agent == "dsrl") return make_dsrl(config, state_dim, action_dim);
-  if (config.agent == "qsm") return make_qsm(config, state_dim, action_dim);
-  if (config.agent == "qam") return make_qam(config, state_dim, action_dim);
-  if (config.agent == "tdmpc2") return make_tdmpc2(config, state_dim, action_dim);
-  if (config.agent == "ezv2") return make_ezv2(config, state_dim, action_dim);
-  throw std::invalid_argument(fmt::format("agent = '{}' is not known: use one of {}", config.agent,
-                                          fmt::join(agent_kinds(), ", ")));
+  return agent_entry(config.agent).make(config, state_dim, action_dim);
 }
 
 void copy_networks(Agent& from, Agent& to) {
@@ -176,9 +154,7 @@ Metrics AgentBase::update(const Batch& batch, int64_t utd) {
 }
 
 void AgentBase::save(torch::serialize::OutputArchive& archive) const {
-  const auto& kinds = agent_kinds();
-  const auto code = std::find(kinds.begin(), kinds.end(), kind()) - kinds.begin() + 1;
-  archive.write("agent/kind", torch::tensor(static_cast<int64_t>(code)));
+  archive.write("agent/kind", torch::tensor(agent_entry(kind()).checkpoint_code));
   archive.write("agent/dims", torch::tensor({state_dim_, action_dim_}, torch::kLong));
   if (critic_) {
     write_module(archive, "agent/critic", *critic_);
@@ -197,11 +173,7 @@ void AgentBase::load(torch::serialize::InputArchive& archive) {
   torch::Tensor kind_tensor, dims;
   archive.read("agent/kind", kind_tensor);
   archive.read("agent/dims", dims);
-  const auto& kinds = agent_kinds();
-  const int64_t code = kind_tensor.item<int64_t>();
-  const std::string saved_kind = code >= 1 && code <= static_cast<int64_t>(kinds.size())
-                                     ? kinds[static_cast<size_t>(code - 1)]
-                                     : fmt::format("unknown (code {})", code);
+  const std::string& saved_kind = agent_of_checkpoint_code(kind_tensor.item<int64_t>()).kind;
   if (saved_kind != kind())
     throw std::runtime_error(fmt::format("checkpoint holds a {} agent but the config says agent = {}", saved_kind, kind()));
   if (dims[0].item<int64_t>() != state_dim_ || dims[1].item<int64_t>() != action_dim_)

@@ -1,6 +1,7 @@
 #include "qwm/pixel_agent.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <torch/script.h>
 #include <torch/torch.h>
 
@@ -9,6 +10,7 @@
 #include "envs/tasks/libero_language.h"
 #include "models/zip_check.h"
 #include "qwm/agent_base.h"
+#include "qwm/agent_registry.h"
 
 namespace qwm {
 
@@ -31,9 +33,10 @@ models::MultiCameraEncoderOptions pixel_encoder_options(const RunConfig& config,
 }
 
 PixelAgent::PixelAgent(const RunConfig& config, int64_t proprio_dim, int64_t action_dim) {
-  // The encoder is trained by the critic's loss and wired into RLPD's and EXPO's updates only.
-  if (config.agent != "rlpd" && config.agent != "expo")
-    throw std::invalid_argument(fmt::format("agent = {} learns from states only: the pixel tasks take rlpd or expo", config.agent));
+  // The encoder is trained by the critic's loss and wired into the updates of the registry's pixel agents only.
+  if (!agent_entry(config.agent).pixels)
+    throw std::invalid_argument(fmt::format("agent = {} learns from states only: the pixel tasks take {}", config.agent,
+                                            fmt::join(agent_kinds_where([](const AgentEntry& e) { return e.pixels; }), " or ")));
   const auto options = pixel_encoder_options(config, proprio_dim);
   feature_dim_ = options.feature_dim();
   inner_ = make_agent(config, feature_dim_, action_dim);  // seeds torch's generator for its weights

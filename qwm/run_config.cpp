@@ -8,6 +8,8 @@
 
 #include "envs/env.h"  // dense_reward_tasks
 #include "envs/pixel_tasks.h"
+#include "envs/task_registry.h"
+#include "qwm/agent_registry.h"
 #include "qwm/device.h"
 
 namespace qwm {
@@ -350,7 +352,7 @@ void EzV2Config::describe(config::FieldVisitor& v) {
 }
 
 const std::vector<std::string>& agent_kinds() {
-  static const std::vector<std::string> kinds{"rlpd", "expo", "idql", "fql", "awr", "dsrl", "qam", "qsm", "tdmpc2", "ezv2"};
+  static const std::vector<std::string> kinds = agent_kinds_where(nullptr);  // qwm/agent_registry.cpp
   return kinds;
 }
 
@@ -358,9 +360,7 @@ RunConfig::RunConfig() = default;
 
 void RunConfig::describe(config::FieldVisitor& v) {
   v.field("name", name, "run name: files go to <runs_dir>/<name>/ (empty: <agent>-<task>-s<seed>)");
-  v.field("task", task,
-          "environment: lift | can | square | tool_hang | reach1d (toy) | libero_2 | libero_28 | libero_29 | "
-          "libero_60 | libero_79 (pixels)");
+  v.field("task", task, "environment: " + envs::task_choices_text());
   v.field("agent", agent, "learner (docs/training.md)", agent_kinds());
   v.field("seed", seed, "one seed for torch, envs and samplers", at_least(0));
   v.field("device", device,

@@ -13,6 +13,7 @@
 #include "models/checkpoint.h"
 #include "models/random.h"
 #include "qwm/agent.h"
+#include "qwm/agent_registry.h"
 #include "qwm/pixel_agent.h"
 #include "qwm/qwm_policy.h"
 #include "qwm/run_config.h"
@@ -117,7 +118,9 @@ TEST_P(Export, TorchScriptMatchesNativeInCppAndPython) {
   expect_python_matches(policy_path, fixture, dir, "");
 }
 
-INSTANTIATE_TEST_SUITE_P(EveryAgent, Export, ::testing::Values("rlpd", "expo", "idql", "fql", "awr", "dsrl", "qsm", "qam"));
+// Every agent whose registry row says it exports (qwm/agent_registry.cpp).
+INSTANTIATE_TEST_SUITE_P(EveryAgent, Export,
+                         ::testing::ValuesIn(agent_kinds_where([](const AgentEntry& e) { return e.exports; })));
 
 // From pixels: the encoder (both cameras, proprio, instruction) in front of the inner policy.
 class PixelExport : public ::testing::TestWithParam<std::string> {};
@@ -171,7 +174,8 @@ TEST_P(PixelExport, TorchScriptMatchesNativeInCppAndPython) {
   fs::remove_all(dir);
 }
 
-INSTANTIATE_TEST_SUITE_P(BothAgents, PixelExport, ::testing::Values("rlpd", "expo"));
+INSTANTIATE_TEST_SUITE_P(BothAgents, PixelExport,
+                         ::testing::ValuesIn(agent_kinds_where([](const AgentEntry& e) { return e.pixels; })));
 
 TEST(ExportErrors, RunWithoutCheckpointOrWithACorruptOneSaysSo) {
   const fs::path dir = fs::temp_directory_path() / "qwm_export_errors";
