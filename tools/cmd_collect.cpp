@@ -299,8 +299,7 @@ qwm::cli::Command collect_command(
     [](CLI::App& cmd) {
       auto o = std::make_shared<CollectOptions>();
       cmd.add_option("--task", o->task,
-                     "lift | can | square | tool_hang | libero_2 | libero_28 | libero_29 | libero_60 | libero_79 "
-                     "(a pixel task writes LIBERO's layout)")
+                     fmt::format("{} (a pixel task writes LIBERO's layout)", fmt::join(qwm::envs::expert_tasks(), " | ")))
           ->required();
       cmd.add_option("--quality", o->quality, "ph (proficient) | mh (mixed skill, tagged worse/okay/better)")
           ->capture_default_str();

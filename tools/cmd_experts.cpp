@@ -1,6 +1,7 @@
 // `qwm experts eval`: runs a scripted expert for N seeded episodes and reports its success rate
 // (95 % Wilson interval) and episode lengths. Long runs: keep them out of ctest.
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <iostream>
 #include <map>
@@ -75,7 +76,7 @@ qwm::cli::Command experts_eval_command(
     "experts eval", "run a scripted expert demonstrator for N seeded episodes and report its success rate",
     [](CLI::App& cmd) {
       auto options = std::make_shared<ExpertsEvalOptions>();
-      cmd.add_option("--task", options->task, "lift | can | square | tool_hang")->required();
+      cmd.add_option("--task", options->task, fmt::format("{}", fmt::join(qwm::envs::expert_tasks(), " | ")))->required();
       cmd.add_option("--quality", options->quality, "ph (proficient) | mh (mixed skill, tagged worse/okay/better)")
           ->capture_default_str();
       cmd.add_option("--episodes", options->episodes, "episodes; episode i uses seed S + i")

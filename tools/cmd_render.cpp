@@ -7,6 +7,7 @@
 #include <memory>
 
 #include "envs/env.h"
+#include "envs/task_registry.h"
 #include "envs/render/offscreen_renderer.h"
 #include "envs/render/video_writer.h"
 #include "tools/command_registry.h"
@@ -44,7 +45,8 @@ qwm::cli::Command render_command(
     "render", "render a picture (PNG) of a task's scene at reset, headless (OSMesa)",
     [](CLI::App& cmd) {
       auto options = std::make_shared<RenderCommandOptions>();
-      cmd.add_option("--task", options->task, "lift | can | square | tool_hang | libero_2 | libero_28 | libero_29 | libero_60 | libero_79")
+      cmd.add_option("--task", options->task,
+                     qwm::envs::task_names_text([](const qwm::envs::TaskEntry& t) { return t.suite != qwm::envs::TaskSuite::toy; }))
           ->required();
       cmd.add_option("--camera", options->cameras,
                      "camera of the scene (agentview, robot0_eye_in_hand, frontview, ...) or 'free'; "

@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "envs/soak.h"
+#include "envs/task_registry.h"
 #include "tools/command_registry.h"
 
 namespace {
@@ -64,7 +65,7 @@ qwm::cli::Command soak_command(
     [](CLI::App& cmd) {
       auto args = std::make_shared<SoakArgs>();
       args->options.workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-      cmd.add_option("--task", args->task, "lift | can | square | tool_hang | libero_<i> | reach1d")->required();
+      cmd.add_option("--task", args->task, qwm::envs::task_names_text())->required();
       cmd.add_option("--episodes", args->options.episodes, "episodes")
           ->check(CLI::Range(int64_t{1}, int64_t{100000000}))
           ->capture_default_str();
