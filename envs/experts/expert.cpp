@@ -35,8 +35,12 @@ std::string mh_skill_tag(uint64_t seed) {
 
 std::unique_ptr<Expert> make_expert(const std::string& task, const std::string& quality, uint64_t seed) {
   const auto tasks = expert_tasks();
-  if (std::find(tasks.begin(), tasks.end(), task) == tasks.end())
-    throw std::invalid_argument("unknown expert task '" + task + "' (valid: " + joined(tasks) + ")");
+  if (std::find(tasks.begin(), tasks.end(), task) == tasks.end()) {
+    const auto known = env_names();
+    const bool registered = std::find(known.begin(), known.end(), task) != known.end();
+    throw std::invalid_argument((registered ? "task '" + task + "' has no scripted expert" : "unknown expert task '" + task + "'") +
+                                " (valid: " + joined(tasks) + ")");
+  }
   const auto make = task_entry(task).make_expert;
   if (quality != "ph" && quality != "mh")
     throw std::invalid_argument("unknown expert quality '" + quality + "' (valid: " +
