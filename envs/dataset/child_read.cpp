@@ -1,6 +1,7 @@
 #include "envs/dataset/child_read.h"
 
 #include <fcntl.h>
+#include <hdf5.h>
 #include <poll.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -94,10 +95,50 @@ std::vector<std::string> decode(const std::string& bytes, const std::string& wha
   return strings;
 }
 
+herr_t visit_attribute(hid_t object, const char* name, const H5A_info_t*, void*) {
+  const hid_t attribute = H5Aopen(object, name, H5P_DEFAULT);
+  if (attribute < 0) return 0;
+  const hid_t type = H5Aget_type(attribute), space = H5Aget_space(attribute);
+  if (type >= 0) H5Tclose(type);
+  if (space >= 0) H5Sclose(space);
+  H5Aclose(attribute);
+  return 0;
+}
+
+herr_t visit_object(hid_t root, const char* name, const H5O_info_t* info, void*) {
+  const hid_t object = H5Oopen(root, name, H5P_DEFAULT);
+  if (object < 0) return 0;
+  hsize_t at = 0;
+  H5Aiterate2(object, H5_INDEX_NAME, H5_ITER_NATIVE, &at, visit_attribute, nullptr);
+  if (info->type == H5O_TYPE_DATASET) {
+    const hid_t type = H5Dget_type(object), space = H5Dget_space(object), plist = H5Dget_create_plist(object);
+    if (space >= 0) H5Sget_simple_extent_ndims(space);
+    for (const hid_t id : {type, space, plist})
+      if (id >= 0) H5Idec_ref(id);
+  }
+  H5Oclose(object);
+  return 0;  // keep going: the reader after this reports what fails
+}
+
 }  // namespace
 
+void walk_metadata_in_child(const std::string& path) {
+  read_strings_in_child(
+      [&] {
+        H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+        const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+        if (file >= 0) {
+          H5Ovisit2(file, H5_INDEX_NAME, H5_ITER_NATIVE, visit_object, nullptr, H5O_INFO_ALL);
+          H5Fclose(file);
+        }
+        return std::vector<std::string>{};
+      },
+      "'" + path + "': its metadata", std::chrono::seconds(10), "a corrupt object header");
+}
+
 std::vector<std::string> read_strings_in_child(const std::function<std::vector<std::string>()>& read,
-                                               const std::string& what, std::chrono::milliseconds limit) {
+                                               const std::string& what, std::chrono::milliseconds limit,
+                                               const std::string& suspect) {
   int fds[2];
   if (::pipe(fds) != 0) throw std::runtime_error(what + ": cannot create a pipe: " + std::strerror(errno));
   const pid_t pid = ::fork();
@@ -120,10 +161,10 @@ std::vector<std::string> read_strings_in_child(const std::function<std::vector<s
   }
   if (!finished)
     throw std::runtime_error(what + ": libhdf5 did not finish reading it in " + std::to_string(limit.count()) +
-                             " ms (a corrupt global heap?)");
+                             " ms (" + suspect + "?)");
   if (WIFSIGNALED(status))
     throw std::runtime_error(what + ": libhdf5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) +
-                             "; a corrupt global heap?)");
+                             "; " + suspect + "?)");
   return decode(bytes, what);
 }
 

@@ -113,6 +113,7 @@ H5::H5File open_dataset_file(const std::string& path) {
   if (!hdf5) {
     throw std::runtime_error("'" + path + "' is not an HDF5 file (corrupt or another format)");
   }
+  walk_metadata_in_child(path);
   H5::H5File file;
   try {
     file = H5::H5File(path, H5F_ACC_RDONLY);

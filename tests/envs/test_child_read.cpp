@@ -10,6 +10,7 @@
 
 #include "envs/dataset/child_read.h"
 #include "envs/dataset/hdf5_dataset.h"
+#include "envs/dataset/libero_dataset.h"
 
 namespace qwm::envs::dataset {
 namespace {
@@ -77,6 +78,23 @@ TEST(ChildRead, TheGlobalHeapReproducersAreErrors) {
   EXPECT_NE(errors_of_reading(folder + "libhdf5_H5HG_read_heap_overflow_attr.hdf5")
                 .find("libhdf5_H5HG_read_heap_overflow_attr.hdf5"),
             std::string::npos);  // its demo group is damaged too: refused at open, before env_args
+}
+
+// fuzz_libero's finding: a damaged object header on which libhdf5's H5Aexists reads freed memory
+// (ASan's report; without a sanitizer it goes unnoticed or crashes). Every file's metadata is
+// walked in a child first (walk_metadata_in_child), so the sanitizer build ends in one line too.
+TEST(ChildRead, TheObjectHeaderReproducerIsAnError) {
+  const std::string path =
+      std::string(QWM_SOURCE_DIR) + "/tests/fuzz/corpus/fuzz_libero/crash_libhdf5_H5O_msg_iterate_use_after_free.hdf5";
+  try {
+    const LiberoReader reader(path);
+    ADD_FAILURE() << "the reproducer opened";
+  } catch (const std::runtime_error& e) {
+    const std::string message = e.what();
+    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
+    EXPECT_NE(message.find(path), std::string::npos) << message;
+  }
+  EXPECT_NO_THROW(detail::walk_metadata_in_child(std::string(QWM_SOURCE_DIR) + "/tests/fuzz/corpus/fuzz_libero/two_demos_8px.hdf5"));
 }
 
 }  // namespace
