@@ -135,7 +135,9 @@ TEST(TreeTrace, TracingChangesNothingTheSearchDecides) {
     EXPECT_EQ(tree.chosen_path.size(), 7u);  // the root, then an action and a state per depth
     EXPECT_EQ(tree.nodes[tree.chosen_path.back()].depth, 3);
     for (const auto& node : tree.nodes) {
-      if (node.is_action && node.depth < 3) EXPECT_TRUE(node.reward.has_value());
+      if (node.is_action && node.depth < 3) {
+        EXPECT_TRUE(node.reward.has_value());
+      }
     }
   }
   EXPECT_THROW(decision_tree(trace, 2), std::invalid_argument);
