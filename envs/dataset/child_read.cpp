@@ -165,6 +165,9 @@ std::vector<std::string> read_strings_in_child(const std::function<std::vector<s
   if (WIFSIGNALED(status))
     throw std::runtime_error(what + ": libhdf5 crashed reading it (signal " + std::to_string(WTERMSIG(status)) +
                              "; " + suspect + "?)");
+  if (bytes.empty() && WIFEXITED(status) && WEXITSTATUS(status) != 0)  // e.g. a sanitizer's report
+    throw std::runtime_error(what + ": the reading process ended with status " + std::to_string(WEXITSTATUS(status)) +
+                             " (" + suspect + "?)");
   return decode(bytes, what);
 }
 
