@@ -61,6 +61,15 @@ class DynamicsModelImpl : public torch::nn::Cloneable<DynamicsModelImpl> {
   torch::Tensor predict_members(const torch::Tensor& s, const torch::Tensor& a);
   bool is_deterministic() const { return options_.ensemble_size == 1 && !options_.gaussian; }
 
+  // Mixed precision of the network's matrix multiplies (config compute.dtype; docs/performance.md,
+  // "bfloat16 world model in the search"): with kBFloat16, every call that builds no autograd
+  // graph (the search's predict / sample under NoGrad or InferenceMode) multiplies bf16 copies of
+  // the weights, remade once per change of them, with bf16 activations; float32 accumulation,
+  // normalisation, head, output and parameters (StackedMLPImpl::set_compute_dtype). loss() under
+  // autograd (train-wm) stays float32. kFloat32 (the default) is the float32 path unchanged.
+  void set_compute_dtype(c10::ScalarType dtype) { network_->set_compute_dtype(dtype); }
+  c10::ScalarType compute_dtype() const { return network_->compute_dtype(); }
+
   // Training loss on transitions: MSE of the normalised delta (deterministic) or the Gaussian
   // negative log-likelihood of it (gaussian), averaged over members, batch and dimensions.
   torch::Tensor loss(const torch::Tensor& s, const torch::Tensor& a, const torch::Tensor& s_next);

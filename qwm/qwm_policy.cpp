@@ -15,7 +15,7 @@
 namespace qwm {
 
 models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t state_dim, int64_t action_dim,
-                                              const torch::Device& device) {
+                                              const torch::Device& device, c10::ScalarType compute_dtype) {
   if (!std::filesystem::exists(path))
     throw std::runtime_error(fmt::format("world model '{}' does not exist: train one with `qwm train-wm`", path));
   auto model = models::load_dynamics(path);
@@ -26,6 +26,7 @@ models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t s
   model->to(device);
   model->eval();
   models::set_requires_grad(*model, false);
+  model->set_compute_dtype(compute_dtype);
   return model;
 }
 
@@ -131,7 +132,8 @@ std::unique_ptr<QwmPolicy> make_policy(const RunConfig& config, Agent& agent, in
                            (config.search.params.depth > 0 || config.search.planner != search::PlannerKind::Tree);
   if (!config.world_model.path.empty()) {
     world_model = std::make_shared<search::DynamicsWorldModel>(
-        load_frozen_world_model(config.world_model.path, state_dim, action_dim, agent.device()));
+        load_frozen_world_model(config.world_model.path, state_dim, action_dim, agent.device(),
+                                config.compute.dtype));  // compute.dtype: docs/performance.md
   } else if (needs_model) {
     throw std::runtime_error(fmt::format(
         "search.at = {} with {} needs a world model: set world_model.path to a "

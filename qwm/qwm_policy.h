@@ -23,8 +23,10 @@ namespace qwm {
 
 // Loads a `qwm train-wm` checkpoint, frozen (eval mode, no gradients) on `device`; checks its
 // dims against the task. Throws std::runtime_error naming the file and the mismatch.
+// compute_dtype: compute.dtype of its matrix multiplies (DynamicsModelImpl::set_compute_dtype).
 models::DynamicsModel load_frozen_world_model(const std::string& path, int64_t state_dim,
-                                              int64_t action_dim, const torch::Device& device);
+                                              int64_t action_dim, const torch::Device& device,
+                                              c10::ScalarType compute_dtype = c10::ScalarType::Float);
 
 // One decision and what led to it (`qwm diagnose`).
 struct Decision {

@@ -440,8 +440,9 @@ void ComputeConfig::describe(config::FieldVisitor& v) {
             else throw std::invalid_argument("must be float32 or bfloat16");
           }},
          "float32 | bfloat16: bfloat16 runs the critic ensemble's matrix multiplies (its update, TD targets, search "
-         "and acting) in bf16 with float32 accumulation, weights, Adam, LayerNorm and losses, and the pixel "
-         "networks' convolutions; CPU only (docs/performance.md \"bfloat16 critic update\")");
+         "and acting) and the search's state world model in bf16 with float32 accumulation, weights, Adam, LayerNorm "
+         "and losses, and the pixel networks' convolutions; CPU only (docs/performance.md \"bfloat16 critic "
+         "update\")");
   v.field("channels_last", channels_last,
           "the pixel encoder and the frame autoencoders keep activations in NHWC, oneDNN's fast layout (the video "
           "world model's U-Net stays NCHW, faster there; docs/performance.md \"Pixel networks: channels-last and "

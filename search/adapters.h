@@ -90,6 +90,7 @@ class DynamicsWorldModel : public WorldModel {
   State step(const State& states, const torch::Tensor& actions, int64_t k,
              at::Generator& generator) override;
   bool is_deterministic() const override { return model_->is_deterministic(); }
+  const models::DynamicsModel& model() const { return model_; }
 
  private:
   models::DynamicsModel model_;
