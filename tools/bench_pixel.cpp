@@ -27,6 +27,7 @@
 #include "qwm/pixel_agent.h"
 #include "qwm/pixel_trainer.h"
 #include "qwm/run_config.h"
+#include "tools/bench_dtypes.h"
 #include "tools/command_registry.h"
 
 namespace {
@@ -55,8 +56,7 @@ struct Variant {
 std::vector<Variant> variants(const BenchPixelOptions& o) {
   std::vector<Variant> out;
   for (const auto& dtype : o.dtypes) {
-    if (dtype != "float32" && dtype != "bfloat16")
-      throw std::invalid_argument(fmt::format("bench pixel: --dtypes has '{}': use float32 or bfloat16", dtype));
+    qwm::bench::parse_compute_dtype("pixel", dtype);
     for (const auto& layout : o.layouts) {
       if (layout != "channels_last" && layout != "contiguous")
         throw std::invalid_argument(fmt::format("bench pixel: --layouts has '{}': use channels_last or contiguous", layout));
@@ -311,9 +311,7 @@ qwm::cli::Command bench_pixel_command(
       cmd.add_option("--rounds", o->rounds, "rounds of every measurement, the variants in turns; medians reported")
           ->capture_default_str()
           ->check(CLI::Range(1, 100));
-      cmd.add_option("--dtypes", o->dtypes, "compute.dtype values timed in turns (float32, bfloat16)")
-          ->delimiter(',')
-          ->capture_default_str();
+      qwm::bench::add_dtypes_option(cmd, o->dtypes, "compute.dtype values timed in turns");
       cmd.add_option("--layouts", o->layouts,
                      "compute.channels_last values timed in turns (channels_last, contiguous); with --dtypes the "
                      "first variant is the ratios' reference")

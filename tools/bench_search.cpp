@@ -27,6 +27,7 @@
 #include "search/reference_search.h"
 #include "search/tree_planner.h"
 #include "search/tree_search.h"
+#include "tools/bench_dtypes.h"
 #include "tools/command_registry.h"
 
 namespace qwm::search {
@@ -142,6 +143,12 @@ struct Networks {
       models::set_requires_grad(*m, false);
     }
   }
+  // compute.dtype as an agent and its QwmPolicy set it: the critic's and the world model's matrix
+  // multiplies (the actor, flow and edit policies stay float32).
+  void set_compute_dtype(c10::ScalarType dtype) {
+    critic->network()->set_compute_dtype(dtype);
+    dynamics->set_compute_dtype(dtype);
+  }
 };
 
 // The pixel search at the pixel cpu profile's sizes (configs/profiles/pixel-cpu.yaml): 64 px, two
@@ -183,6 +190,14 @@ struct PixelNetworks {
       m->eval();
       models::set_requires_grad(*m, false);
     }
+  }
+  // compute.dtype as a pixel agent and the pixel search set it (channels-last, the default, kept).
+  void set_compute_dtype(c10::ScalarType dtype) {
+    models::ConvCompute compute = encoder->compute();
+    compute.dtype = dtype;
+    encoder->set_compute(compute);
+    world_model->set_compute(compute);
+    critic->network()->set_compute_dtype(dtype);
   }
 };
 
@@ -270,7 +285,8 @@ nlohmann::json critic_diagnostics(Networks& nets, double min_seconds) {
 }
 
 void run_benchmark(bool json_output, int reference_decisions, double min_seconds, uint64_t seed,
-                   bool quick, bool diagnostics_only) {
+                   bool quick, bool diagnostics_only, const std::vector<std::string>& dtype_names) {
+  const std::vector<c10::ScalarType> dtypes = bench::parse_compute_dtypes("search", dtype_names);
   torch::manual_seed(seed);
   Networks nets;
   if (diagnostics_only) {
@@ -363,8 +379,10 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
   // Rate and network calls per decision; the reference's do not depend on B (one env at a time).
   std::map<std::string, std::pair<double, double>> reference_cache;
   nlohmann::json results = nlohmann::json::array();
-  std::map<std::string, double> batched_rate;
-  for (const auto& c : cases) {
+  std::map<std::string, double> batched_rate;  // of the first dtype
+  // One case under the compute dtype the networks are set to: its JSON item (printed as a row).
+  auto measure = [&](const Case& c, const std::string& dtype) -> nlohmann::json {
+    const std::string label = dtypes.size() > 1 ? c.name + " " + dtype : c.name;
     const bool pixel = c.sampler == "pixel-expo";
     ActionSampler* sampler = pixel ? static_cast<ActionSampler*>(&counting_pixel_sampler)
                              : c.sampler == "gaussian" ? static_cast<ActionSampler*>(&counting_gaussian)
@@ -395,11 +413,10 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
     const double batched_seconds =
         time_per_call([&] { planner->plan(roots, generator, {}); }, 3, min_seconds);
     const double batched_per_s = c.batch / batched_seconds;
-    batched_rate[c.name] = batched_per_s;
     const double gflops = flops * (1.0 / batched_seconds) / 1e9;
     const bool mppi_case = c.planner == PlannerKind::Mppi;
     // What every case reports beside its own settings.
-    const nlohmann::json timing{{"batched_per_s", batched_per_s},     {"network_calls_per_search", calls},
+    const nlohmann::json timing{{"dtype", dtype}, {"batched_per_s", batched_per_s}, {"network_calls_per_search", calls},
                                 {"gflop_per_decision", flops / c.batch / 1e9}, {"gflops", gflops},
                                 {"sgemm_gflops", sgemm},              {"gflops_over_sgemm", gflops / sgemm}};
     auto with_timing = [&](nlohmann::json item) {
@@ -407,25 +424,25 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
       return item;
     };
     if (c.planner == PlannerKind::Gumbel) {  // no one-node-at-a-time reference either
-      results.push_back(with_timing({{"name", c.name},
+      const nlohmann::json item = with_timing({{"name", c.name},
                                      {"planner", "gumbel"},
                                      {"sampler", c.sampler},
                                      {"b", c.batch},
                                      {"root_samples", c.gumbel.root_samples},
                                      {"simulations", c.gumbel.simulations},
-                                     {"inner_samples", c.gumbel.inner_samples}}));
+                                     {"inner_samples", c.gumbel.inner_samples}});
       if (!json_output) {
         fmt::print("{:<32} batched {:9.2f}/s  {} arms, {} simulations  calls/search {:4d}  GFLOP/decision {:6.3f}  "
                    "GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
-                   c.name, batched_per_s, c.gumbel.root_samples, c.gumbel.simulations, calls, flops / c.batch / 1e9, gflops,
+                   label, batched_per_s, c.gumbel.root_samples, c.gumbel.simulations, calls, flops / c.batch / 1e9, gflops,
                    gflops / sgemm);
         std::fflush(stdout);
       }
-      continue;
+      return item;
     }
     const int64_t rows = mppi_case ? network_rows(mppi) : network_rows(c.params, world.is_deterministic());
     if (mppi_case) {  // no one-node-at-a-time reference: MPPI is batched by definition
-      results.push_back(with_timing({{"name", c.name},
+      const nlohmann::json item = with_timing({{"name", c.name},
                                      {"planner", "mppi"},
                                      {"sampler", c.sampler},
                                      {"b", c.batch},
@@ -435,19 +452,19 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
                                      {"policy_samples", mppi.policy_samples},
                                      {"elites", std::min(mppi.elites, mppi.samples)},
                                      {"network_rows_per_decision", rows},
-                                     {"tree_network_rows_per_decision", network_rows(c.params, world.is_deterministic())}}));
+                                     {"tree_network_rows_per_decision", network_rows(c.params, world.is_deterministic())}});
       if (!json_output) {
         fmt::print("{:<32} batched {:9.2f}/s  samples {:4d} x {} iterations, H {}  rows/decision {:6d}  calls/search {:3d}  "
                    "GFLOP/decision {:6.3f}  GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
-                   c.name, batched_per_s, mppi.samples, mppi.iterations, mppi.horizon, rows, calls, flops / c.batch / 1e9,
+                   label, batched_per_s, mppi.samples, mppi.iterations, mppi.horizon, rows, calls, flops / c.batch / 1e9,
                    gflops, gflops / sgemm);
         std::fflush(stdout);
       }
-      continue;
+      return item;
     }
 
-    const std::string key = fmt::format("{}-{}-{}-{}", c.sampler, c.params.depth, c.params.beam,
-                                        c.params.k);
+    const std::string key = fmt::format("{}-{}-{}-{}-{}", c.sampler, c.params.depth, c.params.beam,
+                                        c.params.k, dtype);
     if (!reference_cache.count(key)) {
       const ReferenceSearch reference(c.params, models);
       const State one = make_roots(1);
@@ -479,20 +496,38 @@ void run_benchmark(bool json_output, int reference_decisions, double min_seconds
                         {"speedup", batched_per_s / reference_per_s},
                         {"network_calls_per_decision", static_cast<double>(calls) / c.batch},
                         {"reference_calls_per_decision", reference_calls}};
-    results.push_back(with_timing(item));
     if (!json_output) {
       fmt::print(
           "{:<32} batched {:9.2f}/s  reference {:8.3f}/s  speedup {:7.1f}  calls/search {:3d}  "
           "(reference {:5.0f}/decision)  GFLOP/decision {:6.3f}  GFLOP/s {:6.1f} ({:.2f} of sgemm)\n",
-          c.name, batched_per_s, reference_per_s, batched_per_s / reference_per_s, calls,
+          label, batched_per_s, reference_per_s, batched_per_s / reference_per_s, calls,
           reference_calls,
           flops / c.batch / 1e9, gflops, gflops / sgemm);
       std::fflush(stdout);
     }
+    return with_timing(item);
+  };
+  // Every case in each dtype back to back, so that both see the machine of the same moment; each
+  // dtype's decisions/s against the first's is its speedup_vs_first (docs/performance.md).
+  for (const auto& c : cases) {
+    double first_rate = 0.0;
+    for (size_t d = 0; d < dtypes.size(); ++d) {
+      nets.set_compute_dtype(dtypes[d]);
+      pixel_nets.set_compute_dtype(dtypes[d]);
+      nlohmann::json item = measure(c, dtype_names[d]);
+      const double rate = item["batched_per_s"].get<double>();
+      if (d == 0) batched_rate[c.name] = first_rate = rate;
+      item["speedup_vs_first"] = rate / first_rate;
+      if (d > 0 && !json_output)
+        fmt::print("{:<32} {} / {}: {:.2f}x decisions/s\n", c.name, dtype_names[d], dtype_names[0], rate / first_rate);
+      results.push_back(item);
+    }
   }
+  nets.set_compute_dtype(dtypes.front());
   const double with = batched_rate["gaussian-paper-B16"];
   const double without = batched_rate["gaussian-paper-B16-no-collapse"];
   nlohmann::json report{{"benchmark", "search"},
+                        {"dtypes", dtype_names},
                         {"blas", loaded_blas_library()},
                         {"threads", thread_count()},
                         {"sgemm_gflops", sgemm},
@@ -604,6 +639,7 @@ const cli::Command bench_search(
       auto seed = std::make_shared<uint64_t>(0);
       auto budget_ms = std::make_shared<double>(0.0);
       auto budget_decisions = std::make_shared<int>(200);
+      auto dtypes = std::make_shared<std::vector<std::string>>(std::vector<std::string>{"float32"});
       cmd.add_flag("--json", *json, "print one JSON object instead of the table");
       cmd.add_option("--budget-ms", *budget_ms,
                      "instead: decisions of the paper search under search.budget_ms = this (N, then K and N_leaf, then D shrink)")
@@ -619,9 +655,10 @@ const cli::Command bench_search(
       cmd.add_option("--min-seconds", *min_seconds, "minimum timing window per batched case")
           ->check(CLI::Range(0.0, 600.0));
       cmd.add_option("--seed", *seed, "seed of the random weights, states and search");
+      bench::add_dtypes_option(cmd, *dtypes, "timed back to back per case, each against the first: speedup_vs_first");
       cmd.callback([=] {
         if (*budget_ms > 0) return run_budget_benchmark(*json, *budget_ms, *budget_decisions, *seed);
-        run_benchmark(*json, *reference_decisions, *min_seconds, *seed, *quick, *diagnostics);
+        run_benchmark(*json, *reference_decisions, *min_seconds, *seed, *quick, *diagnostics, *dtypes);
       });
     });
 

@@ -22,6 +22,7 @@
 #include "models/dynamics_model.h"
 #include "qwm/runtime.h"
 #include "qwm/trainer.h"
+#include "tools/bench_dtypes.h"
 #include "tools/command_registry.h"
 
 namespace fs = std::filesystem;
@@ -37,6 +38,7 @@ struct BenchTrainOptions {
   int demos = 10;
   std::string configs = "configs";  // the repository's configs/ folder
   std::vector<std::string> agents{"qwm-rlpd", "qwm-expo"};
+  std::vector<std::string> dtypes{"float32"};  // compute.dtype, each timed after the one before
 };
 
 // `episodes` scripted Lift demos as transitions of the config's observation keys.
@@ -69,7 +71,8 @@ struct LoopSpeed {
 LoopSpeed time_loop(qwm::RunConfig config, const qwm::Batch& demos, int64_t num_envs, bool overlap) {
   config.train.num_envs = num_envs;
   config.train.overlap = overlap;
-  config.name = fmt::format("{}-e{}-{}", config.agent, num_envs, overlap ? "overlap" : "serial");
+  config.name = fmt::format("{}-e{}-{}-{}", config.agent, num_envs, overlap ? "overlap" : "serial",
+                            c10::toString(config.compute.dtype));
   fs::remove_all(fs::path(config.runs_dir) / config.name);
   qwm::TrainOptions options;
   options.demos = demos;
@@ -83,7 +86,31 @@ LoopSpeed time_loop(qwm::RunConfig config, const qwm::Batch& demos, int64_t num_
   return speed;
 }
 
+// Both loops of one agent's config: the new loop's row; with --num-envs 1 --overlap false the
+// new loop is the serial one, timed once.
+nlohmann::json time_both_loops(const qwm::RunConfig& config, const qwm::Batch& demos, const BenchTrainOptions& o,
+                               const std::string& name, const std::string& dtype) {
+  const auto baseline = time_loop(config, demos, 1, false);
+  const bool same_loop = o.num_envs == 1 && !o.overlap;
+  const auto loop = same_loop ? baseline : time_loop(config, demos, o.num_envs, o.overlap);
+  if (!o.json)
+    std::cout << fmt::format("{:<32} {:<8} {:7.1f} env steps/s  vs one env, serial: {:7.1f}  = {:.2f}x  (UTD {}, {} / {} updates)\n",
+                             name, dtype, loop.env_steps_per_s, baseline.env_steps_per_s,
+                             loop.env_steps_per_s / baseline.env_steps_per_s, config.train.utd, loop.updates,
+                             baseline.updates);
+  return {{"name", name},
+          {"dtype", dtype},
+          {"env_steps_per_s", loop.env_steps_per_s},
+          {"baseline_env_steps_per_s", baseline.env_steps_per_s},
+          {"speedup", loop.env_steps_per_s / baseline.env_steps_per_s},
+          {"env_steps", loop.env_steps},
+          {"updates", loop.updates},
+          {"baseline_updates", baseline.updates},
+          {"utd", config.train.utd}};
+}
+
 void run_bench_train(const BenchTrainOptions& o) {
+  const std::vector<c10::ScalarType> dtypes = qwm::bench::parse_compute_dtypes("train", o.dtypes);
   const fs::path scratch = fs::temp_directory_path() / fmt::format("qwm-bench-train-{}", ::getpid());
   fs::create_directories(scratch);
   nlohmann::json cases = nlohmann::json::array();
@@ -109,22 +136,22 @@ void run_bench_train(const BenchTrainOptions& o) {
     config.world_model.path = world_model;
     const auto demos = lift_demos(o.demos, config.replay.obs_keys);
 
-    const auto baseline = time_loop(config, demos, 1, false);
-    const auto loop = time_loop(config, demos, o.num_envs, o.overlap);
     const std::string name = fmt::format("{}-lift-cpu-e{}{}", agent, o.num_envs, o.overlap ? "-overlap" : "");
-    cases.push_back({{"name", name},
-                     {"env_steps_per_s", loop.env_steps_per_s},
-                     {"baseline_env_steps_per_s", baseline.env_steps_per_s},
-                     {"speedup", loop.env_steps_per_s / baseline.env_steps_per_s},
-                     {"env_steps", loop.env_steps},
-                     {"updates", loop.updates},
-                     {"baseline_updates", baseline.updates},
-                     {"utd", config.train.utd}});
-    if (!o.json)
-      std::cout << fmt::format("{:<32} {:7.1f} env steps/s  vs one env, serial: {:7.1f}  = {:.2f}x  (UTD {}, {} / {} updates)\n",
-                               name, loop.env_steps_per_s, baseline.env_steps_per_s,
-                               loop.env_steps_per_s / baseline.env_steps_per_s, config.train.utd, loop.updates,
-                               baseline.updates);
+    nlohmann::json first;
+    for (size_t d = 0; d < dtypes.size(); ++d) {
+      config.compute.dtype = dtypes[d];
+      nlohmann::json row = time_both_loops(config, demos, o, name, o.dtypes[d]);
+      if (d == 0) first = row;
+      // Each dtype against the first, for both loops (docs/performance.md, "Training loop").
+      row["speedup_vs_first"] = row["env_steps_per_s"].get<double>() / first["env_steps_per_s"].get<double>();
+      row["baseline_speedup_vs_first"] =
+          row["baseline_env_steps_per_s"].get<double>() / first["baseline_env_steps_per_s"].get<double>();
+      if (d > 0 && !o.json)
+        std::cout << fmt::format("{:<32} {} / {}: {:.2f}x env steps/s (serial loop {:.2f}x)\n", name, o.dtypes[d],
+                                 o.dtypes[0], row["speedup_vs_first"].get<double>(),
+                                 row["baseline_speedup_vs_first"].get<double>());
+      cases.push_back(row);
+    }
   }
   fs::remove_all(scratch);
   if (o.json) {
@@ -132,6 +159,7 @@ void run_bench_train(const BenchTrainOptions& o) {
                        {"baseline_threads", qwm::thread_count()},
                        {"blas", qwm::loaded_blas_library()},
                        {"env_steps", o.env_steps},
+                       {"dtypes", o.dtypes},
                        {"start_steps", o.start_steps}};
     std::cout << out.dump(2) << "\n";
   }
@@ -149,6 +177,7 @@ qwm::cli::Command bench_train_command(
       cmd.add_option("--demos", o->demos, "scripted Lift demos in the offline replay")->capture_default_str()->check(CLI::Range(1, 1000));
       cmd.add_option("--configs", o->configs, "the configs/ folder (qwm-rlpd/lift.yaml, profiles/cpu.yaml)")->capture_default_str();
       cmd.add_option("--agents", o->agents, "config folders to time")->delimiter(',')->capture_default_str();
+      qwm::bench::add_dtypes_option(cmd, o->dtypes, "timed one after the other per agent, each against the first");
       cmd.add_flag("--json", o->json, "print JSON");
       cmd.callback([o] { run_bench_train(*o); });
     });

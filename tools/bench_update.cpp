@@ -28,6 +28,7 @@
 #include "models/mlp.h"
 #include "models/module_utils.h"
 #include "qwm/runtime.h"
+#include "tools/bench_dtypes.h"
 #include "tools/command_registry.h"
 
 namespace qwm::models {
@@ -272,12 +273,6 @@ double bf16_bmm_gflops(int rounds) {
   return 2.0 * 10 * 256 * 256 * 256 / best_seconds / 1e9;
 }
 
-c10::ScalarType parse_dtype(const std::string& name) {
-  if (name == "float32") return torch::kFloat32;
-  if (name == "bfloat16") return torch::kBFloat16;
-  throw std::invalid_argument(fmt::format("bench update: --dtypes has '{}': use float32 or bfloat16", name));
-}
-
 // The eager script's report (updates_per_s, best_updates_per_s, with --phases the phase medians)
 // for the sizes of `o`, as installed or with glibc's allocator tuned the way `qwm` tunes its own
 // (qwm/runtime.h).
@@ -325,7 +320,7 @@ nlohmann::json measure_case(const BenchOptions& o, const std::string& name, doub
   std::vector<std::unique_ptr<StackedUpdate>> by_dtype;
   for (const auto& dtype : o.dtypes) {
     torch::manual_seed(o.seed);
-    by_dtype.push_back(std::make_unique<StackedUpdate>(o, parse_dtype(dtype)));
+    by_dtype.push_back(std::make_unique<StackedUpdate>(o, bench::parse_compute_dtype("update", dtype)));
   }
   AutogradUpdate autograd(o);
   LoopUpdate loop(o);
@@ -434,8 +429,7 @@ void run_benchmark(const BenchOptions& o) {
     throw std::invalid_argument("bench update: --ensemble must be >= 2 (the target takes the min of 2)");
   std::vector<BenchOptions> sizes;
   for (const auto& name : o.cases) sizes.push_back(case_sizes(o, name));  // every name checked before timing
-  if (o.dtypes.empty()) throw std::invalid_argument("bench update: --dtypes is empty");
-  for (const auto& dtype : o.dtypes) parse_dtype(dtype);
+  bench::parse_compute_dtypes("update", o.dtypes);
   const double sgemm = sgemm_gflops(o.sgemm_size, o.rounds + 1);
   const double bf16_gemm = bf16_bmm_gflops(o.rounds + 1);
   nlohmann::json cases = nlohmann::json::array();
@@ -537,11 +531,8 @@ const qwm::cli::Command bench_update_command(
                      "sizes to time: paper (10 x 256x3, actor 256), cpu (5 x 128x2, actor 128), custom (the size flags)")
           ->delimiter(',')
           ->capture_default_str();
-      cmd.add_option("--dtypes", options->dtypes,
-                     "CriticTrainer compute dtypes timed in turns (compute.dtype: float32, bfloat16); the first is "
-                     "the stacked_* numbers")
-          ->delimiter(',')
-          ->capture_default_str();
+      bench::add_dtypes_option(cmd, options->dtypes,
+                               "CriticTrainer compute dtypes timed in turns; the first is the stacked_* numbers");
       cmd.add_flag("--compare-eager", options->compare_eager,
                    "also time tools/bench_update_eager.py (eager PyTorch) as installed and with the allocator tuned, "
                    "and with the allocator tuned under torch.autocast(\"cpu\", bfloat16)");

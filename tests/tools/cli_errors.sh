@@ -131,5 +131,12 @@ expect_error_matching "use latest, best or eval-<env_steps>" export --run "$scra
 expect_error_matching "has no checkpoint eval-20" diagnose "${toy[@]}" --episodes 1 --checkpoint eval-20
 rm -rf "$scratch"
 
+# The benches' --dtypes (compute.dtype values; docs/performance.md), in builds with the benches.
+if "$qwm" bench search --help >/dev/null 2>&1; then
+  for bench in update pixel search train; do
+    expect_error_matching "--dtypes has 'float16': use float32 or bfloat16" bench "$bench" --dtypes float16
+  done
+fi
+
 echo "$failures failed"
 [ "$failures" -eq 0 ]
