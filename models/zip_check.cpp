@@ -111,7 +111,9 @@ class MemorySource final : public ByteSource {
  public:
   MemorySource(const void* data, size_t size) : data_(static_cast<const uint8_t*>(data)), size_(size) {}
   uint64_t size() const override { return size_; }
-  void read(uint64_t offset, void* out, size_t n) const override { std::memcpy(out, data_ + offset, n); }
+  void read(uint64_t offset, void* out, size_t n) const override {
+    if (n > 0) std::memcpy(out, data_ + offset, n);  // an empty read may come with no buffer (nullptr)
+  }
 
  private:
   const uint8_t* data_;

@@ -105,14 +105,30 @@ herr_t visit_attribute(hid_t object, const char* name, const H5A_info_t*, void*)
   return 0;
 }
 
-herr_t visit_object(hid_t root, const char* name, const H5O_info_t* info, void*) {
+// The walk also reads the values of small datasets (the low-dim arrays, not the images), where
+// libhdf5 has read freed memory too (H5D__select_read, found by fuzz_libero), within a budget.
+constexpr double kWalkReadBytes = 1 << 20, kWalkBudgetBytes = 64 << 20;
+
+void read_small_dataset(hid_t dataset, hid_t type, hid_t space, double& budget) {
+  const hid_t native = H5Tget_native_type(type, H5T_DIR_DEFAULT);
+  if (native < 0) return;
+  const double bytes = static_cast<double>(H5Sget_simple_extent_npoints(space)) * static_cast<double>(H5Tget_size(native));
+  if (bytes > 0 && bytes <= kWalkReadBytes && bytes <= budget) {
+    budget -= bytes;
+    std::vector<char> values(static_cast<size_t>(bytes));
+    H5Dread(dataset, native, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data());
+  }
+  H5Tclose(native);
+}
+
+herr_t visit_object(hid_t root, const char* name, const H5O_info_t* info, void* budget) {
   const hid_t object = H5Oopen(root, name, H5P_DEFAULT);
   if (object < 0) return 0;
   hsize_t at = 0;
   H5Aiterate2(object, H5_INDEX_NAME, H5_ITER_NATIVE, &at, visit_attribute, nullptr);
   if (info->type == H5O_TYPE_DATASET) {
     const hid_t type = H5Dget_type(object), space = H5Dget_space(object), plist = H5Dget_create_plist(object);
-    if (space >= 0) H5Sget_simple_extent_ndims(space);
+    if (type >= 0 && space >= 0) read_small_dataset(object, type, space, *static_cast<double*>(budget));
     for (const hid_t id : {type, space, plist})
       if (id >= 0) H5Idec_ref(id);
   }
@@ -128,12 +144,13 @@ void walk_metadata_in_child(const std::string& path) {
         H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
         const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
         if (file >= 0) {
-          H5Ovisit2(file, H5_INDEX_NAME, H5_ITER_NATIVE, visit_object, nullptr, H5O_INFO_ALL);
+          double budget = kWalkBudgetBytes;
+          H5Ovisit2(file, H5_INDEX_NAME, H5_ITER_NATIVE, visit_object, &budget, H5O_INFO_ALL);
           H5Fclose(file);
         }
         return std::vector<std::string>{};
       },
-      "'" + path + "': its metadata", std::chrono::seconds(10), "a corrupt object header");
+      "'" + path + "': its metadata", std::chrono::seconds(10), "a corrupt object header or global heap");
 }
 
 std::vector<std::string> read_strings_in_child(const std::function<std::vector<std::string>()>& read,

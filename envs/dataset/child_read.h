@@ -18,8 +18,8 @@ std::vector<std::string> read_strings_in_child(const std::function<std::vector<s
                                                std::chrono::milliseconds limit = std::chrono::seconds(10),
                                                const std::string& suspect = "a corrupt global heap");
 
-// Opens `path` in a child and visits every object header, attribute and dataset type and shape
-// there, so that a file whose metadata crashes or hangs libhdf5 1.10 (a use after free in
+// Opens `path` in a child and visits every object header, attribute, dataset type and shape, and
+// the values of the small datasets (1 MiB each, 64 MiB in all) there, so that a file whose metadata crashes or hangs libhdf5 1.10 (a use after free in
 // H5O__msg_iterate_real on a damaged object header, found by fuzz_libero) is one line here, not a
 // crash of this process (docs/reliability.md "HDF5's object headers"). HDF5 errors are left to the
 // reader that follows.

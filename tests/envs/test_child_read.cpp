@@ -69,9 +69,10 @@ std::string errors_of_reading(const std::string& path) {
 
 TEST(ChildRead, TheGlobalHeapReproducersAreErrors) {
   const std::string folder = std::string(QWM_SOURCE_DIR) + "/tests/fuzz/crashes/fuzz_robomimic/";
-  EXPECT_NE(errors_of_reading(folder + "libhdf5_H5HG_read_heap_overflow.hdf5")
-                .find("mask/train of '" + folder + "libhdf5_H5HG_read_heap_overflow.hdf5': libhdf5 crashed reading it"),
-            std::string::npos);
+  // Its mask's strings crash libhdf5 already in the metadata walk, which reads small datasets.
+  const std::string overflow = errors_of_reading(folder + "libhdf5_H5HG_read_heap_overflow.hdf5");
+  EXPECT_NE(overflow.find("'" + folder + "libhdf5_H5HG_read_heap_overflow.hdf5': its metadata: libhdf5 crashed reading it"),
+            std::string::npos) << overflow;
   EXPECT_NE(errors_of_reading(folder + "libhdf5_H5HG_read_hang.hdf5")
                 .find("attribute 'env_args': libhdf5 did not finish reading it in 10000 ms"),
             std::string::npos);

@@ -216,6 +216,15 @@ TEST_F(ZipCheckTest, ALocalHeaderOffsetIntoTheDirectoryIsRefused) {
   expect_damaged(damaged(bytes), {"zip entry '" + entry.name + "'", "no local header"});
 }
 
+TEST_F(ZipCheckTest, ALocalHeaderWithAnEmptyNameIsRefused) {  // a zero-byte read, found by fuzz_checkpoint
+  const LocalEntry entry = local_entry(bytes_, "/data/");
+  std::string bytes = bytes_;
+  put_le(bytes, entry.header + 26, 0, 2);
+  expect_damaged(damaged(bytes), {"zip entry '" + entry.name + "'", "its local header names it ''"});
+  expect_damaged(damaged(bytes), {});
+  EXPECT_THROW(check_zip_bytes(bytes.data(), bytes.size(), "payload"), ZipCheckError);  // in memory too
+}
+
 TEST_F(ZipCheckTest, AnOpenFailureNamesTheFile) {
   try {
     check_zip_file(path("missing.pt"));
