@@ -12,7 +12,8 @@
 //     of its bytes again, and a model checkpoint's header the payload size and FNV-1a checksum of
 //     the payload that follows: a crafted file, whose mutated pickles pass the zip check and reach
 //     the pickle walk (models/pickle_check.h) and LibTorch's decoding behind it, where LibTorch 1.13
-//     has bugs of its own (docs/reliability.md, "Checked pickles").
+//     has bugs of its own (docs/reliability.md, "Checked pickles"); the code/ source is left
+//     alone unless QWM_FUZZ_REPAIR=code.
 //   QWM_FUZZ_READERS=<name>,...: only those readers (the others' inputs are skipped).
 //
 // QWM_FUZZ_WRITE_SEEDS=<dir>: writes the seed corpus (tiny real checkpoints, one per reader) to
@@ -117,6 +118,14 @@ uint64_t fnv1a64(const std::string& data) {
   return hash;
 }
 
+bool repair_code() {
+  static const bool value = [] {
+    const char* text = std::getenv("QWM_FUZZ_REPAIR");
+    return text && std::string(text) == "code";
+  }();
+  return value;
+}
+
 uint32_t le(const std::string& b, size_t at, int bytes) {
   uint32_t value = 0;
   for (int i = bytes - 1; i >= 0; --i) value = value << 8 | static_cast<unsigned char>(b[at + static_cast<size_t>(i)]);
@@ -126,15 +135,20 @@ void put_le32(std::string& b, size_t at, uint32_t value) {
   for (int i = 0; i < 4; ++i) b[at + static_cast<size_t>(i)] = static_cast<char>(value >> (8 * i) & 0xFF);
 }
 
-// Every stored entry of the zip that starts at `zip` gets the CRC-32 of its bytes, in the central
-// directory and in its local header or data descriptor, so that mutations of a pickle pass the
-// zip check and reach models/pickle_check.h and LibTorch (a crafted file). Records that do not
-// parse are left as they are.
+// Every stored entry of the zip that starts at `zip`, but the code/ source, gets the CRC-32 of its
+// bytes, in the central directory and in its local header or data descriptor, so that mutations
+// of a pickle pass the zip check and reach models/pickle_check.h and LibTorch (a crafted file).
+// Crafted code/ source reaches LibTorch's TorchScript compiler, which crashes on it within a
+// minute and which no check of ours covers (docs/reliability.md "Checked pickles"): QWM_FUZZ_REPAIR=code
+// repairs those too. Records that do not parse are left as they are.
 void repair_zip_crcs(std::string& b, size_t zip) {
   const std::string central("PK\1\2", 4), local("PK\3\4", 4), descriptor("PK\7\10", 4);
   for (size_t at = b.find(central, zip); at != std::string::npos && at + 46 <= b.size(); at = b.find(central, at + 4)) {
     const uint32_t method = le(b, at + 10, 2), size = le(b, at + 20, 4);
     const size_t header = zip + le(b, at + 42, 4);
+    const std::string name = b.substr(at + 46, std::min<size_t>(le(b, at + 28, 2), b.size() - at - 46));
+    const bool source = name.find("/code/") != std::string::npos && name.find("pkl") == std::string::npos;
+    if (source && !repair_code()) continue;
     if (method != 0 || size == 0xFFFFFFFF || header + 30 > b.size() || b.compare(header, 4, local) != 0) continue;
     const size_t data = header + 30 + le(b, header + 26, 2) + le(b, header + 28, 2);
     if (data + size > b.size()) continue;
@@ -325,7 +339,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const Reader& reader = all[(data[0] & 0x7F) % all.size()];
   if (!selected(reader)) return 0;
   std::string file(reinterpret_cast<const char*>(data) + 1, size - 1);
-  static const bool repair = qwm::fuzz::env_flag("QWM_FUZZ_REPAIR");
+  static const bool repair = qwm::fuzz::env_flag("QWM_FUZZ_REPAIR") || repair_code();
   if (repair && (data[0] & 0x80)) {
     if (reader.run_checkpoint) repair_zip_crcs(file, 0);
     else file = repair_model_checkpoint(file);
