@@ -121,9 +121,26 @@ void read_small_dataset(hid_t dataset, hid_t type, hid_t space, double& budget) 
   H5Tclose(native);
 }
 
+// Lookups by name walk a group's symbol table and local heap another way than iteration does
+// (H5G__stab_lookup: libhdf5 copied into a failed allocation there, found by fuzz_libero): each
+// child's name and the names our readers ask for are looked up once.
+herr_t look_up_link(hid_t group, const char* name, const H5L_info_t*, void*) {
+  H5Lexists(group, name, H5P_DEFAULT);
+  H5O_info_t info;
+  H5Oget_info_by_name2(group, name, &info, H5O_INFO_BASIC, H5P_DEFAULT);
+  return 0;
+}
+
+void look_up_names(hid_t group) {
+  hsize_t at = 0;
+  H5Literate(group, H5_INDEX_NAME, H5_ITER_NATIVE, &at, look_up_link, nullptr);
+  for (const char* name : {"data", "mask", "obs", "next_obs", "actions", "states"}) H5Lexists(group, name, H5P_DEFAULT);
+}
+
 herr_t visit_object(hid_t root, const char* name, const H5O_info_t* info, void* budget) {
   const hid_t object = H5Oopen(root, name, H5P_DEFAULT);
   if (object < 0) return 0;
+  if (info->type == H5O_TYPE_GROUP) look_up_names(object);
   hsize_t at = 0;
   H5Aiterate2(object, H5_INDEX_NAME, H5_ITER_NATIVE, &at, visit_attribute, nullptr);
   if (info->type == H5O_TYPE_DATASET) {
@@ -145,6 +162,7 @@ void walk_metadata_in_child(const std::string& path) {
         const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
         if (file >= 0) {
           double budget = kWalkBudgetBytes;
+          look_up_names(file);  // the root's names, even when the visit stops at its first error
           H5Ovisit2(file, H5_INDEX_NAME, H5_ITER_NATIVE, visit_object, &budget, H5O_INFO_ALL);
           H5Fclose(file);
         }

@@ -255,6 +255,10 @@ h5c="$root/tests/fuzz/corpus/fuzz_libero/crash_libhdf5_H5C_protect_45tb_allocati
 expect_bad "info: a header asking libhdf5 for 45 TB"  'crash_libhdf5_H5C_protect' info "$h5c"
 expect_bad "train-vwm: a header asking libhdf5 for 45 TB" 'crash_libhdf5_H5C_protect' \
   train-vwm --data "$h5c" --out "$S/vwm-45tb" pixel.image_size=32 video_world_model.steps=2
+# The fuzz finding on which libhdf5 segfaults looking up 'data' (a failed allocation it copies into):
+# the metadata walk meets it in a child process first.
+h5g="$root/tests/fuzz/corpus/fuzz_libero/crash_libhdf5_H5G_stab_lookup_null_copy.hdf5"
+expect_bad "info: a symbol table libhdf5 segfaults on" 'crash_libhdf5_H5G_stab_lookup' info "$h5g"
 
 # ---------------------------------------------------------------------------------------------
 # Run checkpoints: train --resume (the run folder must stay as it was), eval, export, diagnose.
