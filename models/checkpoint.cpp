@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "models/atomic_file.h"
+#include "models/detail/json_options.h"
 #include "models/zip_check.h"
 
 namespace qwm::models {
@@ -100,12 +101,16 @@ ParsedHeader parse_header(const std::string& path) {
   CheckpointHeader& h = parsed.header;
   try {
     const nlohmann::json json = nlohmann::json::parse(text);
+    detail::require_integers<int>(json.at("format_version"), "format_version");
     h.format_version = json.at("format_version").get<int>();
     h.kind = json.at("kind").get<std::string>();
     h.options = json.at("options");
-    for (const auto& t : json.at("tensors"))
+    for (const auto& t : json.at("tensors")) {
+      detail::require_integers<std::vector<int64_t>>(t.at("shape"), "tensors.shape");
       h.tensors.push_back({t.at("name").get<std::string>(), t.at("shape").get<std::vector<int64_t>>(),
                            t.at("dtype").get<std::string>()});
+    }
+    detail::require_integers<uint64_t>(json.at("payload_bytes"), "payload_bytes");
     h.payload_bytes = json.at("payload_bytes").get<uint64_t>();
     h.payload_checksum = std::stoull(json.at("payload_fnv1a64").get<std::string>(), nullptr, 16);
   } catch (const std::exception& e) {

@@ -6,6 +6,8 @@
 #include <initializer_list>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
+#include <vector>
 
 namespace qwm::models::detail {
 
@@ -26,9 +28,29 @@ inline void check_known_keys(const nlohmann::json& json, std::initializer_list<c
 }
 
 template <class T>
+struct is_integer_list : std::false_type {};
+template <class E>
+struct is_integer_list<std::vector<E>> : std::is_integral<E> {};
+
+// nlohmann converts a JSON float to an integer type without a range check (undefined behaviour
+// for 1e54, found by fuzz_checkpoint): integer fields take JSON integers only.
+template <class T>
+void require_integers(const nlohmann::json& json, const std::string& where) {
+  auto check = [&](const nlohmann::json& j) {
+    if (!j.is_number_integer()) throw std::invalid_argument(where + ": expected an integer, got " + j.dump());
+  };
+  if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) check(json);
+  if constexpr (is_integer_list<T>::value) {
+    if (json.is_array())
+      for (const auto& item : json) check(item);
+  }
+}
+
+template <class T>
 void read_key(const nlohmann::json& json, const char* key, T& value, const std::string& what) {
   const auto it = json.find(key);
   if (it == json.end()) return;
+  require_integers<T>(*it, what + "." + key);
   try {
     it->get_to(value);
   } catch (const nlohmann::json::exception& e) {

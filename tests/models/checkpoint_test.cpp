@@ -173,5 +173,20 @@ TEST_F(CheckpointTest, MissingTruncatedAndCorruptFilesGiveOneClearError) {
   expect_error([&] { load_critic_ensemble(path("badheader.qwm")); }, "corrupt header");
 }
 
+// A float where an integer goes (found by fuzz_checkpoint: nlohmann's cast of 1e54 to int is
+// undefined behaviour) is refused in the header and in the options.
+TEST_F(CheckpointTest, AFloatWhereAnIntegerGoesIsRefused) {
+  auto write_header = [&](const std::string& name, const std::string& json) {
+    std::ofstream out(path(name), std::ios::binary);
+    out << "QWMMODEL1\n" << json.size() << "\n" << json << "\n";
+  };
+  write_header("version.qwm", R"({"format_version": 1.2e54, "kind": "CriticEnsemble", "options": {}, "tensors": [],)"
+                              R"( "payload_bytes": 0, "payload_fnv1a64": "0"})");
+  expect_error([&] { load_critic_ensemble(path("version.qwm")); }, "format_version: expected an integer, got 1.2e+54");
+  CriticEnsembleOptions options;
+  EXPECT_THROW(from_json(nlohmann::json{{"ensemble_size", 2.5}}, options), std::invalid_argument);
+  EXPECT_THROW(from_json(nlohmann::json{{"hidden_sizes", {8, 1e30}}}, options), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace qwm::models
