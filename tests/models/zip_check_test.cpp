@@ -221,7 +221,6 @@ TEST_F(ZipCheckTest, ALocalHeaderWithAnEmptyNameIsRefused) {  // a zero-byte rea
   std::string bytes = bytes_;
   put_le(bytes, entry.header + 26, 0, 2);
   expect_damaged(damaged(bytes), {"zip entry '" + entry.name + "'", "its local header names it ''"});
-  expect_damaged(damaged(bytes), {});
   EXPECT_THROW(check_zip_bytes(bytes.data(), bytes.size(), "payload"), ZipCheckError);  // in memory too
 }
 
